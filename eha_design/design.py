@@ -1,0 +1,336 @@
+"""Controller designs: the gains of every loop, as frozen dataclasses read from and written to TOML.
+
+A design file (or a model file's ``[design]`` section) looks like::
+
+    [design]
+    sample_time = 0.005          # s, outer loop (position controller and ESO), 200 Hz
+    feedback_filter_hz = 40.0    # Hz, 2nd-order Butterworth on the measured position; 0: none
+
+    [design.dvsmc]               # damping-variable SMC (SPEC §3)
+    omega_n = 15.0               # rad/s
+    xi_min = 0.3
+    xi_max = 0.7
+    delta = 1.0e5                # 1/m^2
+    epsilon = 0.5                # m/s^3, reaching-law gain
+    phi = 0.02                   # m/s^2, boundary layer of sat(sigma/phi)
+    reaching = "sat"             # "sign" | "sat" | "exponential"
+    k_exp = 0.0                  # 1/s, proportional term of the exponential reaching law
+
+    [design.smc]                 # classical SMC
+    omega_n = 15.0
+    xi = 0.707
+    epsilon = 0.5
+    phi = 0.02
+    reaching = "sat"
+    k_exp = 0.0
+
+    [design.observer]            # 4th-order ESO (SPEC §4): gains l_i / tau^i
+    omega0 = 60.0                # rad/s, bandwidth: l = [4, 6, 4, 1] * omega0^i, tau = 1
+    variant = "model"            # "model" (uses g3, A1..A3) | "integrator" (bare chain)
+
+    [design.position_loop]       # PID baseline: omega_ref [rad/s] from position error [m]
+    kp = 1.0e4
+    ki = 0.0
+    kd = 0.0
+    [design.speed_loop]          # i_ref [A] from speed error [rad/s]
+    kp = 0.05
+    ki = 2.0
+    kd = 0.0
+    [design.current_loop]        # U [V] from current error [A]
+    kp = 3.0
+    ki = 500.0
+    kd = 0.0
+
+Every value is validated when the design is built; an error names the key and the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from .errors import DesignError
+
+REACHING_LAWS = ("sign", "sat", "exponential")
+OBSERVER_VARIANTS = ("model", "integrator")
+
+
+def _num(unit: str, *, positive: bool = True, default: float | None = None):
+    meta = {"unit": unit, "positive": positive}
+    return field(metadata=meta) if default is None else field(default=default, metadata=meta)
+
+
+class _Block:
+    _section = ""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            where = f"design.{self._section}.{f.name}" if self._section else f"design.{f.name}"
+            if "unit" not in f.metadata:
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise DesignError(f"{where} must be a number [{f.metadata['unit']}]; "
+                                  f"received {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                raise DesignError(f"{where} must be finite; received {value!r}")
+            if f.metadata["positive"] and not value > 0:
+                raise DesignError(f"{where} must be > 0 {f.metadata['unit']}; received {value!r}")
+            if not f.metadata["positive"] and value < 0:
+                raise DesignError(f"{where} must be >= 0 {f.metadata['unit']}; "
+                                  f"received {value!r}")
+            object.__setattr__(self, f.name, value)
+        reaching = getattr(self, "reaching", None)
+        if reaching is not None and reaching not in REACHING_LAWS:
+            raise DesignError(f"design.{self._section}.reaching must be one of {REACHING_LAWS}; "
+                              f"received {reaching!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class DVSMCGains(_Block):
+    """Damping-variable sliding surface and reaching law (SI; delta in 1/m^2)."""
+
+    _section = "dvsmc"
+    omega_n: float = _num("rad/s")
+    xi_min: float = _num("-", positive=False)
+    xi_max: float = _num("-", positive=False)
+    delta: float = _num("1/m^2", positive=False)
+    epsilon: float = _num("m/s^3", positive=False)
+    phi: float = _num("m/s^2")
+    reaching: str = "sat"
+    k_exp: float = _num("1/s", positive=False, default=0.0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.xi_min + self.xi_max > 0:
+            raise DesignError("design.dvsmc: xi_min + xi_max must be > 0 (the damping at e = 0); "
+                              f"received {self.xi_min + self.xi_max!r}")
+
+
+@dataclass(frozen=True)
+class SMCGains(_Block):
+    """Classical sliding surface sigma = e'' + 2 xi omega_n e' + omega_n^2 e."""
+
+    _section = "smc"
+    omega_n: float = _num("rad/s")
+    xi: float = _num("-")
+    epsilon: float = _num("m/s^3", positive=False)
+    phi: float = _num("m/s^2")
+    reaching: str = "sat"
+    k_exp: float = _num("1/s", positive=False, default=0.0)
+
+
+@dataclass(frozen=True)
+class ObserverGains(_Block):
+    """ESO gains: bandwidth omega0 (l = [4, 6, 4, 1] omega0^i with tau = 1) or explicit l, tau."""
+
+    _section = "observer"
+    omega0: float = _num("rad/s")
+    variant: str = "model"
+    l: tuple[float, float, float, float] | None = None
+    tau: float = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.variant not in OBSERVER_VARIANTS:
+            raise DesignError(f"design.observer.variant must be one of {OBSERVER_VARIANTS}; "
+                              f"received {self.variant!r}")
+        if not (isinstance(self.tau, int | float) and math.isfinite(self.tau) and self.tau > 0):
+            raise DesignError(f"design.observer.tau must be > 0; received {self.tau!r}")
+        if self.l is not None:
+            l = tuple(float(v) for v in self.l)
+            if len(l) != 4 or not all(math.isfinite(v) for v in l):
+                raise DesignError(
+                    f"design.observer.l must be 4 finite numbers; received {self.l!r}"
+                )
+            object.__setattr__(self, "l", l)
+
+    def gains(self) -> tuple[float, float, float, float]:
+        """``l1..l4`` (explicit ones, or the bandwidth parameterisation)."""
+        if self.l is not None:
+            return self.l
+        w = self.omega0
+        return (4 * w, 6 * w**2, 4 * w**3, w**4)
+
+    def scaled_gains(self) -> tuple[float, float, float, float]:
+        """The corrections ``l_i / tau^i`` [1/s^i] of the ESO (SPEC §4, corrected l1/tau)."""
+        return tuple(li / self.tau ** (k + 1) for k, li in enumerate(self.gains()))
+
+
+@dataclass(frozen=True)
+class PIDGains(_Block):
+    """One loop of the cascade: out = kp e + ki ∫e dt + kd de/dt (units per loop, see module)."""
+
+    _section = "loop"
+    kp: float = _num("-", positive=False)
+    ki: float = _num("-", positive=False, default=0.0)
+    kd: float = _num("-", positive=False, default=0.0)
+    #: Derivative filter time constant [s] (0: none; only used when kd > 0).
+    tf: float = _num("s", positive=False, default=0.0)
+    #: Sample time of this loop [s]; 0 means continuous (an analog or fast digital drive).
+    sample_time: float = _num("s", positive=False, default=0.0)
+
+
+@dataclass(frozen=True)
+class Design:
+    """A complete controller design for every controller the toolkit simulates."""
+
+    dvsmc: DVSMCGains
+    smc: SMCGains
+    observer: ObserverGains
+    position_loop: PIDGains
+    speed_loop: PIDGains
+    current_loop: PIDGains
+    sample_time: float = 0.005
+    feedback_filter_hz: float = 40.0
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.sample_time) and self.sample_time > 0):
+            raise DesignError(f"design.sample_time must be > 0 s; received {self.sample_time!r}")
+        if not (math.isfinite(self.feedback_filter_hz) and self.feedback_filter_hz >= 0):
+            raise DesignError("design.feedback_filter_hz must be >= 0 Hz (0: no filter); "
+                              f"received {self.feedback_filter_hz!r}")
+        nyquist = 0.5 / self.sample_time
+        if self.feedback_filter_hz >= nyquist:
+            raise DesignError(f"design.feedback_filter_hz must be below the Nyquist frequency "
+                              f"{nyquist:g} Hz; received {self.feedback_filter_hz!r}")
+
+    def replace(self, **changes) -> Design:
+        """A copy with top-level fields or whole blocks replaced."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"sample_time": self.sample_time,
+                               "feedback_filter_hz": self.feedback_filter_hz}
+        if self.source:
+            out["source"] = self.source
+        for name in ("dvsmc", "smc", "observer", "position_loop", "speed_loop", "current_loop"):
+            block = {k: v for k, v in getattr(self, name).to_dict().items() if v is not None}
+            if "l" in block:
+                block["l"] = list(block["l"])
+            out[name] = block
+        return out
+
+    def to_toml(self) -> str:
+        """The design as a ``[design]`` TOML section (readable by :func:`load_design`)."""
+        d = self.to_dict()
+        lines = ["[design]"]
+        for k, v in d.items():
+            if not isinstance(v, dict):
+                lines.append(f"{k} = {_toml_value(v)}")
+        for k, v in d.items():
+            if isinstance(v, dict):
+                lines.append(f"\n[design.{k}]")
+                lines.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())
+        return "\n".join(lines) + "\n"
+
+    def write(self, path: str | Path) -> Path:
+        """Write the design to a TOML file."""
+        path = Path(path)
+        path.write_text(self.to_toml())
+        return path
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v))
+
+
+_BLOCKS = {
+    "dvsmc": DVSMCGains,
+    "smc": SMCGains,
+    "observer": ObserverGains,
+    "position_loop": PIDGains,
+    "speed_loop": PIDGains,
+    "current_loop": PIDGains,
+}
+
+
+def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Design:
+    """Build a design from a ``[design]`` mapping; blocks absent from it are taken from ``base``.
+
+    Raises
+    ------
+    DesignError
+        On an unknown block or key, a missing block (without ``base``) or an invalid value.
+    """
+    data = dict(data)
+    blocks: dict[str, Any] = {}
+    for name, cls in _BLOCKS.items():
+        raw = data.pop(name, None)
+        if raw is None:
+            if base is None:
+                raise DesignError(f"design.{name} is missing")
+            blocks[name] = getattr(base, name)
+            continue
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(raw) - known)
+        if unknown:
+            raise DesignError(f"unknown key design.{name}.{unknown[0]}; known: "
+                              f"{', '.join(sorted(known))}")
+        try:
+            kwargs = dict(raw)
+            if base is not None:
+                kwargs = {**getattr(base, name).to_dict(), **kwargs}
+            blocks[name] = cls(**kwargs)
+        except TypeError as exc:
+            raise DesignError(f"design.{name}: {exc}") from None
+        except DesignError as exc:
+            raise DesignError(str(exc).replace("design.loop.", f"design.{name}.")) from None
+    top = {"sample_time", "feedback_filter_hz", "source"}
+    unknown = sorted(set(data) - top)
+    if unknown:
+        raise DesignError(f"unknown key design.{unknown[0]}; known top-level keys: "
+                          f"{', '.join(sorted(top))} and blocks {', '.join(_BLOCKS)}")
+    kwargs = {k: data[k] for k in top if k in data}
+    if base is not None:
+        kwargs = {"sample_time": base.sample_time, "feedback_filter_hz": base.feedback_filter_hz,
+                  "source": base.source, **kwargs}
+    return Design(**blocks, **kwargs)
+
+
+def load_design(path: str | Path, base: Design | None = None) -> Design:
+    """Read a design file (its ``[design]`` section); see :func:`design_from_dict`."""
+    path = Path(path)
+    if not path.is_file():
+        raise DesignError(f"design file {str(path)!r} not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"{path}: malformed TOML: {exc}") from None
+    if "design" not in data:
+        raise DesignError(f"{path}: no [design] section")
+    try:
+        return design_from_dict(data["design"], base=base)
+    except DesignError as exc:
+        raise DesignError(f"{path}: {exc}") from None
+
+
+def design_for(model, design_path: str | Path | None = None) -> Design:
+    """The design to use for ``model``: a design file, else the model's ``[design]`` section,
+    else the default design computed from the model by :func:`eha_design.tuning.default_design`.
+
+    Sections given only partly are completed from the computed default.
+    """
+    from .tuning import default_design
+
+    if design_path is not None:
+        return load_design(design_path, base=default_design(model))
+    if "design" in model.extra:
+        return design_from_dict(model.extra["design"], base=default_design(model))
+    return default_design(model)

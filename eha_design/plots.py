@@ -1,0 +1,434 @@
+"""Figures: time responses, step comparisons, bar charts. The only module that imports matplotlib.
+
+No backend is forced at import; every function works headless under Agg (set
+``MPLBACKEND=Agg`` or call ``matplotlib.use("Agg")`` first on a machine without a display).
+Each function returns the :class:`matplotlib.figure.Figure` it drew on; :func:`save` writes it
+and closes it. Values are stored in SI units and drawn in the engineer's units listed in
+:data:`SIGNALS` (position in mm, pressure in MPa, ...), with the unit in every axis label.
+
+Sections: time responses · step comparisons · bar charts · frequency-domain plots (reserved)
+· output.
+
+Examples
+--------
+>>> import matplotlib
+>>> matplotlib.use("Agg")
+>>> import numpy as np
+>>> from eha_design.results import SimResult
+>>> from eha_design import plots
+>>> t = np.linspace(0, 1, 101)
+>>> res = SimResult(time=t, states=np.zeros((101, 5)), reference=0.01)
+>>> fig = plots.plot_response(res)
+>>> fig.axes[0].get_ylabel()
+'Position [mm]'
+>>> plots.close(fig)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from .errors import ParameterError
+from .metrics import settling_time_first_entry
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from .results import SimResult
+
+__all__ = [
+    "DEFAULT_SIGNALS",
+    "SIGNALS",
+    "close",
+    "plot_bars",
+    "plot_response",
+    "plot_step_comparison",
+    "save",
+]
+
+#: How each known signal is drawn: (axis title, display unit, factor from SI to that unit).
+SIGNALS: dict[str, tuple[str, str, float]] = {
+    "x": ("Position", "mm", 1e3),
+    "xd": ("Position reference", "mm", 1e3),
+    "x_meas": ("Measured position", "mm", 1e3),
+    "v": ("Velocity", "mm/s", 1e3),
+    "dp": ("Pressure difference", "MPa", 1e-6),
+    "omega": ("Motor speed", "rad/s", 1.0),
+    "u_star": ("Motor speed reference", "rad/s", 1.0),
+    "i": ("Current", "A", 1.0),
+    "i_ref": ("Current reference", "A", 1.0),
+    "voltage": ("Voltage", "V", 1.0),
+    "sigma": ("Sliding variable", "m/s²", 1.0),
+}
+
+#: Panels of :func:`plot_response` when ``signals`` is not given.
+DEFAULT_SIGNALS: tuple[str, ...] = ("x", "v", "dp", "omega", "i", "voltage")
+
+# A reference drawn over the signal it commands, when a single run is plotted.
+_OVERLAYS = {"x": "xd", "omega": "u_star", "i": "i_ref"}
+
+
+def _label(title: str, unit: str) -> str:
+    return f"{title} [{unit}]" if unit else title
+
+
+def _style(result: SimResult, name: str) -> tuple[str, str, float]:
+    """Axis title, display unit and SI-to-display factor of a signal of ``result``."""
+    if name in SIGNALS:
+        return SIGNALS[name]
+    unit = result.unit(name)
+    return name, unit if isinstance(unit, str) else ", ".join(unit), 1.0
+
+
+def _as_runs(results: Any, labels: Sequence[str] | None) -> list[tuple[str, SimResult]]:
+    """Normalise one result, a sequence of them or a {label: result} mapping."""
+    if isinstance(results, Mapping):
+        runs = [(str(k), v) for k, v in results.items()]
+    else:
+        items = list(results) if isinstance(results, list | tuple) else [results]
+        runs = [(str(r.meta.get("controller", f"run {k}")), r) for k, r in enumerate(items)]
+    if not runs:
+        raise ParameterError("results must hold at least one SimResult; received none")
+    if labels is not None:
+        labels = list(labels)
+        if len(labels) != len(runs):
+            raise ParameterError(
+                f"labels has {len(labels)} entries; expected {len(runs)}, one per result"
+            )
+        runs = [(lab, r) for lab, (_, r) in zip(labels, runs, strict=True)]
+    return runs
+
+
+def close(fig: Figure) -> None:
+    """Release a figure made here (pyplot keeps a reference to every open figure)."""
+    plt.close(fig)
+
+
+# ============================================================================ time responses
+
+
+def plot_response(
+    results: Any,
+    labels: Sequence[str] | None = None,
+    signals: Sequence[str] | None = None,
+    *,
+    axes: Sequence[Axes] | None = None,
+    title: str | None = None,
+    reference: bool = True,
+    figsize: tuple[float, float] | None = None,
+) -> Figure:
+    """Stacked time histories of one or more runs, one panel a signal, shared time axis.
+
+    Parameters
+    ----------
+    results : SimResult, sequence of SimResult, or mapping of label to SimResult
+        The runs to draw; each panel overlays all of them.
+    labels : sequence of str, optional
+        Legend entries, one per run; default ``meta["controller"]`` or "run k".
+    signals : sequence of str, optional
+        Signal names (any name :meth:`SimResult.signal` knows). Default :data:`DEFAULT_SIGNALS`
+        (position, velocity, pressure, motor speed, current, voltage), leaving out those no run
+        recorded.
+    axes : sequence of Axes, optional
+        Draw into these, one per signal, instead of a new figure.
+    title : str, optional
+        Figure title.
+    reference : bool
+        Draw the position reference (and, for a single run, ``u_star`` over the motor speed
+        and ``i_ref`` over the current) as dashed lines.
+    figsize : (float, float), optional
+        Size of a new figure [in]; default 8 wide, 1.9 per panel.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ParameterError
+        If a requested signal is in none of the runs, or ``labels``/``axes`` have the wrong
+        length.
+    """
+    runs = _as_runs(results, labels)
+    if signals is None:
+        names = [s for s in DEFAULT_SIGNALS if any(r.has(s) for _, r in runs)]
+    else:
+        names = list(signals)
+        for s in names:
+            if not any(r.has(s) for _, r in runs):
+                raise ParameterError(f"signal {s!r} is in none of the results")
+    if not names:
+        raise ParameterError("no signal to plot: the results hold none of the default signals")
+    if axes is None:
+        size = figsize or (8.0, 1.2 + 1.9 * len(names))
+        fig, ax_arr = plt.subplots(len(names), 1, sharex=True, figsize=size, squeeze=False)
+        axs = list(ax_arr[:, 0])
+    else:
+        axs = list(axes)
+        if len(axs) != len(names):
+            raise ParameterError(f"axes has {len(axs)} entries; expected {len(names)} (signals)")
+        fig = axs[0].figure
+
+    single = len(runs) == 1
+    for ax, name in zip(axs, names, strict=True):
+        for label, res in runs:
+            if not res.has(name):
+                continue
+            head, unit, k = _style(res, name)
+            data = np.asarray(res.signal(name), dtype=float)
+            if data.ndim == 2:
+                for j in range(data.shape[1]):
+                    ax.plot(res.time, k * data[:, j], label=f"{label}: {name}[{j}]")
+            else:
+                ax.plot(res.time, k * data, label=label)
+            ax.set_ylabel(_label(head, unit))
+        over = _OVERLAYS.get(name)
+        if reference and over is not None:
+            for n_run, (label, res) in enumerate(runs):
+                if not res.has(over) or not (single or over == "xd"):
+                    continue
+                # Several runs usually share one reference: draw it once.
+                if n_run and np.array_equal(res.reference, runs[0][1].reference):
+                    continue
+                k = _style(res, name)[2]
+                ref_label = "reference" if over == "xd" else f"{over} (reference)"
+                ref_label += "" if single or n_run == 0 else f" ({label})"
+                ax.plot(
+                    res.time,
+                    k * np.asarray(res.signal(over)),
+                    "--",
+                    color="k" if n_run == 0 else None,
+                    linewidth=1.0,
+                    label=ref_label,
+                )
+        ax.grid(True, alpha=0.4)
+        if len(ax.get_lines()) > 1:
+            ax.legend(loc="best", fontsize="small")
+    axs[-1].set_xlabel("Time [s]")
+    if title:
+        fig.suptitle(title)
+    if axes is None:
+        fig.tight_layout()
+    return fig
+
+
+# ============================================================================ step comparisons
+
+
+def plot_step_comparison(
+    results_by_controller: Mapping[str, SimResult],
+    title: str | None = None,
+    *,
+    band: float | None = 0.01,
+    zoom: bool | tuple[float, float, float, float] = False,
+    ax: Axes | None = None,
+) -> Figure:
+    """Position step responses of several controllers on one axis [mm], as in a paper figure.
+
+    Parameters
+    ----------
+    results_by_controller : mapping of label to SimResult
+        One run per controller, all for the same step.
+    title : str, optional
+        Axes title.
+    band : float or None
+        Draw the settling band ``±band·|step|`` around the final reference (dotted); None for
+        none. Default ±1 %, the paper's.
+    zoom : bool or (t0, t1, y0, y1)
+        Add an inset magnifying the settling region: ``True`` chooses it (from just before the
+        earliest band entry to the end, ±3 bands or the largest overshoot around the target);
+        a tuple gives it explicitly, times in s and positions in mm.
+    ax : Axes, optional
+        Draw here instead of in a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ParameterError
+        If the mapping is empty, or an automatic zoom is asked for without a step reference.
+    """
+    runs = _as_runs(results_by_controller, None)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(8.0, 4.5))
+    else:
+        fig = ax.figure
+    info = runs[0][1].step_info()
+    _draw_steps(ax, runs, info, band)
+    ax.set_xlabel("Time [s]")
+    ax.set_ylabel("Position [mm]")
+    ax.grid(True, alpha=0.4)
+    if title:
+        ax.set_title(title)
+    # A step settles at the top (positive) or bottom (negative): the opposite corner is free.
+    down = info is not None and info[1] < float(np.interp(info[0], runs[0][1].time, runs[0][1].x))
+    ax.legend(loc=("upper" if down else "lower") + " right", fontsize="small")
+
+    if zoom is not False:
+        if zoom is True:
+            if info is None:
+                raise ParameterError("zoom=True needs a step reference; give zoom=(t0, t1, y0, y1)")
+            box = _auto_zoom(runs, info, band if band is not None else 0.01)
+        else:
+            box = tuple(float(v) for v in zoom)
+            if len(box) != 4:
+                raise ParameterError(f"zoom must be True or (t0, t1, y0, y1); received {zoom!r}")
+        inset = ax.inset_axes([0.33, 0.45 if down else 0.08, 0.42, 0.47])
+        _draw_steps(inset, runs, info, band)
+        inset.set_xlim(box[0], box[1])
+        inset.set_ylim(box[2], box[3])
+        inset.grid(True, alpha=0.4)
+        inset.tick_params(labelsize="x-small")
+        ax.indicate_inset_zoom(inset, edgecolor="0.4")
+    return fig
+
+
+def _draw_steps(ax, runs, info, band) -> None:
+    """Reference, responses and settling band [mm]; the same order on every axes keeps colours."""
+    first = runs[0][1]
+    ax.plot(first.time, 1e3 * first.reference, "--", color="k", linewidth=1.0, label="reference")
+    for label, res in runs:
+        ax.plot(res.time, 1e3 * res.x, label=label)
+    for label, res in runs[1:]:
+        if not np.array_equal(res.reference, first.reference):
+            ax.plot(res.time, 1e3 * res.reference, "--", linewidth=1.0, label=f"ref. ({label})")
+    if info is not None and band is not None:
+        t_step, final = info
+        tol_mm = 1e3 * band * abs(final - float(np.interp(t_step, first.time, first.x)))
+        for sgn, lab in ((-1.0, f"±{100 * band:g} % band"), (1.0, "_nolegend_")):
+            ax.axhline(1e3 * final + sgn * tol_mm, color="0.5", ls=":", lw=0.8, label=lab)
+
+
+def _auto_zoom(runs, info, band):
+    """Inset box (t0, t1, y0, y1) [s, s, mm, mm] around the settling of every run."""
+    t_step, final = info
+    t0s, peaks = [], []
+    for _, res in runs:
+        keep = res.time >= t_step
+        t, x = res.time[keep], res.x[keep]
+        if t.size < 2 or t[-1] <= t[0] or x[0] == final:
+            continue
+        entry = settling_time_first_entry(t, x, final, band)
+        if math.isfinite(entry):
+            t0s.append(t_step + entry)
+            # The box must hold every excursion after the first entry (the overshoot).
+            peaks.append(float(np.max(np.abs(x[t >= t_step + entry] - final))))
+    t_end = max(float(res.time[-1]) for _, res in runs)
+    t_a = 0.9 * (min(t0s) - t_step) + t_step if t0s else 0.5 * (t_step + t_end)
+    x0 = float(np.interp(t_step, runs[0][1].time, runs[0][1].x))
+    half = max(3.0 * band * abs(final - x0), 1.2 * max(peaks, default=0.0))
+    return t_a, t_end, 1e3 * (final - half), 1e3 * (final + half)
+
+
+# ============================================================================ bar charts
+
+
+def plot_bars(
+    values: Mapping[str, Mapping[str, float]],
+    ylabel: str,
+    title: str | None = None,
+    *,
+    ax: Axes | None = None,
+    annotate: bool = True,
+    fmt: str = "{:.3g}",
+) -> Figure:
+    """Grouped bar chart: ``values[series][category]``, e.g. overshoot per controller per step.
+
+    Categories (inner keys, e.g. "5 mm", "15 mm", "50 mm") go along the x axis in order of
+    first appearance; series (outer keys, e.g. "DV-SMC", "SMC", "PID") are the bars in each
+    group, with a legend. A missing value leaves a gap; ``inf`` (e.g. never settled) is marked
+    "∞" and ``nan`` "n/a" at the baseline, with no bar.
+
+    Parameters
+    ----------
+    values : mapping of series to mapping of category to float
+    ylabel : str
+        Y-axis label, with its unit, e.g. "Overshoot [mm]".
+    title : str, optional
+    ax : Axes, optional
+    annotate : bool
+        Write each value above its bar using ``fmt``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if not values:
+        raise ParameterError("values must hold at least one series; received none")
+    series = list(values)
+    cats: list[str] = []
+    for s in series:
+        cats.extend(c for c in values[s] if c not in cats)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(cats) * max(1, len(series)) / 2), 4))
+    else:
+        fig = ax.figure
+    width = 0.8 / len(series)
+    pos = np.arange(len(cats))
+    for j, s in enumerate(series):
+        xs = pos - 0.4 + width * (j + 0.5)
+        heights = [float(values[s].get(c, np.nan)) for c in cats]
+        bars = ax.bar(xs, [h if math.isfinite(h) else 0.0 for h in heights], width, label=s)
+        for bar, c, h in zip(bars, cats, heights, strict=True):
+            if c not in values[s]:
+                continue
+            if not math.isfinite(h):
+                text = "n/a" if math.isnan(h) else "∞"
+                ax.annotate(
+                    text,
+                    (bar.get_x() + bar.get_width() / 2, 0.0),
+                    ha="center",
+                    va="bottom",
+                    fontsize="small",
+                    xytext=(0, 2),
+                    textcoords="offset points",
+                )
+            elif annotate:
+                ax.annotate(
+                    fmt.format(h),
+                    (bar.get_x() + bar.get_width() / 2, h),
+                    ha="center",
+                    va="bottom",
+                    fontsize="x-small",
+                    xytext=(0, 2),
+                    textcoords="offset points",
+                )
+    ax.set_xticks(pos, cats)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, axis="y", alpha=0.4)
+    ax.set_axisbelow(True)
+    if len(series) > 1:
+        ax.legend(fontsize="small")
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+# ============================================================================ frequency domain
+# Reserved: Bode, Nyquist and sensitivity plots of the tuned loops go here (tuning.py's
+# engineers). Keep the conventions above: return the Figure, units in every axis label.
+
+
+# ============================================================================ output
+
+
+def save(fig: Figure, path: str | os.PathLike, *, dpi: int = 150) -> Path:
+    """Write ``fig`` to ``path`` (PNG at 150 dpi unless the suffix says otherwise) and close it.
+
+    Parent folders are created. Returns the path written.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, format=path.suffix[1:] or "png", bbox_inches="tight")
+    plt.close(fig)
+    return path
