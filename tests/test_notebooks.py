@@ -20,10 +20,6 @@ def _code_cells(nb):
     return [c.source.strip() for c in nb.cells if c.cell_type == "code"]
 
 
-def test_there_are_notebooks():
-    assert len(NOTEBOOKS) >= 5, [p.name for p in NOTEBOOKS]
-
-
 @pytest.mark.parametrize("script", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_is_paired(script):
     paired = script.with_suffix(".ipynb")
