@@ -138,9 +138,17 @@ class ObserverGains(_Block):
     variant: str = "model"
     l: tuple[float, float, float, float] | None = None
     tau: float = 1.0
+    #: How omega0 sets the gains (without explicit ``l``): "base" puts the roots of the base
+    #: polynomial s^4 + l1 s^3 + l2 s^2 + l3 s + l4 at -omega0 (the paper's reading, for both
+    #: variants; with the model variant the error poles then differ and the checks report
+    #: them); "error" puts the poles of the estimation-error dynamics at -omega0/tau.
+    placement: str = "base"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.placement not in ("base", "error"):
+            raise DesignError("design.observer.placement must be 'base' or 'error'; "
+                              f"received {self.placement!r}")
         if self.variant not in OBSERVER_VARIANTS:
             raise DesignError(f"design.observer.variant must be one of {OBSERVER_VARIANTS}; "
                               f"received {self.variant!r}")
@@ -330,6 +338,11 @@ def design_for(model, design_path: str | Path | None = None) -> Design:
     from .tuning import default_design
 
     if design_path is not None:
+        try:  # a complete design file needs no default design (computing one takes seconds)
+            return load_design(design_path)
+        except DesignError as exc:
+            if "is missing" not in str(exc):
+                raise
         return load_design(design_path, base=default_design(model))
     if "design" in model.extra:
         return design_from_dict(model.extra["design"], base=default_design(model))

@@ -333,7 +333,7 @@ def model_coefficients(model) -> np.ndarray:
     --------
     >>> from eha_design.params import load_model
     >>> np.round(model_coefficients(load_model("wang2021")), 2).tolist()
-    [12.74, 0.0, -37009.12, -175.69]
+    [12.74, 0.0, -37008.88, -175.62]
     """
     from .plant import reduced_form  # plant is heavy; laws stay importable on their own
 
@@ -499,7 +499,7 @@ def reference_prediction(Ts=TS) -> sp.Matrix:
     return E[:3, :] * sp.Matrix(REFERENCE)
 
 
-def _surface_parts(surface: Surface) -> tuple[sp.Expr, sp.Expr]:
+def surface_parts(surface: Surface) -> tuple[sp.Expr, sp.Expr]:
     """``(D(e), K)`` with ``sigma = e'' + D(e) e' + K e`` (checked), for freezing D over Ts."""
     D = sp.diff(surface.sigma, E1)
     K = sp.diff(surface.sigma, E0).subs(E1, 0)
@@ -554,7 +554,7 @@ def sampled_law(surface_kind: str = "dvsmc", reaching: str = "sat", Ts=TS) -> Sa
         raise DesignError(f"sample time Ts must be > 0 s; received {Ts}")
     surface = classical_surface() if surface_kind == "smc" else dv_surface()
     reach = reaching_law(reaching)
-    D, K = _surface_parts(surface)
+    D, K = surface_parts(surface)
     zk = sp.Matrix([zh1, zh2, zh3])
     ek = zk - sp.Matrix(REFERENCE[:3])
     e_next = PHI * zk + GAM * u + GAMD * zh4 - reference_prediction(Ts)

@@ -415,8 +415,158 @@ def plot_bars(
 
 
 # ============================================================================ frequency domain
-# Reserved: Bode, Nyquist and sensitivity plots of the tuned loops go here (tuning.py's
-# engineers). Keep the conventions above: return the Figure, units in every axis label.
+# Bode and closed-loop step plots of the tuned loops (eha_design.tuning). Conventions as above:
+# return the Figure, units in every axis label.
+
+
+def _as_loops(loops: Any) -> list[Any]:
+    """A CascadeTuning (its ``.loops``), a {name: LoopTuning} mapping or a sequence of them."""
+    if hasattr(loops, "loops"):
+        loops = loops.loops
+    items = list(loops.values()) if isinstance(loops, Mapping) else (
+        list(loops) if isinstance(loops, list | tuple) else [loops])
+    if not items:
+        raise ParameterError("loops must hold at least one tuned loop; received none")
+    for item in items:
+        if not hasattr(item, "bode_data"):
+            raise ParameterError("loops must be LoopTuning objects (eha_design.tuning); "
+                                 f"received {type(item).__name__}")
+    return items
+
+
+def plot_bode_margins(loops: Any, *, title: str | None = None) -> Figure:
+    """Bode plot of each tuned open loop ``C G`` with its gain and phase margins marked.
+
+    One column per loop: magnitude [dB] above phase [deg] against frequency [rad/s]. The gain
+    crossover is a dotted vertical line with the phase margin drawn as a bar from -180 deg up
+    to the phase there; the phase crossover (if any) has the gain margin drawn as a bar from
+    the magnitude up to 0 dB. A sampled loop shows its Nyquist frequency (dash-dot).
+
+    Parameters
+    ----------
+    loops : CascadeTuning, mapping of name to LoopTuning, or sequence of LoopTuning
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ParameterError
+        If ``loops`` is empty or holds something other than tuned loops.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> from eha_design.params import load_model
+    >>> from eha_design.tuning import tune_cascade
+    >>> from eha_design import plots
+    >>> fig = plot_bode_margins(tune_cascade(load_model("wang2021")))
+    >>> fig.axes[0].get_ylabel(), fig.axes[3].get_xlabel()
+    ('Magnitude [dB]', 'Frequency [rad/s]')
+    >>> plots.close(fig)
+    """
+    items = _as_loops(loops)
+    n = len(items)
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 6.0), squeeze=False, sharex="col")
+    for k, loop in enumerate(items):
+        d = loop.bode_data()
+        w, mag, ph = d["omega"], d["magnitude_db"], d["phase_deg"]
+        am, ap = axes[0, k], axes[1, k]
+        am.semilogx(w, mag, color="C0")
+        ap.semilogx(w, ph, color="C0")
+        am.axhline(0.0, color="k", linewidth=0.8)
+        ap.axhline(-180.0, color="k", linewidth=0.8)
+        wc, pm = d["crossover_rad_s"], d["phase_margin_deg"]
+        if math.isfinite(wc):
+            for ax in (am, ap):
+                ax.axvline(wc, color="C1", linestyle=":", linewidth=1.0)
+            ap.plot([wc, wc], [-180.0, -180.0 + pm], color="C1", linewidth=2.5,
+                    label=f"PM {pm:.1f}° at {wc:.4g} rad/s")
+        wp, gm = d["phase_crossover_rad_s"], d["gain_margin_db"]
+        if math.isfinite(wp) and math.isfinite(gm) and w[0] <= wp <= w[-1]:
+            for ax in (am, ap):
+                ax.axvline(wp, color="C3", linestyle=":", linewidth=1.0)
+            am.plot([wp, wp], [-gm, 0.0], color="C3", linewidth=2.5,
+                    label=f"GM {gm:.1f} dB at {wp:.4g} rad/s")
+        else:
+            am.plot([], [], color="C3", linewidth=2.5, label="GM ∞ (no phase crossover)")
+        if math.isfinite(d["nyquist_rad_s"]):
+            for ax in (am, ap):
+                ax.axvline(d["nyquist_rad_s"], color="0.5", linestyle="-.", linewidth=1.0)
+        am.set_title(f"{d['name']} loop")
+        am.set_ylabel("Magnitude [dB]")
+        ap.set_ylabel("Phase [deg]")
+        ap.set_xlabel("Frequency [rad/s]")
+        for ax in (am, ap):
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize="x-small", loc="lower left")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_closed_loop_steps(loops: Any, *, title: str | None = None,
+                           durations: Mapping[str, float] | None = None) -> Figure:
+    """Unit-step responses of each tuned loop closed alone (python-control, linear).
+
+    One panel per loop: the measured signal per unit of its reference [-] against time [ms]
+    (the loops span three decades of bandwidth); a sampled loop is drawn as steps.
+
+    Parameters
+    ----------
+    loops : CascadeTuning, mapping of name to LoopTuning, or sequence of LoopTuning
+    title : str, optional
+    durations : mapping of loop name to duration [s], optional
+        Default per loop: 12 / its bandwidth.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ParameterError
+        As :func:`plot_bode_margins`.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> from eha_design.params import load_model
+    >>> from eha_design.tuning import tune_cascade
+    >>> from eha_design import plots
+    >>> fig = plot_closed_loop_steps(tune_cascade(load_model("wang2021")))
+    >>> fig.axes[0].get_xlabel()
+    'Time [ms]'
+    >>> plots.close(fig)
+    """
+    items = _as_loops(loops)
+    durations = {} if durations is None else dict(durations)
+    n = len(items)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), squeeze=False)
+    for k, loop in enumerate(items):
+        d = loop.step_data(durations.get(loop.name))
+        ax = axes[0, k]
+        t_ms = 1e3 * d["time"]
+        if loop.closed_loop.isdtime(strict=True):
+            ax.step(t_ms, d["response"], where="post", color="C0")
+        else:
+            ax.plot(t_ms, d["response"], color="C0")
+        ax.axhline(1.0, color="k", linestyle="--", linewidth=0.8)
+        ax.set_title(f"{loop.name} loop (bandwidth {loop.bandwidth_rad_s:.4g} rad/s)",
+                     fontsize="small")
+        ax.set_xlabel("Time [ms]")
+        ax.set_ylabel(f"{loop.name} / reference [-]")
+        ax.grid(True, alpha=0.4)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
 
 
 # ============================================================================ output

@@ -1,13 +1,41 @@
-"""`eha-design export`: Export the control laws and the ESO to Python or C."""
+"""`eha-design export`: the control laws and the ESO as C99 or Python, with manifest.json and
+test_vectors.json (see :mod:`eha_design.export`).
+
+Examples
+--------
+>>> from eha_design.cli import main
+>>> main(["export", "wang2021", "--lang", "c", "--out", "build/"])  # doctest: +SKIP
+0
+"""
 
 from __future__ import annotations
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("export", help="Export the control laws and the ESO to Python or C")
+    p = sub.add_parser("export", help="Export the control laws and the ESO to Python or C",
+                       description="Write the DV-SMC and SMC laws (continuous and sampled-data) "
+                       "and the ESO (right-hand side and exact-ZOH step) of MODEL's design as "
+                       "C99 (.c/.h) or Python, with manifest.json and test_vectors.json.")
     p.add_argument("model", nargs="?", default="wang2021", help="model file or shipped name")
+    p.add_argument("--lang", choices=("c", "python"), required=True, help="target language")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--design", metavar="FILE", default=None, help="design TOML file")
+    p.add_argument("--vectors", type=int, default=20, metavar="N",
+                   help="number of test vectors per function (default 20)")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    raise NotImplementedError("eha-design export is not implemented yet")
+    from ..errors import DesignError
+    from ..export import export
+    from ..params import load_model
+    from .check import resolve_design
+
+    if args.vectors < 1:
+        raise DesignError(f"--vectors must be >= 1; received {args.vectors}")
+    model = load_model(args.model)
+    design = resolve_design(model, args.design)
+    paths = export(model, design, args.lang, args.out, n_vectors=args.vectors)
+    for role, path in paths.items():
+        print(f"{role}: {path}")
+    return 0

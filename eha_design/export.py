@@ -1,0 +1,454 @@
+"""Export the control laws and the ESO: Python callables, CasADi functions and C99 source.
+
+One set of SymPy expressions per function (from :mod:`eha_design.laws` and
+:mod:`eha_design.observer`, with the model coefficients, gains and ZOH matrices as named
+constants) generates all three:
+
+- a Python callable (``lambdify`` with ``math``, on the common-subexpression form),
+- a ``casadi.Function`` (:func:`eha_design.symbolic.to_casadi`),
+- C99 (``sympy.cse`` + ``sympy.ccode``): one ``.c``/``.h`` pair, no dynamic allocation, only
+  ``<math.h>``; every function is ``int NAME(const double *in, double *out)`` and returns 0 on
+  success, 1 if an input is not finite (``out`` untouched), 2 if an output is not finite.
+
+Functions (inputs / outputs in the order listed by the manifest):
+
+==========================  =================================================  ============
+``eha_dvsmc_law``           [xd, xd1, xd2, xd3, zh1, zh2, zh3, zh4]             [u, sigma]
+``eha_smc_law``             same                                                [u, sigma]
+``eha_dvsmc_sampled_law``   same (exact-ZOH sampled-data law, laws.sampled_law) [u, sigma]
+``eha_smc_sampled_law``     same                                                [u, sigma]
+``eha_eso_step``            [zh1, zh2, zh3, zh4, y, u_obs] -> zh[k+1] (exact ZOH over Ts)
+``eha_eso_rhs``             [zh1, zh2, zh3, zh4, y, u_obs] -> d zh / dt
+==========================  =================================================  ============
+
+The model coefficients, the design's gains, the ESO gains and the discrete matrices are baked in
+as ``static const double`` constants (``repr`` of the float: 17 significant digits, exact).
+:func:`export` writes the files with ``manifest.json`` (every function, input, output and
+constant with meaning and unit, the model and design used, the generator version) and
+``test_vectors.json`` (seeded random inputs and the Python outputs).
+
+Examples
+--------
+>>> from eha_design.params import load_model
+>>> from eha_design.design import Design, DVSMCGains, SMCGains, ObserverGains, PIDGains
+>>> d = Design(DVSMCGains(omega_n=15, xi_min=0.3, xi_max=0.7, delta=1e5, epsilon=0.5,
+...                       phi=0.02), SMCGains(omega_n=15, xi=0.707, epsilon=0.5, phi=0.02),
+...            ObserverGains(omega0=60), PIDGains(kp=1e4), PIDGains(kp=0.05),
+...            PIDGains(kp=3.0))
+>>> fns = build_functions(load_model(), d)
+>>> [f.name for f in fns][:2]
+['eha_dvsmc_law', 'eha_smc_law']
+>>> len(fns[0].python([0.01, 0, 0, 0, 0, 0, 0, -3529.0]))
+2
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+from sympy.printing.pycode import pycode
+
+from . import __version__
+from . import laws as L
+from . import observer as ob
+from .errors import DesignError
+from .symbolic import to_casadi
+
+LANGS = ("c", "python")
+BASENAME = "eha_controller"
+#: Typical magnitudes of the inputs, used for the seeded random test vectors.
+_RANGES = {
+    "xd": (0.0, 0.05), "xd1": (-0.1, 0.1), "xd2": (-1.0, 1.0), "xd3": (-10.0, 10.0),
+    "zh1": (0.0, 0.05), "zh2": (-0.3, 0.3), "zh3": (-5.0, 5.0), "zh4": (-5000.0, 0.0),
+    "y": (0.0, 0.05), "u_obs": (-500.0, 500.0),
+}
+_ESO_IN = (("zh1", "m", "ESO state: position estimate"),
+           ("zh2", "m/s", "ESO state: velocity estimate"),
+           ("zh3", "m/s^2", "ESO state: acceleration estimate"),
+           ("zh4", "m/s^3", "ESO state: disturbance estimate (fd for 'model', h for "
+                            "'integrator')"),
+           ("y", "m", "measured piston position"),
+           ("u_obs", "rad/s", "ESO input: motor speed (measured, or the command u*)"))
+
+
+@dataclass(frozen=True)
+class Port:
+    """One entry of an input or output vector."""
+
+    name: str
+    unit: str
+    meaning: str
+
+
+@dataclass(frozen=True)
+class Constant:
+    """A number baked into the exported code."""
+
+    c_name: str
+    value: float
+    unit: str
+    meaning: str
+
+
+@dataclass(frozen=True)
+class ExportedFunction:
+    """A function to export: expressions in ``input_symbols`` and constant symbols."""
+
+    name: str
+    description: str
+    inputs: tuple[Port, ...]
+    outputs: tuple[Port, ...]
+    input_symbols: tuple[sp.Symbol, ...]
+    exprs: tuple[sp.Expr, ...]
+    #: Constant symbol (named as in C) -> Constant.
+    constants: dict
+    #: ``python(in) -> list[float]``; raises ValueError on a non-finite input.
+    python: Callable
+    casadi: ca.Function
+
+    def evaluate(self, inputs: Sequence[float]) -> list[float]:
+        """The Python callable on one input vector."""
+        return self.python(inputs)
+
+
+def _make(name: str, description: str, inputs: Sequence[Port], outputs: Sequence[Port],
+          input_symbols: Sequence[sp.Symbol], exprs: Sequence[sp.Expr],
+          constants: dict) -> ExportedFunction:
+    """Rename constant symbols to their C names and build the Python and CasADi callables."""
+    rename = {sym: sp.Symbol(c.c_name, real=True) for sym, c in constants.items()}
+    exprs = tuple(sp.sympify(e).xreplace(rename) for e in exprs)
+    used = set().union(*(e.free_symbols for e in exprs))
+    consts = {rename[s]: c for s, c in constants.items() if rename[s] in used}
+    left = used - set(consts) - set(input_symbols)
+    if left:
+        raise RuntimeError(f"{name}: unbound symbols {sorted(map(str, left))}")
+    values = {s: c.value for s, c in consts.items()}
+    n_in = len(input_symbols)
+    # Constants are passed as arguments (exact floats), not printed into the lambdified code.
+    csyms = list(values)
+    cvals = [values[s] for s in csyms]
+    f = sp.lambdify([list(input_symbols), csyms], list(exprs), modules="math", cse=True)
+
+    def python(inp):
+        v = [float(x) for x in inp]
+        if len(v) != n_in:
+            raise ValueError(f"{name}: expected {n_in} inputs; received {len(v)}")
+        if not all(math.isfinite(x) for x in v):
+            raise ValueError(f"{name}: inputs must be finite; received {v!r}")
+        return [float(x) for x in f(v, cvals)]
+
+    sx = ca.SX.sym("in", n_in)
+    cmap = {s: sx[k] for k, s in enumerate(input_symbols)}
+    cmap.update({s: float(v) for s, v in values.items()})
+    cfun = ca.Function(name, [sx], [ca.vertcat(*to_casadi(exprs, cmap))], ["in"], ["out"])
+    return ExportedFunction(name, description, tuple(inputs), tuple(outputs),
+                            tuple(input_symbols), exprs, consts, python, cfun)
+
+
+def _law_ports() -> tuple[list[Port], list[Port]]:
+    ins = [Port(n, u, m) for n, u, m in zip(L.LAW_INPUT_NAMES, L.LAW_INPUT_UNITS,
+                                             L.LAW_INPUT_MEANINGS, strict=True)]
+    outs = [Port(n, u, m) for n, u, m in zip(L.LAW_OUTPUT_NAMES, L.LAW_OUTPUT_UNITS,
+                                              L.LAW_OUTPUT_MEANINGS, strict=True)]
+    return ins, outs
+
+
+def _model_constants(cm) -> dict:
+    names = ("g3", "A1", "A2", "A3")
+    meanings = ("reduced-model input gain", "reduced-model coefficient of z1",
+                "reduced-model coefficient of z2", "reduced-model coefficient of z3")
+    return {s: Constant(f"EHA_{n.upper()}", float(v), u, m)
+            for s, n, v, u, m in zip(L.MODEL_COEFFS, names, cm, L.MODEL_COEFF_UNITS, meanings,
+                                     strict=True)}
+
+
+def _gain_constants(design, kind: str, prefix: str) -> dict:
+    vals = L.gain_vector(design, kind)
+    return {s: Constant(f"EHA_{prefix}_{s.name.upper()}", float(v), L.GAIN_UNITS[s.name],
+                        f"{kind} gain {s.name}") for s, v in zip(L.GAINS[kind], vals, strict=True)}
+
+
+def build_functions(model, design) -> list[ExportedFunction]:
+    """The exported functions for ``model`` and ``design`` (reaching laws and ESO variant from
+    the design; sample time ``design.sample_time``).
+
+    Raises
+    ------
+    DesignError
+        If the design's sample time is not > 0 (from the ZOH discretisation).
+    """
+    cm = L.model_coefficients(model)
+    variant = design.observer.variant
+    Ts = design.sample_time
+    mconst = _model_constants(cm)
+    ins, outs = _law_ports()
+    fns = []
+    for kind in ("dvsmc", "smc"):
+        block = getattr(design, kind)
+        u_expr, s_expr = L.law_expressions(kind, block.reaching, variant)
+        consts = {**mconst, **_gain_constants(design, kind, kind.upper())}
+        desc = (f"{'DV-SMC' if kind == 'dvsmc' else 'SMC'} law (continuous-time, derived), "
+                f"reaching law '{block.reaching}', ESO variant '{variant}'")
+        fns.append(_make(f"eha_{kind}_law", desc, ins, outs, L.LAW_INPUTS, (u_expr, s_expr),
+                         consts))
+    zv = L.zoh_vector(cm, Ts, variant)
+    zoh_names = [f"EHA_ZOH_{s.name.upper()}" for s in L.ZOH_SYMBOLS]
+    zconst = {s: Constant(n, float(v), "[z_i]/[z_j] or [z_i]/[u]", "exact ZOH of the reduced "
+                          "model over Ts "
+                          f"({'A1..A3 = 0, ' if variant == 'integrator' else ''}"
+                          "z[k+1] = PHI z + GAM u + GAMD zh4)")
+              for s, n, v in zip(L.ZOH_SYMBOLS, zoh_names, zv, strict=True)}
+    zconst[L.TS] = Constant("EHA_TS", float(Ts), "s", "controller sample time")
+    for kind in ("dvsmc", "smc"):
+        block = getattr(design, kind)
+        law = L.sampled_law(kind, block.reaching, L.TS)
+        consts = {**zconst, **_gain_constants(design, kind, kind.upper())}
+        desc = (f"{'DV-SMC' if kind == 'dvsmc' else 'SMC'} sampled-data law: u[k] on the exact "
+                "ZOH of the reduced model so that sigma[k+1] = sigma[k] + Ts rate(sigma[k])"
+                f"{' (gamma frozen at e[k])' if kind == 'dvsmc' else ''}, reaching law "
+                f"'{block.reaching}', ESO variant '{variant}'")
+        fns.append(_make(f"eha_{kind}_sampled_law", desc, ins, outs, L.LAW_INPUTS,
+                         (law.u, law.sigma), consts))
+    # ESO: continuous right-hand side and exact ZOH step.
+    Lv = ob.observer_gains(design.observer, cm)
+    eso_in = [Port(*p) for p in _ESO_IN]
+    eso_syms = (*ob.ZH, ob.y, ob.u_obs)
+    lconst = {s: Constant(f"EHA_ESO_L{k + 1}", float(v), ob.L_UNITS[k],
+                          f"ESO scaled gain l{k + 1}/tau^{k + 1}")
+              for k, (s, v) in enumerate(zip(ob.LG, Lv, strict=True))}
+    fns.append(_make("eha_eso_rhs", f"ESO right-hand side d zh/dt (variant '{variant}')",
+                     eso_in, [Port(f"dzh{k + 1}", f"{u}/s", f"time derivative of zh{k + 1}")
+                              for k, u in enumerate(ob.ZH_UNITS)],
+                     eso_syms, tuple(ob.eso_rhs(variant)), {**mconst, **lconst}))
+    d = ob.eso_discrete(variant, Ts, cm, Lv)
+    phi_s = sp.Matrix(4, 4, lambda i, j: sp.Symbol(f"EHA_ESO_PHI_{i + 1}{j + 1}", real=True))
+    gam_s = sp.Matrix(4, 2, lambda i, j: sp.Symbol(f"EHA_ESO_GAMMA_{i + 1}{j + 1}", real=True))
+    dconst = {phi_s[i, j]: Constant(phi_s[i, j].name, float(d.Phi[i, j]), "[zh_i]/[zh_j]",
+                                    "ESO exact-ZOH transition matrix expm(F_o Ts)")
+              for i in range(4) for j in range(4)}
+    dconst.update({gam_s[i, j]: Constant(gam_s[i, j].name, float(d.Gamma[i, j]),
+                                         "[zh_i]/[u_obs] (j=1) or [zh_i]/[y] (j=2)",
+                                         "ESO exact-ZOH input matrix (columns u_obs, y)")
+                   for i in range(4) for j in range(2)})
+    step = phi_s * sp.Matrix(ob.ZH) + gam_s * sp.Matrix([ob.u_obs, ob.y])
+    fns.append(_make("eha_eso_step", f"ESO exact-ZOH update zh[k+1] over Ts = {Ts:g} s with y "
+                     f"and u_obs held (variant '{variant}')", eso_in,
+                     [Port(f"zh{k + 1}_next", u, f"zh{k + 1} at the next sample")
+                      for k, u in enumerate(ob.ZH_UNITS)], eso_syms, tuple(step), dconst))
+    return fns
+
+
+def python_functions(model, design) -> dict[str, ExportedFunction]:
+    """:func:`build_functions` keyed by name (``.python`` and ``.casadi`` are the callables)."""
+    return {f.name: f for f in build_functions(model, design)}
+
+
+# --------------------------------------------------------------------------- C source
+
+
+def _c_body(fn: ExportedFunction) -> str:
+    repl, reduced = sp.cse(list(fn.exprs), symbols=sp.numbered_symbols("t"), optimizations=None)
+    used = set().union(*(e.free_symbols for e in reduced),
+                       *(e.free_symbols for _, e in repl))
+    n_in, n_out = len(fn.input_symbols), len(fn.exprs)
+    lines = [f"int {fn.name}(const double *in, double *out)", "{",
+             "    int k;",
+             f"    for (k = 0; k < {n_in}; ++k) {{",
+             "        if (!isfinite(in[k])) return 1;",
+             "    }",
+             "    {"]
+    for k, s in enumerate(fn.input_symbols):
+        if s in used:
+            lines.append(f"    const double {s.name} = in[{k}];")
+    for s, e in repl:
+        lines.append(f"    const double {s.name} = {sp.ccode(e, standard='c99')};")
+    res = [f"    const double r{k} = {sp.ccode(e, standard='c99')};" for k, e in enumerate(reduced)]
+    lines += res
+    lines.append(f"    if (!({' && '.join(f'isfinite(r{k})' for k in range(n_out))})) return 2;")
+    lines += [f"    out[{k}] = r{k};" for k in range(n_out)]
+    lines += ["    }", "    return 0;", "}"]
+    return "\n".join(lines)
+
+
+def _c_doc(fn: ExportedFunction) -> str:
+    ins = "\n".join(f" *   in[{k}]  {p.name} [{p.unit}]: {p.meaning}"
+                    for k, p in enumerate(fn.inputs))
+    outs = "\n".join(f" *   out[{k}] {p.name} [{p.unit}]: {p.meaning}"
+                     for k, p in enumerate(fn.outputs))
+    return (f"/* {fn.name}: {fn.description}.\n * Inputs:\n{ins}\n * Outputs:\n{outs}\n"
+            " * Returns 0 on success, 1 if an input is not finite (out untouched), 2 if an\n"
+            " * output is not finite. */")
+
+
+def _header_comment(model, design) -> str:
+    return (f"/* Generated by eha_design {__version__} (sympy {sp.__version__}) -- do not edit.\n"
+            f" * Model: {model.name} ({model.source}).\n"
+            f" * Design: sample time {design.sample_time:g} s, ESO variant "
+            f"'{design.observer.variant}', DV-SMC reaching '{design.dvsmc.reaching}', SMC "
+            f"reaching '{design.smc.reaching}'.\n"
+            " * Model coefficients, gains and discrete matrices are baked in as constants;\n"
+            " * see manifest.json for every input, output and constant with its unit.\n"
+            " * C99, no dynamic allocation, only <math.h>. SI units. */")
+
+
+def c_source(functions: Sequence[ExportedFunction], model, design,
+             basename: str = BASENAME) -> tuple[str, str]:
+    """``(c_text, h_text)`` of the C99 export."""
+    guard = f"{basename.upper()}_H"
+    head = _header_comment(model, design)
+    h = [head, f"#ifndef {guard}", f"#define {guard}", ""]
+    for fn in functions:
+        h += [_c_doc(fn), f"int {fn.name}(const double *in, double *out);", ""]
+    h.append(f"#endif /* {guard} */")
+    consts: dict[str, Constant] = {}
+    for fn in functions:
+        for c in fn.constants.values():
+            if c.c_name in consts and consts[c.c_name].value != c.value:
+                raise RuntimeError(f"constant {c.c_name} has two values")
+            consts[c.c_name] = c
+    c = [head, f'#include "{basename}.h"', "", "#include <math.h>", ""]
+    for cc in consts.values():
+        c.append(f"static const double {cc.c_name} = {cc.value!r}; /* [{cc.unit}] "
+                 f"{cc.meaning} */")
+    c.append("")
+    for fn in functions:
+        c += [_c_doc(fn), _c_body(fn), ""]
+    return "\n".join(c), "\n".join(h) + "\n"
+
+
+# --------------------------------------------------------------------------- Python source
+
+
+def python_source(functions: Sequence[ExportedFunction], model, design) -> str:
+    """A standalone Python module (only ``math``) with the same functions and constants."""
+    head = _header_comment(model, design).replace("/*", "").replace("*/", "").replace("\n *",
+                                                                                      "\n")
+    out = [f'"""{head.strip()}\n\nEach function takes the input list and returns the output '
+           'list; it raises ValueError on a non-finite input or output.\n"""', "",
+           "import math", ""]
+    consts: dict[str, Constant] = {}
+    for fn in functions:
+        consts.update({c.c_name: c for c in fn.constants.values()})
+    out += [f"{c.c_name} = {c.value!r}  # [{c.unit}] {c.meaning}" for c in consts.values()]
+    for fn in functions:
+        repl, reduced = sp.cse(list(fn.exprs), symbols=sp.numbered_symbols("t"),
+                               optimizations=None)
+        used = set().union(*(e.free_symbols for e in reduced),
+                           *(e.free_symbols for _, e in repl))
+        body = [f"def {fn.name}(inp):", f'    """{fn.description}.', "",
+                "    Inputs: " + ", ".join(f"{p.name} [{p.unit}]" for p in fn.inputs) + ".",
+                "    Outputs: " + ", ".join(f"{p.name} [{p.unit}]" for p in fn.outputs) + ".",
+                '    """',
+                f"    if len(inp) != {len(fn.inputs)}:",
+                f"        raise ValueError('{fn.name}: expected {len(fn.inputs)} inputs')",
+                "    if not all(math.isfinite(v) for v in inp):",
+                f"        raise ValueError('{fn.name}: inputs must be finite')"]
+        body += [f"    {s.name} = float(inp[{k}])" for k, s in enumerate(fn.input_symbols)
+                 if s in used]
+        body += [f"    {s.name} = {pycode(e)}" for s, e in repl]
+        body.append(f"    out = [{', '.join(pycode(e) for e in reduced)}]")
+        body += ["    if not all(math.isfinite(v) for v in out):",
+                 f"        raise ValueError('{fn.name}: output is not finite')",
+                 "    return [float(v) for v in out]"]
+        out += ["", ""] + body
+    return "\n".join(out) + "\n"
+
+
+# --------------------------------------------------------------------------- files
+
+
+def make_test_vectors(functions: Sequence[ExportedFunction], n: int = 20, seed: int = 20210103
+                 ) -> dict:
+    """Seeded random inputs (typical magnitudes) and the Python outputs for every function."""
+    rng = np.random.default_rng(seed)
+    out = {"seed": seed, "functions": {}}
+    for fn in functions:
+        rows = []
+        for _ in range(n):
+            x = [float(rng.uniform(*_RANGES[p.name])) for p in fn.inputs]
+            rows.append({"in": x, "out": fn.python(x)})
+        out["functions"][fn.name] = rows
+    return out
+
+
+def manifest(functions: Sequence[ExportedFunction], model, design, lang: str,
+             files: Sequence[str]) -> dict:
+    """The manifest: functions with inputs, outputs and constants; model, design, generator."""
+    return {
+        "generator": {"name": "eha_design", "version": __version__, "sympy": sp.__version__,
+                      "casadi": ca.__version__},
+        "language": lang,
+        "files": list(files),
+        "model": {"name": model.name, "source": model.source,
+                  "reduced_form": {s.name: {"value": float(v), "unit": u} for s, v, u in
+                                   zip(L.MODEL_COEFFS, L.model_coefficients(model),
+                                       L.MODEL_COEFF_UNITS, strict=True)}},
+        "design": design.to_dict(),
+        "sample_time_s": design.sample_time,
+        "discretisation": "exact zero-order hold: inputs (u, y, zh4) held over one sample Ts; "
+                          "discrete matrices from scipy.linalg.expm of the augmented matrix "
+                          "[[A, B], [0, 0]] Ts",
+        "calling_convention": {
+            "c": "int NAME(const double *in, double *out); returns 0 ok, 1 non-finite input "
+                 "(out untouched), 2 non-finite output",
+            "python": "NAME(inputs: list) -> list; raises ValueError on non-finite values"},
+        "functions": [
+            {"name": fn.name, "description": fn.description,
+             "inputs": [{"index": k, "name": p.name, "unit": p.unit, "meaning": p.meaning}
+                        for k, p in enumerate(fn.inputs)],
+             "outputs": [{"index": k, "name": p.name, "unit": p.unit, "meaning": p.meaning}
+                         for k, p in enumerate(fn.outputs)],
+             "constants": [{"name": c.c_name, "value": c.value, "unit": c.unit,
+                            "meaning": c.meaning} for c in fn.constants.values()]}
+            for fn in functions],
+    }
+
+
+def export(model, design, lang: str, out_dir, basename: str = BASENAME, n_vectors: int = 20
+           ) -> dict[str, Path]:
+    """Write the export for ``model`` and ``design`` into ``out_dir`` (created if missing).
+
+    Parameters
+    ----------
+    lang : {"c", "python"}
+        ``c``: ``<basename>.c`` and ``.h``; ``python``: ``<basename>.py``. Both also write
+        ``manifest.json`` and ``test_vectors.json``.
+
+    Returns
+    -------
+    dict
+        File role -> path.
+
+    Raises
+    ------
+    DesignError
+        On an unknown ``lang``.
+    """
+    if lang not in LANGS:
+        raise DesignError(f"export language must be one of {LANGS}; received {lang!r}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fns = build_functions(model, design)
+    paths: dict[str, Path] = {}
+    if lang == "c":
+        c_text, h_text = c_source(fns, model, design, basename)
+        paths["c"] = out_dir / f"{basename}.c"
+        paths["h"] = out_dir / f"{basename}.h"
+        paths["c"].write_text(c_text)
+        paths["h"].write_text(h_text)
+    else:
+        paths["python"] = out_dir / f"{basename}.py"
+        paths["python"].write_text(python_source(fns, model, design))
+    paths["test_vectors"] = out_dir / "test_vectors.json"
+    paths["test_vectors"].write_text(json.dumps(make_test_vectors(fns, n_vectors), indent=1))
+    paths["manifest"] = out_dir / "manifest.json"
+    files = [p.name for p in paths.values()] + ["manifest.json"]
+    paths["manifest"].write_text(json.dumps(manifest(fns, model, design, lang, files), indent=1))
+    return paths

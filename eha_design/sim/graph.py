@@ -1,0 +1,553 @@
+"""One controller sample of the closed loop as one CasADi function (SPEC §6).
+
+:func:`build_step` returns ``step(xc, ref, FL, noise, p, gains, cm, aux) -> (xc_next, out)``:
+
+1. the outer controller is evaluated at the sample instant ``t_k`` on the *measured* position
+   ``y_k`` (the plant position through the rig's 2nd-order Butterworth filter, plus sensor
+   noise) and, for SMC/DV-SMC, on the ESO's estimates;
+2. its output, the motor-speed reference ``u*`` [rad/s], is limited to ``±speed_limit`` and
+   to a rate ``±speed_rate_limit * Ts`` per sample, and held (zero-order hold) over the sample;
+3. ``n_sub`` fixed RK4 substeps integrate the continuous part over ``Ts``: the 5-state plant
+   (:func:`eha_design.plant.plant_function`), the continuous speed and current PI loops (with
+   ``±current_limit`` on the current reference, ``±bus_voltage`` on the voltage and
+   back-calculation anti-windup) and the Butterworth filter;
+4. the continuous ESO, fed with the held samples ``y_k`` and ``u_obs,k``, is linear with
+   constant inputs over the sample, so it is advanced by its exact zero-order-hold map
+   (``zh[k+1] = Phi zh[k] + Gamma [y_k, u_obs,k]``, :func:`eha_design.zoh.zoh_casadi`).
+
+Everything numeric is an *input*: plant parameters ``p`` (order
+:data:`eha_design.plant.DYNAMIC_KEYS`), controller gains ``gains`` (order
+:func:`gain_names`), the controller's model of the plant ``cm = [g3, A1, A2, A3]`` and the
+limits/friction vector ``aux`` (order :data:`AUX_NAMES`). Only the structure (controller, law,
+reaching law, observer variant, substeps, filter on/off, ESO input) is fixed at build time,
+so one compiled function serves every gain set and parameter variation, and CasADi can
+differentiate the rollout with respect to gains and parameters.
+
+Examples
+--------
+>>> step = build_step("dvsmc", n_sub=4)
+>>> step.name_in()
+['xc', 'ref', 'F_L', 'noise', 'p', 'gains', 'cm', 'aux']
+>>> step.size1_in(0) == N_STATE
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cache
+
+import casadi as ca
+
+from .. import laws, observer
+from ..errors import DesignError
+from ..plant import DYNAMIC_KEYS, plant_function
+from ..symbolic import casadi_function
+
+CONTROLLERS = ("pid", "smc", "dvsmc", "open-loop")
+LAWS = ("continuous", "printed", "sampled")
+OBSERVER_INPUTS = ("omega", "command")
+#: What the SMC/DV-SMC law is fed: the ESO's estimates, or the true sampled reduced states
+#: (x, v, acceleration and the true fd / h; a validation tool, no real rig has them).
+ESTIMATE_SOURCES = ("eso", "true")
+
+#: Layout of the closed-loop state ``xc`` (plant, inner loops, filter, ESO, outer loop).
+STATE_LABELS = (
+    "x", "v", "dp", "omega", "i",            # plant [m, m/s, Pa, rad/s, A]
+    "speed_integral",                        # speed-loop integral term [A]
+    "current_integral",                      # current-loop integral term [V]
+    "filter_y", "filter_dy",                 # Butterworth output [m] and its rate [m/s]
+    "zh1", "zh2", "zh3", "zh4",              # ESO estimates [m, m/s, m/s^2, m/s^3]
+    "position_integral",                     # PID position-loop integral term [rad/s]
+    "previous_measurement",                  # y_{k-1} [m] (PID derivative on measurement)
+    "derivative_term",                       # filtered PID derivative term [rad/s]
+    "previous_u_star",                       # u*_{k-1} [rad/s] (rate limit)
+)  # fmt: skip
+N_STATE = len(STATE_LABELS)
+#: The first N_CONT entries of xc are integrated continuously within a sample.
+N_CONT = 13
+#: The first N_PLANT_LOOP entries are integrated by RK4 in the step function (the ESO, entries
+#: N_PLANT_LOOP..N_CONT-1, is linear with held inputs and is updated exactly).
+N_PLANT_LOOP = 9
+IDX = {name: k for k, name in enumerate(STATE_LABELS)}
+
+#: Limits, friction and unmodelled flow, the ``aux`` input of the step function.
+AUX_NAMES = (
+    "bus_voltage",        # V
+    "current_limit",      # A
+    "speed_limit",        # rad/s, |u*|
+    "speed_rate_limit",   # rad/s^2, |du*/dt| (inf: none)
+    "filter_omega_c",     # rad/s, Butterworth cut-off 2 pi f_c (unused without filter)
+    "friction_force",     # N, constant Ff (opposes extension, like FL)
+    "coulomb_friction",   # N, Fc in Fc tanh(v / v_eps)
+    "static_friction",    # N, Fs >= Fc, breakaway force of the Stribeck bump
+    "stribeck_velocity",  # m/s
+    "friction_velocity",  # m/s, v_eps of the tanh regularisation
+    "Q_un",               # m^3/s, unmodelled flow loss
+)  # fmt: skip
+
+#: Per-sample outputs of the step function.
+OUT_NAMES = (
+    "u_star",             # rad/s, applied (limited) motor-speed reference
+    "u_star_raw",         # rad/s, before the speed and rate limits
+    "i_ref",              # A, current reference at t_k
+    "voltage",            # V, motor voltage at t_k
+    "x_meas",             # m, measured (filtered, noisy) position used by the controller
+    "sigma",              # m/s^2, sliding variable (0 for pid / open-loop)
+    "voltage_peak",       # V, max |U| over the substeps of this sample
+    "current_ref_peak",   # A, max |i_ref| over the substeps of this sample
+    "voltage_saturated",  # 1 if |U| hit the bus voltage at a substep of this sample
+    "current_limited",    # 1 if |i_ref| hit the current limit at a substep
+    "speed_limited",      # 1 if u* was clipped to the speed limit
+    "rate_limited",       # 1 if u* was clipped by the rate limit
+)  # fmt: skip
+OUT = {name: k for k, name in enumerate(OUT_NAMES)}
+
+_LOOPS = ("speed_kp", "speed_ki", "current_kp", "current_ki")
+_OBS = ("L1", "L2", "L3", "L4")
+GAIN_NAMES = {
+    "dvsmc": ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "k_exp", *_OBS, *_LOOPS),
+    "smc": ("omega_n", "xi", "epsilon", "phi", "k_exp", *_OBS, *_LOOPS),
+    "pid": ("position_kp", "position_ki", "position_kd", "position_tf", *_LOOPS),
+    "open-loop": (),
+}
+
+
+def gain_names(controller: str) -> tuple[str, ...]:
+    """Names of the entries of the ``gains`` input of :func:`build_step` for ``controller``."""
+    check_controller(controller)
+    return GAIN_NAMES[controller]
+
+
+def check_controller(controller: str) -> None:
+    """Raise DesignError unless ``controller`` is one of :data:`CONTROLLERS`."""
+    if controller not in CONTROLLERS:
+        raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
+
+
+@dataclass(frozen=True)
+class Structure:
+    """What is fixed when the step function is built (the cache key of compiled functions)."""
+
+    controller: str
+    law: str = "continuous"
+    reaching: str = "sat"
+    variant: str = "model"
+    n_sub: int = 10
+    filtered: bool = True
+    observer_input: str = "omega"
+    friction: bool = False
+    estimates: str = "eso"
+    #: Inner-loop updates per outer sample (0: continuous loop), speed and current loop.
+    speed_updates: int = 0
+    current_updates: int = 0
+
+    def __post_init__(self) -> None:
+        check_controller(self.controller)
+        if self.law not in LAWS:
+            raise DesignError(f"law must be one of {LAWS}; received {self.law!r}")
+        if self.reaching not in ("sign", "sat", "exponential"):
+            raise DesignError(
+                f"reaching law must be 'sign', 'sat' or 'exponential'; received {self.reaching!r}"
+            )
+        if self.variant not in ("model", "integrator"):
+            raise DesignError(
+                f"observer variant must be 'model' or 'integrator'; received {self.variant!r}"
+            )
+        if isinstance(self.n_sub, bool) or not isinstance(self.n_sub, int) or self.n_sub < 1:
+            raise DesignError(f"n_sub must be an integer >= 1; received {self.n_sub!r}")
+        if self.observer_input not in OBSERVER_INPUTS:
+            raise DesignError(
+                f"observer_input must be one of {OBSERVER_INPUTS}; received {self.observer_input!r}"
+            )
+        if self.estimates not in ESTIMATE_SOURCES:
+            raise DesignError(f"estimates must be one of {ESTIMATE_SOURCES}; received "
+                              f"{self.estimates!r}")
+        for name in ("speed_updates", "current_updates"):
+            m = getattr(self, name)
+            if isinstance(m, bool) or not isinstance(m, int) or m < 0:
+                raise DesignError(f"{name} must be an integer >= 0; received {m!r}")
+            if m and self.n_sub % m:
+                raise DesignError(f"n_sub ({self.n_sub}) must be a multiple of {name} ({m}): "
+                                  f"the discrete drive loop updates on substep boundaries")
+        if self.law != "continuous" and self.controller not in ("smc", "dvsmc"):
+            raise DesignError(f"law={self.law!r} applies to smc/dvsmc only; "
+                              f"controller is {self.controller!r}")
+
+    @property
+    def uses_observer(self) -> bool:
+        return self.controller in ("smc", "dvsmc")
+
+
+# --------------------------------------------------------------------------- symbolic parts
+
+
+_LAW_KIND = {("dvsmc", "continuous"): "dvsmc", ("smc", "continuous"): "smc",
+             ("dvsmc", "printed"): "eq21", ("smc", "printed"): "eq14"}
+
+
+@cache
+def law_function(s: Structure, sample_time: float = 0.005) -> ca.Function:
+    """``law(ref[4], zh[4], cm[4], gains) -> (u_star, sigma)`` from :mod:`eha_design.laws`.
+
+    ``s.law``: "continuous" (the derived law), "printed" (Eq. 14 / Eq. 21 as printed, with the
+    design's reaching law in place of sign) or "sampled" (:func:`eha_design.laws.sampled_law`
+    for the sample time ``sample_time`` [s]).
+    """
+    if s.law == "sampled":
+        return laws.sampled_law_casadi(s.controller, s.reaching, s.variant, Ts=sample_time)
+    return laws.law_casadi(_LAW_KIND[s.controller, s.law], s.reaching, s.variant)
+
+
+def _clip(v, lim):
+    return ca.fmin(ca.fmax(v, -lim), lim)
+
+
+# --------------------------------------------------------------------------- the graph
+
+
+class _Parts:
+    """Symbolic building blocks shared by the step function and the reference integrator."""
+
+    def __init__(self, s: Structure):
+        self.s = s
+        self.ng = len(GAIN_NAMES[s.controller])
+
+    def names(self, k):
+        return {n: k[i] for i, n in enumerate(GAIN_NAMES[self.s.controller])}
+
+    def algebra(self, c, held, g, aux, i_ref_held=None, U_held=None):
+        """Inner-loop signals at continuous state ``c`` with the held sample values
+        (``i_ref_held`` / ``U_held``: outputs of a discrete speed / current loop)."""
+        s = self.s
+        u_hold = held[0]
+        omega, cur = c[3], c[4]
+        if s.controller == "open-loop":
+            v_c = u_hold
+            U = _clip(v_c, aux[0])
+            return {"U": U, "v_c": v_c, "i_ref": cur, "v_s": cur}
+        kg = self.names(g)
+        e_w = u_hold - omega
+        v_s = kg["speed_kp"] * e_w + c[IDX["speed_integral"]]
+        i_ref = _clip(v_s, aux[1]) if i_ref_held is None else i_ref_held
+        e_i = i_ref - cur
+        v_c = kg["current_kp"] * e_i + c[IDX["current_integral"]]
+        U = _clip(v_c, aux[0]) if U_held is None else U_held
+        return {"U": U, "v_c": v_c, "i_ref": i_ref, "v_s": v_s, "e_w": e_w, "e_i": e_i}
+
+    def rhs(self, c, held, p, g, cm, aux, with_eso=True, i_ref_held=None, U_held=None):
+        """d/dt of the continuous state (first N_CONT entries of xc) within a sample.
+
+        ``with_eso=False``: only the first 9 entries (plant, drive integrals, filter); the
+        ESO, whose inputs are held over the sample, is then updated exactly (ZOH) instead.
+
+        held = [u_hold (u* [rad/s], or U [V] open loop), y_k [m], u_obs_k [rad/s], FL [N],
+        noise [m]].
+        """
+        s = self.s
+        a = self.algebra(c, held, g, aux, i_ref_held, U_held)
+        x = c[0:5]
+        v = x[1]
+        fric = aux[5]
+        if s.friction:
+            fric = fric + (aux[6] + (aux[7] - aux[6]) * ca.exp(-(v / aux[8]) ** 2)) * ca.tanh(
+                v / aux[9])
+        dx = plant_function()(x, a["U"], p, held[3], fric, aux[10])[0]
+        d = [dx]
+        if s.controller == "open-loop":
+            d.append(ca.DM.zeros(2, 1))
+        else:
+            kg = self.names(g)
+            # A discrete loop's integral is updated at its samples (in build_step), not here.
+            d.append(_aw(kg["speed_ki"], kg["speed_kp"], a["e_w"], a["i_ref"], a["v_s"])
+                     if i_ref_held is None else ca.SX(0))
+            d.append(_aw(kg["current_ki"], kg["current_kp"], a["e_i"], a["U"], a["v_c"])
+                     if U_held is None else ca.SX(0))
+        if s.filtered:
+            wc = aux[4]
+            yf, dyf = c[IDX["filter_y"]], c[IDX["filter_dy"]]
+            d += [dyf, wc**2 * (x[0] + held[4] - yf) - math.sqrt(2.0) * wc * dyf]
+        else:
+            d.append(ca.DM.zeros(2, 1))
+        if not with_eso:
+            return ca.vertcat(*d), a
+        if s.uses_observer:
+            L = g[GAIN_NAMES[s.controller].index("L1"):][:4]
+            d.append(observer.eso_casadi(s.variant)(c[9:13], held[1], held[2], cm, L))
+        else:
+            d.append(ca.DM.zeros(4, 1))
+        return ca.vertcat(*d), a
+
+    def true_estimates(self, xc, p, fl, cm, aux):
+        """[z1, z2, z3, fd or h] of the plant at the sample, exact (for estimates="true")."""
+        x = xc[0:5]
+        c = xc[:N_CONT]
+        held = ca.vertcat(x[3], x[0], x[3], fl, 0)
+        dx, jac, _ = plant_function()(x, 0, p, fl, aux[5], aux[10])
+        # z3' along the field: the voltage does not enter the acceleration's derivative.
+        dc, _ = self.rhs(c, held, p, ca.DM.zeros(len(GAIN_NAMES[self.s.controller])), cm, aux)
+        z3 = dx[1]
+        z3dot = ca.mtimes(jac[1, :], dc[0:5])
+        drift = z3dot - cm[0] * x[3]
+        if self.s.variant == "model":
+            drift = drift - cm[3] * z3 - cm[2] * x[1] - cm[1] * x[0]
+        return ca.vertcat(x[0], x[1], z3, drift)
+
+    def sample(self, xc, ref, noise, g, cm, aux, Ts, p=None, fl=None):
+        """Controller update at t_k: (u_hold, y_k, u_obs, new discrete states, outputs)."""
+        s = self.s
+        x = xc[0:5]
+        y = (xc[IDX["filter_y"]] if s.filtered else x[0]) + (0 if s.filtered else noise)
+        zero = ca.SX(0)
+        disc = {"position_integral": xc[IDX["position_integral"]],
+                "previous_measurement": y, "derivative_term": xc[IDX["derivative_term"]]}
+        sigma = zero
+        if s.controller == "open-loop":
+            u_raw = ref[0]
+            return u_raw, y, x[3], disc, {"u_star_raw": u_raw, "u_star": u_raw, "sigma": zero,
+                                          "speed_limited": zero, "rate_limited": zero}
+        kg = self.names(g)
+        if s.controller == "pid":
+            e = ref[0] - y
+            tf = kg["position_tf"]
+            dterm = (tf * xc[IDX["derivative_term"]]
+                     - kg["position_kd"] * (y - xc[IDX["previous_measurement"]])) / (tf + Ts)
+            u_raw = kg["position_kp"] * e + xc[IDX["position_integral"]] + dterm
+            disc["derivative_term"] = dterm
+        else:
+            law = law_function(s, Ts)
+            kk = g[: len(GAIN_NAMES[s.controller]) - 8]
+            zh = xc[9:13] if s.estimates == "eso" else self.true_estimates(xc, p, fl, cm, aux)
+            u_raw, sigma = law(ref, zh, cm, kk)
+        u_lim = _clip(u_raw, aux[2])
+        u_prev = xc[IDX["previous_u_star"]]
+        du = aux[3] * Ts
+        u = u_prev + _clip(u_lim - u_prev, du)
+        if s.controller == "pid":
+            # Conditional integration: freeze the integral while u* is limited and the error
+            # would drive it further into the limit.
+            e = ref[0] - y
+            winding = ca.logic_and(u_raw != u, e * (u_raw - u) > 0)
+            disc["position_integral"] = xc[IDX["position_integral"]] + ca.if_else(
+                winding, 0, kg["position_ki"] * Ts * e
+            )
+        u_obs = x[3] if s.observer_input == "omega" else u
+        outs = {"u_star_raw": u_raw, "u_star": u, "sigma": sigma,
+                "speed_limited": ca.if_else(u_lim != u_raw, 1, 0),
+                "rate_limited": ca.if_else(u != u_lim, 1, 0)}
+        return u, y, u_obs, disc, outs
+
+
+def _aw(ki, kp, e, out_sat, out_raw):
+    """Integral-term rate with back-calculation anti-windup, tracking time Tt = kp / ki."""
+    kaw = ca.if_else(kp > 0, ki / ca.fmax(kp, 1e-300), 0)
+    return ki * e + kaw * (out_sat - out_raw)
+
+
+def _symbols(s: Structure):
+    ng = len(GAIN_NAMES[s.controller])
+    return (ca.SX.sym("xc", N_STATE), ca.SX.sym("ref", 4), ca.SX.sym("F_L"),
+            ca.SX.sym("noise"), ca.SX.sym("p", len(DYNAMIC_KEYS)), ca.SX.sym("gains", ng),
+            ca.SX.sym("cm", 4), ca.SX.sym("aux", len(AUX_NAMES)))  # fmt: skip
+
+
+_IN_NAMES = ["xc", "ref", "F_L", "noise", "p", "gains", "cm", "aux"]
+
+
+@cache
+def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat",
+               variant: str = "model", n_sub: int = 10, filtered: bool = True,
+               observer_input: str = "omega", friction: bool = False, estimates: str = "eso",
+               sample_time: float = 0.005, eso_input: bool = False, speed_updates: int = 0,
+               current_updates: int = 0) -> ca.Function:
+    """The closed loop over one controller sample, as an SX ``casadi.Function``.
+
+    Parameters
+    ----------
+    controller : {"pid", "smc", "dvsmc", "open-loop"}
+    law : {"continuous", "printed", "sampled"}
+        SMC/DV-SMC law: the derived continuous-time law evaluated at the samples, the paper's
+        Eq. 14/21 as printed, or the sampled-data law (needs ``laws.sampled_law``).
+    reaching : {"sign", "sat", "exponential"}
+    variant : {"model", "integrator"}
+        ESO variant (SPEC §4).
+    n_sub : int
+        RK4 substeps per sample.
+    filtered : bool
+        Whether the position feedback goes through the 2nd-order Butterworth filter.
+    observer_input : {"omega", "command"}
+        What the ESO takes as its input u: the sampled measured motor speed (default) or the
+        applied command u*.
+    friction : bool
+        Whether the velocity-dependent Coulomb/Stribeck friction terms are built (the
+        constant force ``aux["friction_force"]`` is always applied).
+    estimates : {"eso", "true"}
+        What the law is fed: the ESO's estimates, or the true reduced states of the plant
+        at the sample (validation only).
+    sample_time : float
+        Controller sample time Ts [s] (structural: it fixes the RK4 step Ts / n_sub).
+    speed_updates, current_updates : int
+        0: continuous speed / current loop; M > 0: a discrete loop updated M times per outer
+        sample (period Ts / M) on substep boundaries, its output held in between.
+    eso_input : bool
+        False (default): the ESO's exact ZOH matrices are computed inside the step from the
+        gains. True: they are an extra last input ``eso_zoh[24]``
+        (:func:`eso_zoh_function`), computed once per run (the fast C backend).
+
+    Returns
+    -------
+    casadi.Function
+        ``step(xc[N_STATE], ref[4], F_L, noise, p[15], gains, cm[4], aux[11])
+        -> (xc_next[N_STATE], out[len(OUT_NAMES)])``.
+    """
+    s = Structure(controller, law, reaching, variant, n_sub, filtered, observer_input, friction,
+                  estimates, speed_updates, current_updates)
+    if not (math.isfinite(sample_time) and sample_time > 0):
+        raise DesignError(f"sample_time must be > 0 s; received {sample_time!r}")
+    parts = _Parts(s)
+    xc, ref, fl, noise, p, g, cm, aux = _symbols(s)
+    ez = ca.SX.sym("eso_zoh", 24)
+    Ts = float(sample_time)
+    h = Ts / n_sub
+    u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl)
+    held = ca.vertcat(u_hold, y, u_obs, fl, noise)
+    c = xc[:N_PLANT_LOOP]
+    v_peak = ca.SX(0)
+    i_peak = ca.SX(0)
+    a0 = None
+    ms, mc = s.speed_updates, s.current_updates
+    i_hold = U_hold = None
+    for j in range(n_sub):
+        if controller != "open-loop" and (ms and j % (n_sub // ms) == 0
+                                          or mc and j % (n_sub // mc) == 0):
+            # Discrete drive loops: sample, update the held output and the integral term
+            # (back-calculation anti-windup, forward-Euler integral over the loop's period).
+            kg = parts.names(g)
+            a = parts.algebra(c, held, g, aux, i_hold, U_hold)
+            if ms and j % (n_sub // ms) == 0:
+                i_hold = _clip(a["v_s"], aux[1])
+                c = ca.vertcat(c[:5], c[5] + Ts / ms * _aw(kg["speed_ki"], kg["speed_kp"],
+                               a["e_w"], i_hold, a["v_s"]), c[6:])
+                a = parts.algebra(c, held, g, aux, i_hold, U_hold)
+            if mc and j % (n_sub // mc) == 0:
+                a = parts.algebra(c, held, g, aux, i_hold, None)
+                U_hold = _clip(a["v_c"], aux[0])
+                c = ca.vertcat(c[:6], c[6] + Ts / mc * _aw(kg["current_ki"], kg["current_kp"],
+                               a["e_i"], U_hold, a["v_c"]), c[7:])
+        k1, a = parts.rhs(c, held, p, g, cm, aux, False, i_hold, U_hold)
+        if a0 is None:
+            a0 = a
+        v_peak = ca.fmax(v_peak, ca.fabs(a["v_c"]))
+        i_peak = ca.fmax(i_peak, ca.fabs(a["v_s"]))
+        k2, _ = parts.rhs(c + h / 2 * k1, held, p, g, cm, aux, False, i_hold, U_hold)
+        k3, _ = parts.rhs(c + h / 2 * k2, held, p, g, cm, aux, False, i_hold, U_hold)
+        k4, _ = parts.rhs(c + h * k3, held, p, g, cm, aux, False, i_hold, U_hold)
+        c = c + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    zh = xc[N_PLANT_LOOP:N_CONT]
+    if s.uses_observer:
+        # The ESO is linear and its inputs (y_k, u_obs,k) are held: exact ZOH update.
+        if eso_input:
+            Phi = ca.reshape(ez[:16], 4, 4)
+            Gam = ca.reshape(ez[16:], 4, 2)
+        else:
+            Phi, Gam = _eso_zoh(s.variant, g[GAIN_NAMES[controller].index("L1"):][:4], cm, Ts)
+        zh = ca.mtimes(Phi, zh) + ca.mtimes(Gam, ca.vertcat(y, u_obs))
+    c = ca.vertcat(c, zh)
+    nxt = ca.vertcat(c, disc["position_integral"], disc["previous_measurement"],
+                     disc["derivative_term"], outs["u_star"])  # fmt: skip
+    limited = controller != "open-loop"
+    o = {
+        **outs,
+        "i_ref": a0["i_ref"],
+        "voltage": a0["U"],
+        "x_meas": y,
+        "voltage_peak": ca.fmin(v_peak, aux[0]),
+        "current_ref_peak": ca.fmin(i_peak, aux[1]) if limited else i_peak,
+        "voltage_saturated": ca.if_else(v_peak > aux[0], 1, 0),
+        "current_limited": ca.if_else(i_peak > aux[1], 1, 0) if limited else ca.SX(0),
+    }
+    out = ca.vertcat(*[o[n] for n in OUT_NAMES])
+    # Common subexpressions (parameter groups, gains) are evaluated once per sample.
+    nxt, out = ca.cse([nxt, out])
+    ins, names = [xc, ref, fl, noise, p, g, cm, aux], list(_IN_NAMES)
+    if eso_input:
+        ins.append(ez)
+        names.append("eso_zoh")
+    suffix = "_fast" if eso_input else ""
+    return ca.Function(f"eha_step_{controller.replace('-', '_')}{suffix}", ins, [nxt, out],
+                       names, ["xc_next", "out"])
+
+
+def _eso_zoh(variant: str, L, cm, Ts: float):
+    """Exact ZOH (Phi[4x4], Gamma[4x2]) of the linear ESO over Ts, inputs [y, u_obs]."""
+    from ..zoh import zoh_casadi
+
+    zh, yu = ca.SX.sym("zh", 4), ca.SX.sym("yu", 2)
+    d = observer.eso_casadi(variant)(zh, yu[0], yu[1], cm, L)
+    F = ca.substitute(ca.jacobian(d, zh), ca.vertcat(zh, yu), ca.DM.zeros(6, 1))
+    G = ca.substitute(ca.jacobian(d, yu), ca.vertcat(zh, yu), ca.DM.zeros(6, 1))
+    return zoh_casadi(F, G, Ts)
+
+
+@cache
+def eso_zoh_function(controller: str, variant: str = "model",
+                     sample_time: float = 0.005) -> ca.Function:
+    """``ezoh(gains, cm) -> [vec(Phi) (16); vec(Gamma) (8)]``, the ESO's exact ZOH over one
+    sample (zeros for controllers without an observer); the ``eso_zoh`` input of the fast
+    step (``build_step(..., eso_input=True)``)."""
+    g = ca.SX.sym("gains", len(GAIN_NAMES[controller]))
+    cm = ca.SX.sym("cm", 4)
+    if controller in ("smc", "dvsmc"):
+        Phi, Gam = _eso_zoh(variant, g[GAIN_NAMES[controller].index("L1"):][:4], cm,
+                            float(sample_time))
+        out = ca.vertcat(ca.vec(Phi), ca.vec(Gam))
+    else:
+        out = ca.SX.zeros(24, 1)
+    return ca.Function(f"eha_eso_zoh_{controller.replace('-', '_')}", [g, cm], [out],
+                       ["gains", "cm"], ["eso_zoh"])
+
+
+@cache
+def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sat",
+                variant: str = "model", filtered: bool = True, observer_input: str = "omega",
+                friction: bool = False, estimates: str = "eso", sample_time: float = 0.005
+                ) -> tuple[ca.Function, ca.Function]:
+    """The two halves of :func:`build_step`, for the reference integrator.
+
+    Returns
+    -------
+    sample : casadi.Function
+        ``sample(xc, ref, noise, gains, cm, aux) -> (held_partial[3], xc_disc[4])`` with
+        ``held_partial = [u_hold, y_k, u_obs_k]`` and the new discrete states.
+    rhs : casadi.Function
+        ``rhs(c[N_CONT], held[5], p, gains, cm, aux) -> dc[N_CONT]``.
+    """
+    s = Structure(controller, law, reaching, variant, 1, filtered, observer_input, friction,
+                  estimates)
+    parts = _Parts(s)
+    xc, ref, fl, noise, p, g, cm, aux = _symbols(s)
+    u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, float(sample_time),
+                                                p, fl)
+    sample = ca.Function(
+        "eha_sample", [xc, ref, fl, noise, p, g, cm, aux],
+        [ca.vertcat(u_hold, y, u_obs),
+         ca.vertcat(disc["position_integral"], disc["previous_measurement"],
+                    disc["derivative_term"], outs["u_star"])],
+    )  # fmt: skip
+    c = ca.SX.sym("c", N_CONT)
+    held = ca.SX.sym("held", 5)
+    dc, _ = parts.rhs(c, held, p, g, cm, aux)
+    rhs = ca.Function("eha_cont_rhs", [c, held, p, g, cm, aux], [dc])
+    return sample, rhs
+
+
+@cache
+def model_coefficient_function() -> ca.Function:
+    """``cm(p[15]) -> [g3, A1, A2, A3]``, the reduced form of :func:`eha_design.plant.reduced_form`
+    as a CasADi function of the plant parameters (order DYNAMIC_KEYS)."""
+    from ..plant import P, reduced_form
+
+    red = reduced_form()
+    return casadi_function("model_coeffs", [("p", [P[k] for k in DYNAMIC_KEYS])],
+                           [("cm", [red.g3, red.A1, red.A2, red.A3])])

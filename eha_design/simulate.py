@@ -1,0 +1,552 @@
+"""Closed-loop simulation of the EHA: sampled outer controller, continuous drive, real rig limits.
+
+:func:`simulate` runs one closed loop and returns a :class:`~eha_design.results.SimResult`;
+:func:`simulate_batch` runs many parameter/gain variations of one structure at once;
+:func:`prepare` exposes the numeric inputs of the compiled step (for optimisation, see
+:func:`eha_design.sim.engine.rollout_function`).
+
+What is simulated (SPEC §1, §6; :mod:`eha_design.sim.graph` for the equations):
+
+- plant: the 5-state model generated from :func:`eha_design.plant.rhs`; load force FL
+  [N] (positive opposes extension) constant or a profile; a constant friction force Ff plus
+  optional Coulomb/Stribeck friction ``(Fc + (Fs - Fc) exp(-(v/vs)^2)) tanh(v/v_eps)``;
+- drive: continuous speed PI (i_ref [A] from the speed error, limited to ±current_limit) and
+  current PI (U [V], limited to ±bus_voltage), with back-calculation anti-windup (tracking
+  time kp/ki: the integral term is driven back by ``(ki/kp) (limited - unlimited)``);
+- outer controller, sampled every ``design.sample_time`` (200 Hz) with a zero-order hold:
+  "pid" (position PID, derivative on the measurement, conditional-integration anti-windup),
+  "smc" / "dvsmc" (law from :mod:`eha_design.laws`, continuous ESO from
+  :mod:`eha_design.observer` integrated over the sample with its inputs held), or
+  "open-loop" (a voltage profile applied to the motor, clipped to the bus);
+- feedback: the measured position is the plant position plus seeded sensor noise through the
+  rig's 2nd-order Butterworth filter (``design.feedback_filter_hz``, 40 Hz), sampled;
+- the speed command u* is limited to ±speed_limit (default bus_voltage / Ke, the no-load
+  speed the bus can sustain) and optionally rate-limited [rad/s^2].
+
+Initial state (unless ``plant_state`` is given): at rest at ``x0`` holding the load
+(:func:`eha_design.plant.equilibrium`: A dp = FL + Ff + Ks x0, Dp omega = Lc dp), the inner
+integrators holding i and U, the filter at x0, the ESO converged (zh = [x0, 0, 0, fd0] with fd0
+from its own model so that the law returns the holding speed), the PID integrator holding the
+leakage speed (only if its ki > 0: a P/PD loop cannot hold a loaded position and starts out
+of equilibrium, sagging by omega0 / kp).
+
+End stops: the simulated piston has no stop force (the model is not valid beyond the stroke).
+When the position leaves ``[-stroke_tolerance, stroke + stroke_tolerance]`` the run records
+an ``end_stop`` event (time, position, which stop) and the flag ``outside_stroke``; by default
+(``end_stops="warn"``) it warns with :class:`EndStopWarning` and continues;
+``end_stops="raise"`` raises :class:`~eha_design.errors.SimulationError`.
+
+Divergence: a non-finite state, or one beyond :func:`divergence_limits`, raises
+SimulationError naming the first bad time and state (``on_divergence="return"`` returns the
+result up to that point, flagged ``meta["diverged"]``).
+
+Examples
+--------
+>>> from eha_design.params import load_model
+>>> res = simulate(load_model("wang2021"), "open-loop", "voltage:65.9", duration=0.2,
+...                backend="casadi")
+>>> res.meta["controller"], len(res)
+('open-loop', 41)
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import laws, observer
+from .design import Design
+from .errors import DesignError, ParameterError, SimulationError
+from .params import Model
+from .plant import STATE_NAMES, equilibrium, parameter_vector
+from .results import SimResult
+from .sim import engine, graph
+from .sim.graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
+from .sim.references import as_profile
+
+__all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
+           "initial_state", "prepare", "simulate", "simulate_batch"]
+
+BACKENDS = ("c", "casadi", "reference")
+#: RK4 substeps per 5 ms sample by default (accuracy measured in tests/test_simulate.py).
+DEFAULT_SUBSTEPS = 10
+
+
+class EndStopWarning(UserWarning):
+    """The piston left the stroke [0, stroke] during a simulation."""
+
+
+def _inner_updates(design: Design) -> dict[str, int]:
+    """Updates per outer sample of the drive loops (0: continuous), from their sample times."""
+    out = {}
+    for name, key in (("speed_loop", "speed_updates"), ("current_loop", "current_updates")):
+        ts = getattr(design, name).sample_time
+        if ts == 0:
+            out[key] = 0
+            continue
+        m = design.sample_time / ts
+        if ts > design.sample_time or abs(m - round(m)) > 1e-9 * m:
+            raise DesignError(f"design.{name}.sample_time must divide the outer sample time "
+                              f"{design.sample_time} s (or be 0: continuous); received {ts!r}")
+        out[key] = int(round(m))
+    return out
+
+
+def _inner_gains(design: Design) -> list[float]:
+    for name in ("speed_loop", "current_loop"):
+        loop = getattr(design, name)
+        if loop.kd != 0:
+            raise DesignError(f"design.{name}.kd must be 0: the simulated drive loops are PI; "
+                              f"received {loop.kd!r}")
+    return [design.speed_loop.kp, design.speed_loop.ki, design.current_loop.kp,
+            design.current_loop.ki]
+
+
+def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarray:
+    """The ``gains`` input of the step function, in the order of
+    :func:`eha_design.sim.graph.gain_names`.
+
+    The ESO gains are :func:`eha_design.observer.observer_gains`: with
+    ``placement = "error"`` for the model-assisted ESO they depend on ``model_coeffs``
+    (``[g3, A1, A2, A3]`` of the controller's model), which is then required.
+
+    Examples
+    --------
+    >>> from eha_design.sim.graph import gain_names
+    >>> gain_names("pid")[:2]
+    ('position_kp', 'position_ki')
+    """
+    graph.check_controller(controller)
+    if controller == "open-loop":
+        return np.zeros(0)
+    inner = _inner_gains(design)
+    if controller == "pid":
+        pl = design.position_loop
+        return np.array([pl.kp, pl.ki, pl.kd, pl.tf, *inner], dtype=float)
+    law = laws.gain_vector(design, controller)
+    obs = design.observer
+    if (obs.variant == "model" and obs.l is None and obs.placement == "error"
+            and model_coeffs is None):
+        raise DesignError("gain_vector: the model-assisted ESO's error-pole placement depends "
+                          "on the controller's model; pass model_coeffs=[g3, A1, A2, A3]")
+    L = observer.observer_gains(obs, model_coeffs)
+    return np.array([*law, *L, *inner], dtype=float)
+
+
+_CM_CACHE: dict[tuple, np.ndarray] = {}
+
+
+def model_coefficients(model: Model, p: np.ndarray | None = None) -> np.ndarray:
+    """``[g3, A1, A2, A3]`` of ``model`` (same values as
+    :func:`eha_design.laws.model_coefficients`, evaluated by a cached CasADi function;
+    ``p`` = :func:`eha_design.plant.parameter_vector` if already at hand)."""
+    p = parameter_vector(model) if p is None else p
+    key = tuple(p.tolist())
+    if key not in _CM_CACHE:
+        if len(_CM_CACHE) > 10000:
+            _CM_CACHE.clear()
+        cm = graph.model_coefficient_function()(p)
+        _CM_CACHE[key] = np.asarray(cm, dtype=float).ravel()
+    return _CM_CACHE[key].copy()
+
+
+def divergence_limits(model: Model) -> dict[int, float]:
+    """State magnitudes taken as divergence: |x| > 2x stroke, 100x rated speed and pressure, 100x
+    the bus no-load speed, 100x the current limit (state index -> limit, SI)."""
+    m = model
+    return {0: 2 * m.cylinder.stroke, 1: 100 * m.ratings.speed, 2: 100 * m.ratings.pressure,
+            3: 100 * m.motor.bus_voltage / m.motor.back_emf_constant,
+            4: 100 * m.motor.current_limit}  # fmt: skip
+
+
+def initial_state(model: Model, controller: str, design: Design, *, x0: float = 0.0,
+                  F_L0: float | None = None, cm=None, plant_state=None,
+                  observer_input: str = "omega") -> np.ndarray:
+    """The closed-loop state ``xc`` at rest holding the load (see the module docstring).
+
+    ``plant_state`` [x, v, dp, omega, i] replaces the equilibrium (the drive integrators are
+    then set to hold its current and the voltage ``R i + Ke omega``).
+    """
+    graph.check_controller(controller)
+    cm = model_coefficients(model) if cm is None else np.asarray(cm, dtype=float)
+    ff = model.load.static_friction
+    if plant_state is None:
+        op = equilibrium(model, x0, F_L0, ff)
+        xp, U0 = op.x, op.U
+    else:
+        xp = np.asarray(plant_state, dtype=float).ravel()
+        if xp.shape != (5,) or not np.isfinite(xp).all():
+            raise ParameterError(f"initial_state must be 5 finite numbers [x, v, dp, omega, i]; "
+                                 f"received {plant_state!r}")
+        U0 = model.motor.resistance * xp[4] + model.motor.back_emf_constant * xp[3]
+    xc = np.zeros(N_STATE)
+    xc[:5] = xp
+    xc[IDX["speed_integral"]] = xp[4]
+    xc[IDX["current_integral"]] = U0
+    xc[IDX["filter_y"]] = xp[0]
+    g3, A1 = cm[0], cm[1]
+    variant = design.observer.variant
+    fd0 = -g3 * xp[3] - (A1 * xp[0] if variant == "model" else 0.0)
+    xc[IDX["zh1"]:IDX["zh4"] + 1] = [xp[0], xp[1], 0.0, fd0]
+    if controller == "pid" and design.position_loop.ki > 0:
+        xc[IDX["position_integral"]] = xp[3]
+    xc[IDX["previous_measurement"]] = xp[0]
+    xc[IDX["previous_u_star"]] = xp[3]
+    return xc
+
+
+@dataclass
+class Prepared:
+    """Everything :func:`simulate` feeds the step function, as numbers (see graph.py)."""
+
+    controller: str
+    structure: dict
+    sample_time: float
+    time: np.ndarray
+    xc0: np.ndarray
+    ref: np.ndarray       # (K, 4) reference and derivatives, or voltage in column 0
+    F_L: np.ndarray       # (K,) [N]
+    noise: np.ndarray     # (K,) [m]
+    p: np.ndarray
+    gains: np.ndarray
+    cm: np.ndarray
+    aux: np.ndarray
+
+    def step(self, eso_input: bool = False):
+        """The (cached) step function of this structure (see graph.build_step)."""
+        return graph.build_step(self.controller, sample_time=self.sample_time,
+                                eso_input=eso_input, **self.structure)
+
+    def eso_zoh(self):
+        """The ESO's ZOH function for this structure (graph.eso_zoh_function)."""
+        return graph.eso_zoh_function(self.controller, self.structure["variant"],
+                                      self.sample_time)
+
+    def runner(self):
+        """The compiled C rollout of this structure (engine.compiled)."""
+        return engine.compiled(self.step(True), self.eso_zoh())
+
+
+def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction) -> np.ndarray:
+    m = model.motor
+    fr = dict(friction or {})
+    unknown = set(fr) - {"coulomb", "static", "stribeck_velocity", "regularisation_velocity"}
+    if unknown:
+        raise ParameterError(f"friction has unknown key {sorted(unknown)[0]!r}; known: coulomb, "
+                             "static, stribeck_velocity, regularisation_velocity")
+    fc = float(fr.get("coulomb", 0.0))
+    fs = float(fr.get("static", fc))
+    vs = float(fr.get("stribeck_velocity", 0.01))
+    veps = float(fr.get("regularisation_velocity", 1e-3))
+    if fc < 0 or fs < fc:
+        raise ParameterError(f"friction needs 0 <= coulomb <= static [N]; received coulomb={fc!r},"
+                             f" static={fs!r}")
+    if not (vs > 0 and veps > 0):
+        raise ParameterError(f"friction velocities must be > 0 m/s; received stribeck_velocity="
+                             f"{vs!r}, regularisation_velocity={veps!r}")
+    wlim = m.bus_voltage / m.back_emf_constant if speed_limit is None else float(speed_limit)
+    if not wlim > 0:
+        raise ParameterError(f"speed_limit must be > 0 rad/s; received {speed_limit!r}")
+    rate = math.inf if speed_rate_limit is None else float(speed_rate_limit)
+    if not rate > 0:
+        raise ParameterError(f"speed_rate_limit must be > 0 rad/s^2; received "
+                             f"{speed_rate_limit!r}")
+    return np.array([m.bus_voltage, m.current_limit, wlim, rate,
+                     2 * math.pi * max(design.feedback_filter_hz, 1e-9),
+                     model.load.static_friction, fc, fs, vs, veps, 0.0])
+
+
+def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
+            design: Design | None = None, *, load=None, x0: float = 0.0, plant_state=None,
+            noise_std: float = 0.0, noise=None, seed: int | None = 0, n_sub: int | None = None,
+            law: str = "continuous", observer_input: str = "omega", feedback_filter: bool = True,
+            friction: dict | None = None, speed_limit: float | None = None,
+            speed_rate_limit: float | None = None, controller_model: Model | None = None,
+            estimates: str = "eso") -> Prepared:
+    """The numeric inputs of one run (arguments as :func:`simulate`)."""
+    from .design import design_for
+
+    graph.check_controller(controller)
+    design = design_for(model) if design is None else design
+    if not isinstance(design, Design):
+        raise DesignError(f"design must be an eha_design.design.Design; received "
+                          f"{type(design).__name__}")
+    Ts = design.sample_time
+    duration = float(duration)
+    if not (math.isfinite(duration) and duration >= Ts):
+        raise ParameterError(f"duration must be >= the sample time {Ts} s; received {duration!r}")
+    if not 0.0 <= x0 <= model.cylinder.stroke:
+        raise ParameterError(f"x0 must lie in the stroke [0, {model.cylinder.stroke}] m; "
+                             f"received {x0!r}")
+    K = int(round(duration / Ts))
+    t = np.arange(K + 1) * Ts
+    ref_profile = as_profile(reference, initial=x0, name="reference")
+    ref = ref_profile.derivatives(t).T.copy()
+    if controller == "open-loop":
+        ref[:, 1:] = 0.0
+    load_profile = as_profile(model.load.force if load is None else load, name="load",
+                              initial=model.load.force)
+    if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
+        from .sim.references import Constant
+
+        load_profile = Constant(float(load))
+    fl = load_profile.value(t)
+    if noise is not None:
+        nz = np.asarray(noise, dtype=float)
+        if nz.shape != (K + 1,) or not np.isfinite(nz).all():
+            raise ParameterError(f"noise must be {K + 1} finite samples [m]; received shape "
+                                 f"{nz.shape}")
+    else:
+        if not (math.isfinite(noise_std) and noise_std >= 0):
+            raise ParameterError(f"noise_std must be >= 0 m; received {noise_std!r}")
+        nz = np.random.default_rng(seed).normal(0.0, noise_std, K + 1) if noise_std > 0 \
+            else np.zeros(K + 1)
+    p = parameter_vector(model)
+    cm = model_coefficients(model, p) if controller_model is None else \
+        model_coefficients(controller_model)
+    updates = _inner_updates(design)
+    if n_sub is None:
+        # the default substep count, raised to a multiple of the discrete drive-loop rates
+        n_sub = DEFAULT_SUBSTEPS
+        for m_ in updates.values():
+            if m_:
+                n_sub = math.lcm(n_sub, m_) if n_sub % m_ else n_sub
+    structure = dict(law=law, n_sub=n_sub, **updates,
+                     filtered=design.feedback_filter_hz > 0, observer_input=observer_input,
+                     friction=bool(friction), reaching="sat", variant=design.observer.variant,
+                     estimates=estimates)
+    if not feedback_filter:
+        structure["filtered"] = False
+    if controller in ("smc", "dvsmc"):
+        structure["reaching"] = getattr(design, controller).reaching
+    graph.Structure(controller, **structure)  # validates
+    xc0 = initial_state(model, controller, design, x0=x0, F_L0=float(fl[0]), cm=cm,
+                        plant_state=plant_state, observer_input=observer_input)
+    aux = _aux(model, design, speed_limit, speed_rate_limit, friction)
+    h = Ts / structure["n_sub"]
+    if friction:
+        slope = aux[7] / aux[9]
+        if slope * h / model.load.mass > 2.5:
+            raise ParameterError(
+                f"friction regularisation too stiff for RK4 with h = {h:g} s: static/v_eps = "
+                f"{slope:g} N/(m/s) needs regularisation_velocity >= "
+                f"{aux[7] * h / (2.5 * model.load.mass):.3g} m/s or more substeps")
+    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
+                    gain_vector(design, controller, cm), cm, aux)
+
+
+def _rollout(prep: Prepared, backend: str):
+    if backend == "c":
+        X, O, _ = prep.runner().run(prep.xc0, prep.ref, prep.F_L, prep.noise,
+                                                    prep.p, prep.gains, prep.cm, prep.aux)
+        return X[0], O[0]
+    if backend == "casadi":
+        ez = np.asarray(prep.eso_zoh()(prep.gains, prep.cm), dtype=float).ravel()
+        return engine.casadi_rollout(prep.step(True), prep.xc0, prep.ref, prep.F_L, prep.noise,
+                                     prep.p, prep.gains, prep.cm, prep.aux, ez)
+    if backend == "reference":
+        if prep.structure["speed_updates"] or prep.structure["current_updates"]:
+            raise ParameterError("backend 'reference' supports continuous drive loops only "
+                                 "(design.speed_loop/current_loop.sample_time = 0)")
+        sample, rhs = graph.build_parts(prep.controller, sample_time=prep.sample_time,
+                                        **{k: v for k, v in prep.structure.items()
+                                           if k not in ("n_sub", "speed_updates",
+                                                        "current_updates")})
+        X = engine.reference_rollout(sample, rhs, prep.sample_time, prep.xc0, prep.ref,
+                                     prep.F_L, prep.noise, prep.p, prep.gains, prep.cm, prep.aux)
+        # Outputs at each sample from the state at its start (peaks/flags from one substep).
+        starts = np.vstack([prep.xc0, X[:-1]])
+        step1 = graph.build_step(prep.controller, sample_time=prep.sample_time,
+                                 **{**prep.structure, "n_sub": 1})
+        O = np.asarray(step1.map(len(X))(starts.T, prep.ref.T, prep.F_L[None], prep.noise[None],
+                                         prep.p, prep.gains, prep.cm, prep.aux)[1]).T
+        return X, O
+    raise ParameterError(f"backend must be one of {BACKENDS}; received {backend!r}")
+
+
+def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
+             design: Design | None = None, *, backend: str = "c",
+             on_divergence: str = "raise", end_stops: str = "warn",
+             stroke_tolerance: float = 1e-6, **options) -> SimResult:
+    """Simulate the closed loop and return a :class:`~eha_design.results.SimResult`.
+
+    Parameters
+    ----------
+    model : Model
+        The plant (and, unless ``controller_model`` is given, the controller's model of it).
+    controller : {"pid", "smc", "dvsmc", "open-loop"}
+    reference : float, str, (t, values) or Profile
+        Position reference [m] (a number is a step to it from ``x0``; forms in
+        :func:`eha_design.sim.references.as_profile`), or for "open-loop" the voltage [V].
+    duration : float
+        Simulated time [s] (rounded to whole samples).
+    design : Design, optional
+        Default :func:`eha_design.design.design_for(model)`.
+    backend : {"c", "casadi", "reference"}
+        Compiled C (default), CasADi VM, or SciPy LSODA reference integrator (slow).
+    on_divergence : {"raise", "return"}
+    end_stops : {"warn", "raise"}
+    stroke_tolerance : float
+        Excursion beyond [0, stroke] tolerated before an end-stop event [m].
+    **options
+        load (N or profile; default model.load.force), x0 [m], plant_state (5 plant
+        states), noise_std [m] and seed, or noise (array [m]), n_sub (RK4 substeps per
+        sample), law ("continuous" | "printed" | "sampled"), observer_input ("omega" |
+        "command"), feedback_filter (bool), friction (dict: coulomb, static [N],
+        stribeck_velocity, regularisation_velocity [m/s]), speed_limit [rad/s],
+        speed_rate_limit [rad/s^2], controller_model (Model the controller believes in),
+        estimates ("eso" | "true": feed the law the true sampled reduced states, validation
+        only).
+
+    Returns
+    -------
+    SimResult
+        Samples at t_k = k Ts, k = 0..K: states, reference, outputs (u_star, u_star_raw,
+        i_ref, voltage, x_meas, voltage_peak, current_ref_peak, F_L, and sigma, z_hat for
+        smc/dvsmc), flags (voltage_saturated, current_limited, speed_limited, rate_limited,
+        outside_stroke), events (end stops, divergence) and meta (structure, gains, design).
+
+    Raises
+    ------
+    SimulationError
+        On divergence (naming time and state), an end stop with ``end_stops="raise"``.
+    ParameterError, DesignError
+        On bad input.
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> model = load_model("wang2021")
+    >>> res = simulate(model, "pid", 0.05, duration=0.5, backend="casadi")
+    >>> bool(abs(res.x[-1] - 0.05) < 1e-3), res.flags["voltage_saturated"].any()
+    (True, np.True_)
+    """
+    if on_divergence not in ("raise", "return"):
+        raise ParameterError(f"on_divergence must be 'raise' or 'return'; received "
+                             f"{on_divergence!r}")
+    if end_stops not in ("warn", "raise"):
+        raise ParameterError(f"end_stops must be 'warn' or 'raise'; received {end_stops!r}")
+    if controller not in CONTROLLERS:
+        raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
+    from .design import design_for
+
+    design = design_for(model) if design is None else design
+    prep = prepare(model, controller, duration=duration, design=design, reference=reference,
+                   **options)
+    t0 = _time.perf_counter()
+    X, O = _rollout(prep, backend)
+    wall = _time.perf_counter() - t0
+    return assemble(model, design, prep, X, O, backend=backend, wall=wall,
+                    on_divergence=on_divergence, end_stops=end_stops,
+                    stroke_tolerance=stroke_tolerance, reference=reference)
+
+
+def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
+             on_divergence="raise", end_stops="warn", stroke_tolerance=1e-6,
+             reference=None) -> SimResult:
+    """Build the SimResult of a rollout, checking divergence and end stops."""
+    K1 = len(prep.time)
+    states = np.vstack([prep.xc0, X[:-1]])        # state at t_0 .. t_K
+    t = prep.time
+    meta = {"controller": prep.controller, "model": model.name, "sample_time": prep.sample_time,
+            "backend": backend, "wall_time_s": wall, "design": design,
+            "reference": str(reference), **prep.structure,
+            "gain_names": list(gain_names(prep.controller)), "gains": prep.gains.tolist()}
+    bad = engine.first_bad(states, divergence_limits(model))
+    events = []
+    if bad is not None:
+        k, j = bad
+        name = graph.STATE_LABELS[j]
+        msg = (f"simulation diverged at t = {t[k]:.6g} s: state {name} = {states[k, j]!r} "
+               f"(controller {prep.controller}, {prep.structure['law']} law)")
+        if on_divergence == "raise":
+            raise SimulationError(msg)
+        meta["diverged"] = {"t": float(t[k]), "state": name, "value": float(states[k, j])}
+        events.append({"t": float(t[k]), "kind": "divergence", "state": name})
+        keep = max(k, 1)
+        states, O, t = states[:keep], O[:keep], t[:keep]
+        K1 = keep
+    x = states[:, 0]
+    stroke = model.cylinder.stroke
+    outside = (x < -stroke_tolerance) | (x > stroke + stroke_tolerance)
+    if outside.any():
+        enter = np.flatnonzero(outside & ~np.concatenate([[False], outside[:-1]]))
+        for k in enter:
+            which = "retracted (0 m)" if x[k] < 0 else f"extended ({stroke} m)"
+            events.append({"t": float(t[k]), "kind": "end_stop", "position": float(x[k]),
+                           "stop": which})
+        first = events[-len(enter)]
+        msg = (f"piston left the stroke at t = {first['t']:.6g} s: x = {first['position']:.6g} m "
+               f"beyond the {first['stop']} end stop (the model has no stop force; results "
+               f"past this point are not physical)")
+        if end_stops == "raise":
+            raise SimulationError(msg)
+        warnings.warn(msg, EndStopWarning, stacklevel=3)
+    outputs = {name: O[:, OUT[name]] for name in
+               ("u_star", "u_star_raw", "i_ref", "voltage", "x_meas", "voltage_peak",
+                "current_ref_peak")}
+    if prep.controller in ("smc", "dvsmc"):
+        outputs["sigma"] = O[:, OUT["sigma"]]
+        outputs["z_hat"] = states[:, IDX["zh1"]:IDX["zh4"] + 1]
+    outputs["F_L"] = prep.F_L[:K1]
+    flags = {name: O[:, OUT[name]] > 0.5 for name in
+             ("voltage_saturated", "current_limited", "speed_limited", "rate_limited")}
+    flags["outside_stroke"] = outside
+    ref = prep.ref[:K1, 0]
+    if prep.controller == "open-loop":
+        ref = np.full(K1, prep.xc0[0])
+        meta["reference"] = f"open loop, voltage profile {reference!s}"
+    return SimResult(time=t, states=states[:, :5], reference=ref, outputs=outputs, flags=flags,
+                     events=events, meta=meta, state_names=STATE_NAMES,
+                     units={"u_star_raw": "rad/s", "voltage_peak": "V", "current_ref_peak": "A",
+                            "F_L": "N"})
+
+
+def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
+                   duration: float = 1.0, design: Design | None = None, *,
+                   models: list[Model] | None = None, gains: np.ndarray | None = None,
+                   threads: int | None = None, **options):
+    """Many runs of one structure in one compiled call (C backend, threaded).
+
+    Parameters
+    ----------
+    models : list of Model, optional
+        Plant variations (parameters, load force, ...); each run starts holding its own load.
+    gains : array (B, ng), optional
+        Gain variations (order :func:`eha_design.sim.graph.gain_names`).
+    threads : int, optional
+        Default: the CPUs available.
+
+    Returns
+    -------
+    t : ndarray (K+1,)
+    X : ndarray (B, K+1, N_STATE)
+        Closed-loop states at the samples (plant states in ``X[..., :5]``); a run that
+        diverged is NaN from the first non-finite sample.
+    OUT : ndarray (B, K+1, len(OUT_NAMES))
+    """
+    models = [model] if models is None else list(models)
+    preps = [prepare(m, controller, reference, duration, design, **options) for m in models]
+    B = max(len(preps), 1 if gains is None else len(gains))
+    if len(preps) not in (1, B):
+        raise ParameterError(f"models ({len(preps)}) and gains ({B}) must have the same count")
+    g = np.array([preps[0].gains] * B if gains is None else gains, dtype=float)
+    if g.shape != (B, preps[0].gains.size):
+        raise ParameterError(f"gains must have shape ({B}, {preps[0].gains.size}); received "
+                             f"{g.shape}")
+    stack = (lambda f: np.array([f(p) for p in preps])) if len(preps) > 1 else \
+        (lambda f: f(preps[0]))
+    runner = preps[0].runner()
+    X, O, _ = runner.run(stack(lambda p: p.xc0), preps[0].ref, stack(lambda p: p.F_L),
+                         preps[0].noise, stack(lambda p: p.p), g, stack(lambda p: p.cm),
+                         stack(lambda p: p.aux),
+                         threads=engine.default_threads() if threads is None else threads)
+    xc0 = stack(lambda p: p.xc0)
+    xc0 = np.broadcast_to(xc0, (B, N_STATE))
+    X = np.concatenate([xc0[:, None, :], X[:, :-1]], axis=1)
+    return preps[0].time, X, O
+

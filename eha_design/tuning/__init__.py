@@ -1,0 +1,72 @@
+"""Frequency-domain tuning of the cascade PID loops (python-control) and the default design.
+
+The flow: loop plants from the linearised 5-state model (:mod:`.plants`) -> analytic PI/PID
+gains at a target crossover and phase margin (:mod:`.pid`) -> the cascade tuned innermost
+first with separation and saturation checks, every loop verified with
+:func:`control.stability_margins` (:mod:`.cascade`) -> the default :class:`~eha_design.design.
+Design` of a model, outer SMC/DV-SMC and ESO gains included (:mod:`.defaults`).
+
+Examples
+--------
+>>> from eha_design.params import load_model
+>>> from eha_design.tuning import tune_cascade
+>>> t = tune_cascade(load_model("wang2021"))
+>>> sorted(t.to_dict()["current"])[:3]
+['bandwidth_rad_s', 'crossover_rad_s', 'error_unit']
+"""
+
+from .cascade import (
+    CROSSOVER_RTOL,
+    LOOP_NAMES,
+    PM_ATOL_DEG,
+    CascadeTargets,
+    CascadeTuning,
+    LoopTarget,
+    LoopTuning,
+    tune_cascade,
+)
+from .defaults import default_design, default_outer_gains, design_from_tuning
+from .pid import (
+    GM_INFINITE,
+    PADE_ORDER,
+    InfeasibleTarget,
+    controller_tf,
+    loop_margins,
+    tune_pi,
+    tune_pid,
+)
+from .plants import (
+    closed_current_loop,
+    closed_speed_loop,
+    current_loop_plant,
+    feedback_filter,
+    position_loop_plant,
+    speed_loop_plant,
+)
+
+__all__ = [
+    "CROSSOVER_RTOL",
+    "GM_INFINITE",
+    "LOOP_NAMES",
+    "PADE_ORDER",
+    "PM_ATOL_DEG",
+    "CascadeTargets",
+    "CascadeTuning",
+    "InfeasibleTarget",
+    "LoopTarget",
+    "LoopTuning",
+    "closed_current_loop",
+    "closed_speed_loop",
+    "controller_tf",
+    "current_loop_plant",
+    "default_design",
+    "default_outer_gains",
+    "design_from_tuning",
+    "feedback_filter",
+    "loop_margins",
+    "position_loop_plant",
+    "speed_loop_plant",
+    "tune_cascade",
+    "tune_pi",
+    "tune_pid",
+]

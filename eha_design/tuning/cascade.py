@@ -1,0 +1,465 @@
+"""Tuning of the whole cascade: targets, per-loop results, separation and saturation checks.
+
+Bandwidth separation: each loop's crossover must be at least ``min_separation`` (default 5)
+times below the crossover of the loop inside it. Why 5: an inner closed loop of bandwidth
+``wb`` behaves near its outer loop's crossover roughly like ``1/(1 + s/wb)``, adding
+``atan(1/5) = 11.3 deg`` of phase lag and ~2 % gain error at a ratio of 5 -- small enough for
+the outer PM target to survive (the tuner sees the real inner loop anyway, so this is not an
+approximation in the gains), while insisting on 10 would push the speed loop of the paper's
+EHA down onto its hydraulic mode (~190 rad/s) or the current loop beyond the bus voltage.
+The defaults give 8.3 (current/speed) and 15 (speed/position).
+
+Examples
+--------
+>>> from eha_design.params import load_model
+>>> tuning = tune_cascade(load_model("wang2021"))
+>>> [round(tuning.loops[name].crossover_rad_s) for name in LOOP_NAMES]
+[2500, 300, 20]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import control
+import numpy as np
+
+from ..design import PIDGains
+from ..errors import DesignError
+from ..params import Model
+from ..plant import STATE_NAMES, equilibrium
+from .pid import InfeasibleTarget, _freqresp, bandwidth, loop_margins, tune_pi, tune_pid
+from .plants import current_loop_plant, position_loop_plant, speed_loop_plant
+
+__all__ = [
+    "CROSSOVER_RTOL",
+    "LOOP_NAMES",
+    "PM_ATOL_DEG",
+    "CascadeTargets",
+    "CascadeTuning",
+    "LoopTarget",
+    "LoopTuning",
+    "tune_cascade",
+]
+
+#: The loops of the cascade, innermost first.
+LOOP_NAMES = ("current", "speed", "position")
+
+#: Tolerances of the check that control.stability_margins measures the tuned crossover and
+#: PM: a larger difference means the loop has another 0 dB crossing with a smaller margin.
+CROSSOVER_RTOL = 0.02
+PM_ATOL_DEG = 1.0
+
+_IDX = {name: k for k, name in enumerate(STATE_NAMES)}
+
+
+@dataclass(frozen=True)
+class LoopTarget:
+    """What one loop must achieve.
+
+    Attributes
+    ----------
+    crossover_rad_s : float
+        Gain-crossover frequency wc [rad/s] of the open loop.
+    phase_margin_deg : float
+        Phase margin at wc [deg].
+    structure : str
+        ``"pi"`` or ``"pid"``.
+    integral_ratio : float
+        PID only: the integral zero sits at ``wc / integral_ratio`` (ki = kp wc / ratio).
+    derivative_filter : float
+        PID only: the derivative filter pole sits at ``derivative_filter * wc`` [-].
+    sample_time : float
+        Controller sample time [s]; 0 = continuous.
+    """
+
+    crossover_rad_s: float
+    phase_margin_deg: float = 60.0
+    structure: str = "pi"
+    integral_ratio: float = 4.0
+    derivative_filter: float = 10.0
+    sample_time: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("crossover_rad_s", "phase_margin_deg", "integral_ratio",
+                     "derivative_filter"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise DesignError(f"target {name} must be a finite number > 0; received {value!r}")
+        if not self.phase_margin_deg < 180:
+            raise DesignError("target phase_margin_deg must be < 180 deg; "
+                              f"received {self.phase_margin_deg!r}")
+        if self.structure not in ("pi", "pid"):
+            raise DesignError(f"target structure must be 'pi' or 'pid'; "
+                              f"received {self.structure!r}")
+        if not (math.isfinite(self.sample_time) and self.sample_time >= 0):
+            raise DesignError(f"target sample_time must be >= 0 s; received {self.sample_time!r}")
+
+
+@dataclass(frozen=True)
+class CascadeTargets:
+    """Targets of the three loops and the sampling of the outer loop.
+
+    The defaults (wang2021 numbers measured with ``tune_cascade(load_model("wang2021"))``):
+
+    * current loop wc = 2500 rad/s, PM 60 deg: 17x the electrical pole R/L = 150 rad/s; kp =
+      2.71 V/A, a third of the 8.3 V/A the bus allows (:func:`tune_cascade`).
+    * speed loop wc = 300 rad/s, PM 60 deg: 8.3x below the current loop and above the
+      hydraulic mode (~190 rad/s), so that the loop stiffens the mode instead of crossing on it.
+    * position loop wc = 20 rad/s, PM 65 deg, sampled at 200 Hz: 15x below the speed loop. At
+      20 rad/s the plant omega_ref -> y has -104.9 deg (integrator -90, hydraulic mode -5.6,
+      filter -6.5, ZOH -2.9); a PI reaches at most 75 deg there, and PM 60 deg at most 39 rad/s.
+      PM 65 rather than 60 because the loop is type 2 (integrator plant, PI): the linear step
+      overshoots 18.1 % at PM 60, 12.8 % at 65 and 7.2 % at 70 deg, settling (1 %) in 0.57,
+      0.80 and 1.26 s (``control.step_response`` of the closed loop, measured).
+    """
+
+    current: LoopTarget = LoopTarget(2500.0, 60.0)
+    speed: LoopTarget = LoopTarget(300.0, 60.0)
+    position: LoopTarget = LoopTarget(20.0, 65.0, sample_time=0.005)
+    feedback_filter_hz: float = 40.0
+    min_separation: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not self.position.sample_time > 0:
+            raise DesignError("the position loop must be sampled: position.sample_time must be "
+                              f"> 0 s; received {self.position.sample_time!r}")
+        if not (math.isfinite(self.feedback_filter_hz) and self.feedback_filter_hz >= 0):
+            raise DesignError("feedback_filter_hz must be >= 0 Hz (0: none); "
+                              f"received {self.feedback_filter_hz!r}")
+        if self.feedback_filter_hz >= 0.5 / self.position.sample_time:
+            raise DesignError(f"feedback_filter_hz must be below the Nyquist frequency "
+                              f"{0.5 / self.position.sample_time:g} Hz of the position loop; "
+                              f"received {self.feedback_filter_hz!r}")
+        if not (math.isfinite(self.min_separation) and self.min_separation >= 1):
+            raise DesignError(f"min_separation must be >= 1; received {self.min_separation!r}")
+
+    def replace(self, **changes: Any) -> CascadeTargets:
+        """A copy with some loops or fields replaced."""
+        return dataclasses.replace(self, **changes)
+
+    def loop(self, name: str) -> LoopTarget:
+        return getattr(self, name)
+
+
+@dataclass(frozen=True)
+class LoopTuning:
+    """A tuned loop with its plant, open loop and margins (measured by control.stability_margins).
+
+    Attributes
+    ----------
+    name : str
+        ``"current"``, ``"speed"`` or ``"position"``.
+    gains : PIDGains
+    target : LoopTarget
+        The target met (the requested one, or its relaxation with ``adapt=True``).
+    plant, open_loop, closed_loop : control.LTI
+        Plant (from the controller output to the measured signal), loop transfer C G, and
+        reference -> measured signal with the loop closed (discrete for a sampled loop).
+    crossover_rad_s : float
+        Gain-crossover frequency [rad/s] at which the phase margin is measured.
+    phase_margin_deg : float
+    gain_margin_db : float
+        ``inf`` if the phase never crosses -180 deg.
+    phase_crossover_rad_s : float
+        Frequency [rad/s] of the gain margin (nan if none).
+    bandwidth_rad_s : float
+        -3 dB bandwidth of the closed loop [rad/s].
+    linear_range : float
+        Largest error step [loop input unit] that keeps the controller's proportional
+        output within its limit from the holding point (nan for the position loop if
+        there is no speed limit).
+    """
+
+    name: str
+    gains: PIDGains
+    target: LoopTarget
+    plant: Any
+    open_loop: Any
+    closed_loop: Any
+    crossover_rad_s: float
+    phase_margin_deg: float
+    gain_margin_db: float
+    phase_crossover_rad_s: float
+    bandwidth_rad_s: float
+    linear_range: float
+    units: tuple[str, str] = ("", "")
+    notes: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Gains, margins and bandwidth as plain floats (the ``--json`` entry of this loop)."""
+        g = self.gains
+        return {
+            "kp": g.kp, "ki": g.ki, "kd": g.kd, "tf": g.tf, "sample_time": g.sample_time,
+            "crossover_rad_s": self.crossover_rad_s,
+            "phase_margin_deg": self.phase_margin_deg,
+            "gain_margin_db": self.gain_margin_db,
+            "phase_crossover_rad_s": self.phase_crossover_rad_s,
+            "bandwidth_rad_s": self.bandwidth_rad_s,
+            "target_crossover_rad_s": self.target.crossover_rad_s,
+            "target_phase_margin_deg": self.target.phase_margin_deg,
+            "linear_range": self.linear_range,
+            "error_unit": self.units[0], "output_unit": self.units[1],
+            "notes": list(self.notes),
+        }  # fmt: skip
+
+    def bode_data(self, omega=None) -> dict[str, Any]:
+        """Open-loop frequency response for a Bode plot with the margins marked.
+
+        Parameters
+        ----------
+        omega : array, optional
+            Frequencies [rad/s]; default 3 decades below to 1.5 decades above the crossover
+            (capped just below Nyquist for a sampled loop), 600 points.
+
+        Returns
+        -------
+        dict
+            ``omega`` [rad/s], ``magnitude_db`` [dB], ``phase_deg`` [deg, unwrapped], and the
+            margins ``crossover_rad_s``, ``phase_margin_deg``, ``gain_margin_db``,
+            ``phase_crossover_rad_s``, plus ``name``, ``nyquist_rad_s`` (nan if continuous).
+        """
+        ol = self.open_loop
+        sampled = ol.isdtime(strict=True)
+        nyquist = math.pi / ol.dt if sampled else math.nan
+        if omega is None:
+            hi = self.crossover_rad_s * 10**1.5
+            if sampled:
+                hi = min(hi, 0.999 * nyquist)
+            omega = np.geomspace(self.crossover_rad_s * 1e-3, hi, 600)
+        omega = np.asarray(omega, dtype=float)
+        resp = _freqresp(ol, omega)
+        phase = np.degrees(np.unwrap(np.angle(resp)))
+        # the same branch as the margins: phase + 180 at the crossover equals the PM
+        k = int(np.argmin(np.abs(omega - self.crossover_rad_s)))
+        phase -= 360.0 * np.round((phase[k] + 180.0 - self.phase_margin_deg) / 360.0)
+        return {"name": self.name, "omega": omega, "magnitude_db": 20 * np.log10(np.abs(resp)),
+                "phase_deg": phase, "crossover_rad_s": self.crossover_rad_s,
+                "phase_margin_deg": self.phase_margin_deg, "gain_margin_db": self.gain_margin_db,
+                "phase_crossover_rad_s": self.phase_crossover_rad_s, "nyquist_rad_s": nyquist}
+
+    def step_data(self, duration: float | None = None) -> dict[str, Any]:
+        """Unit-step response of the closed linear loop (python-control).
+
+        Parameters
+        ----------
+        duration : float, optional
+            [s]; default 12 / bandwidth (a few settling times).
+
+        Returns
+        -------
+        dict
+            ``time`` [s], ``response`` [-] (output per unit reference), ``name``, ``units``.
+        """
+        if duration is None:
+            duration = 12.0 / self.bandwidth_rad_s if math.isfinite(self.bandwidth_rad_s) else 1.0
+        cl = self.closed_loop
+        if cl.isdtime(strict=True):
+            t = np.arange(0.0, duration + cl.dt / 2, cl.dt)
+        else:
+            t = np.linspace(0.0, duration, 1000)
+        r = control.step_response(cl, T=t)
+        return {"name": self.name, "time": np.asarray(r.time),
+                "response": np.asarray(r.outputs).ravel(), "units": self.units}
+
+
+@dataclass(frozen=True)
+class CascadeTuning:
+    """The tuned cascade: one :class:`LoopTuning` per loop, innermost first."""
+
+    loops: Mapping[str, LoopTuning]
+    targets: CascadeTargets
+    separation: Mapping[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {name: self.loops[name].to_dict() for name in LOOP_NAMES}
+        out["separation"] = dict(self.separation)
+        out["min_separation"] = self.targets.min_separation
+        out["feedback_filter_hz"] = self.targets.feedback_filter_hz
+        return out
+
+
+def _gains_for(name, plant, target) -> PIDGains:
+    if target.structure == "pi":
+        return tune_pi(plant, target.crossover_rad_s, target.phase_margin_deg, loop=name,
+                       sample_time=target.sample_time)
+    return tune_pid(plant, target.crossover_rad_s, target.phase_margin_deg, loop=name,
+                    sample_time=target.sample_time, integral_ratio=target.integral_ratio,
+                    derivative_filter=target.derivative_filter)
+
+
+def _relaxed(exc: InfeasibleTarget, target: LoopTarget) -> LoopTarget | None:
+    """The nearest feasible target after ``exc`` (for ``adapt=True``), or None."""
+    lo, hi = exc.phase_margin_range
+    if math.isfinite(exc.best_crossover_rad_s) and exc.best_crossover_rad_s > 0:
+        # keep the phase margin, lower the crossover (5 % inside the feasible edge)
+        return dataclasses.replace(target, crossover_rad_s=0.95 * exc.best_crossover_rad_s)
+    if math.isfinite(lo):
+        # e.g. a stiff (spring) load: the plant has too little lag for the target PM; take
+        # the lowest PM the structure reaches, 5 deg inside the feasible interval
+        pm = min(lo + 5.0, 0.5 * (lo + hi)) if target.phase_margin_deg < lo else hi - 5.0
+        return dataclasses.replace(target, phase_margin_deg=pm)
+    return None
+
+
+def _make_loop(name, plant, target, units, linear_range, adapt=False,
+               kp_max=math.inf, kp_limit_text="") -> LoopTuning:
+    """Tune, verify with control.stability_margins and (``adapt``) relax until feasible."""
+    notes = []
+    for _ in range(12):
+        try:
+            gains = _gains_for(name, plant, target)
+        except InfeasibleTarget as exc:
+            relaxed = _relaxed(exc, target) if adapt else None
+            if relaxed is None:
+                raise
+            notes.append(f"{name}: {exc}; used wc={relaxed.crossover_rad_s:.4g} rad/s "
+                         f"PM={relaxed.phase_margin_deg:.3g} deg")
+            target = relaxed
+            continue
+        if gains.kp > kp_max:
+            # at high frequency G ~ 1/(L s) and kp ~ L wc cos(phi): scale wc to the limit
+            fits = target.crossover_rad_s * kp_max / gains.kp
+            msg = (f"{name} loop: target crossover {target.crossover_rad_s:g} rad/s needs kp "
+                   f"{gains.kp:.4g} {units[1]}/{units[0]}, above the {kp_max:.4g} that "
+                   f"{kp_limit_text}; best achievable: about {fits:.4g} rad/s")
+            if not adapt:
+                raise DesignError(msg)
+            notes.append(msg)
+            target = dataclasses.replace(target, crossover_rad_s=0.95 * fits)
+            continue
+        m = loop_margins(plant, gains)
+        if not m["stable"]:
+            msg = (f"{name} loop: the tuned loop (kp {gains.kp:.4g}, ki {gains.ki:.4g}) is "
+                   f"unstable when closed (phase margin {m['phase_margin_deg']:.1f} deg at "
+                   f"{m['crossover_rad_s']:.4g} rad/s); lower the crossover target "
+                   f"{target.crossover_rad_s:g} rad/s")
+            if not adapt:
+                raise DesignError(msg)
+            notes.append(msg)
+            target = dataclasses.replace(target, crossover_rad_s=0.7 * target.crossover_rad_s)
+            continue
+        wc_err = abs(m["crossover_rad_s"] / target.crossover_rad_s - 1)
+        pm_err = abs(m["phase_margin_deg"] - target.phase_margin_deg)
+        if wc_err > CROSSOVER_RTOL or pm_err > PM_ATOL_DEG:
+            # the loop crosses 0 dB again elsewhere (a resonance) with a smaller margin
+            msg = (f"{name} loop: tuned for crossover {target.crossover_rad_s:g} rad/s and PM "
+                   f"{target.phase_margin_deg:g} deg, but control.stability_margins measures "
+                   f"PM {m['phase_margin_deg']:.1f} deg at {m['crossover_rad_s']:.4g} rad/s "
+                   f"(another 0 dB crossing, e.g. a resonance); lower the crossover target")
+            if not adapt:
+                raise DesignError(msg)
+            notes.append(msg)
+            target = dataclasses.replace(target, crossover_rad_s=0.7 * target.crossover_rad_s)
+            continue
+        return LoopTuning(
+            name=name, gains=gains, target=target, plant=plant, open_loop=m["open_loop"],
+            closed_loop=m["closed_loop"], crossover_rad_s=m["crossover_rad_s"],
+            phase_margin_deg=m["phase_margin_deg"], gain_margin_db=m["gain_margin_db"],
+            phase_crossover_rad_s=m["phase_crossover_rad_s"],
+            bandwidth_rad_s=bandwidth(m["closed_loop"]), linear_range=linear_range(gains),
+            units=units, notes=tuple(notes),
+        )  # fmt: skip
+    raise DesignError(f"{name} loop: no feasible target found by relaxation: "
+                      + " | ".join(notes[-3:]))
+
+
+def _separated(inner: LoopTuning, outer_name: str, target: LoopTarget, ratio: float,
+               adapt: bool) -> LoopTarget:
+    """Check (or, with ``adapt``, enforce) that the outer target sits ``ratio`` x below the
+    achieved inner crossover."""
+    wi, wo = inner.crossover_rad_s, target.crossover_rad_s
+    if wi / wo >= ratio * (1 - 1e-9):
+        return target
+    if adapt:
+        return dataclasses.replace(target, crossover_rad_s=wi / ratio)
+    raise DesignError(
+        f"bandwidth separation: the {outer_name} loop target crossover {wo:.4g} rad/s must be at "
+        f"least {ratio:g}x below the {inner.name} loop crossover {wi:.4g} rad/s (ratio "
+        f"{wi / wo:.2f}); best achievable {outer_name} crossover with this {inner.name} loop: "
+        f"{wi / ratio:.4g} rad/s"
+    )
+
+
+def tune_cascade(model: Model, targets: CascadeTargets | None = None, *,
+                 adapt: bool = False) -> CascadeTuning:
+    """Tune the current, speed and position loops of ``model``, innermost first.
+
+    Saturation-aware limits: the holding point must lie inside the limits (holding current
+    below ``motor.current_limit``, holding voltage below ``motor.bus_voltage``), and the
+    current loop's ``kp`` must let a current-reference step from the holding current to the
+    current limit stay inside the bus voltage (``kp <= (U_bus - U_hold)/(I_max - i_hold)``);
+    a crossover target that needs more raises, naming the crossover that fits. The linear
+    range (error step before the proportional action saturates the next limit) of every loop
+    is reported.
+
+    Parameters
+    ----------
+    model : Model
+    targets : CascadeTargets, optional
+        Defaults: see :class:`CascadeTargets`.
+    adapt : bool
+        False (default): an infeasible target raises. True: it is relaxed to the nearest
+        feasible one (lower crossover at the same PM; if none, the nearest reachable PM), the
+        outer targets are lowered to keep the separation, and every relaxation is recorded in
+        :attr:`LoopTuning.notes` (used by :func:`default_design`, so that any model gets a
+        design).
+
+    Returns
+    -------
+    CascadeTuning
+
+    Raises
+    ------
+    DesignError
+        An infeasible target (names the loop, the target and the best achievable), violated
+        bandwidth separation, an unstable loop, or a holding point outside the limits.
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> t = tune_cascade(load_model("wang2021"))
+    >>> t.loops["speed"].phase_margin_deg > 59
+    True
+    """
+    targets = CascadeTargets() if targets is None else targets
+    m = model.motor
+    op = equilibrium(model)
+    i_hold, u_hold, w_hold = float(op.x[_IDX["i"]]), float(op.U), float(op.x[_IDX["omega"]])
+    if not abs(i_hold) < m.current_limit:
+        raise DesignError(f"holding the load needs {i_hold:.3g} A, beyond motor.current_limit "
+                          f"{m.current_limit:g} A: no loop can hold position")
+    if not abs(u_hold) < m.bus_voltage:
+        raise DesignError(f"holding the load needs {u_hold:.3g} V, beyond motor.bus_voltage "
+                          f"{m.bus_voltage:g} V: no loop can hold position")
+    headroom_u, headroom_i = m.bus_voltage - abs(u_hold), m.current_limit - abs(i_hold)
+    # highest motor speed the bus allows at the holding current (back-EMF limit) [rad/s]
+    w_max = (m.bus_voltage - m.resistance * abs(i_hold)) / m.back_emf_constant
+
+    loops: dict[str, LoopTuning] = {}
+    ratio = targets.min_separation
+    loops["current"] = _make_loop(
+        "current", current_loop_plant(model), targets.current, ("A", "V"),
+        lambda g: headroom_u / g.kp, adapt, kp_max=headroom_u / headroom_i,
+        kp_limit_text=(f"keeps a current step from the holding {i_hold:.3g} A to the "
+                       f"{m.current_limit:g} A limit within the {m.bus_voltage:g} V bus"),
+    )  # fmt: skip
+    speed_target = _separated(loops["current"], "speed", targets.speed, ratio, adapt)
+    loops["speed"] = _make_loop("speed", speed_loop_plant(model, loops["current"].gains),
+                                speed_target, ("rad/s", "A"), lambda g: headroom_i / g.kp, adapt)
+    position_target = _separated(loops["speed"], "position", targets.position, ratio, adapt)
+    g_x = position_loop_plant(model, (loops["current"].gains, loops["speed"].gains),
+                              targets.position.sample_time, targets.feedback_filter_hz)
+    loops["position"] = _make_loop("position", g_x, position_target, ("m", "rad/s"),
+                                   lambda g: (w_max - abs(w_hold)) / g.kp, adapt)
+    separation = {
+        "current/speed": loops["current"].crossover_rad_s / loops["speed"].crossover_rad_s,
+        "speed/position": loops["speed"].crossover_rad_s / loops["position"].crossover_rad_s,
+    }
+    return CascadeTuning(loops=loops, targets=targets, separation=separation)
+
+
