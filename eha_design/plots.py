@@ -6,7 +6,7 @@ Each function returns the :class:`matplotlib.figure.Figure` it drew on; :func:`s
 and closes it. Values are stored in SI units and drawn in the engineer's units listed in
 :data:`SIGNALS` (position in mm, pressure in MPa, ...), with the unit in every axis label.
 
-Sections: time responses · step comparisons · bar charts · frequency-domain plots (reserved)
+Sections: time responses · step comparisons · bar charts · frequency-domain plots
 · output.
 
 Examples
@@ -49,6 +49,8 @@ __all__ = [
     "SIGNALS",
     "close",
     "plot_bars",
+    "plot_bode_margins",
+    "plot_closed_loop_steps",
     "plot_response",
     "plot_step_comparison",
     "save",

@@ -385,7 +385,7 @@ def test_default_design_on_second_model_and_cache(compact):
 
 
 def test_default_design_of_the_as_printed_model_is_relaxed_and_says_so(model_as_printed):
-    # Ks = 8e8 N/m makes omega -> x nearly static: PM 65 deg is below what a PI reaches at
+    # Ks = 8e8 N/m makes omega -> x nearly static: PM 70 deg is below what a PI reaches at
     # 20 rad/s, so the default design relaxes it and records that in its source
     d = default_design(model_as_printed)
     assert "(relaxed)" in d.source
@@ -401,15 +401,16 @@ def test_outer_defaults_follow_the_documented_rules(model):
     # boundary-layer pole eps/phi = 3 omega_n
     assert d.dvsmc.epsilon / d.dvsmc.phi == pytest.approx(3 * d.dvsmc.omega_n)
     # xi(e) = gamma(e) / (2 omega_n), gamma from the symbolic surface of eha_design.laws
-    # (Eq. 19); the rule delta = 10 / (0.05 stroke)^2 puts xi at xi_min + xi_max/11 at the
-    # start of a 5 mm step and within 0.001 of xi_min at the start of a 50 mm step
+    # (Eq. 19); the rule delta = 1 / (0.1 stroke)^2 with xi_min = 0, xi_max = 1 puts xi at
+    # 1/2 at e = 10 mm, 1/(1 + 0.25) at the start of a 5 mm step, 1/26 at a 50 mm step
     dv = d.dvsmc
     xi = sp.lambdify(laws.E0, laws.gamma(laws.E0).subs({
         laws.omega_n: dv.omega_n, laws.xi_min: dv.xi_min, laws.xi_max: dv.xi_max,
         laws.delta: dv.delta}) / (2 * dv.omega_n), "math")
     assert xi(0.0) == pytest.approx(1.0, rel=1e-12)
-    assert xi(0.005) == pytest.approx(0.3 + 0.7 / 11, rel=1e-12)
-    assert 0.3 < xi(0.05) < 0.301
+    assert xi(0.1 * model.cylinder.stroke) == pytest.approx(0.5, rel=1e-12)
+    assert xi(0.005) == pytest.approx(1 / 1.25, rel=1e-12)
+    assert xi(0.05) == pytest.approx(1 / 26, rel=1e-12)
     assert d.smc.xi == 0.707 and d.smc.omega_n == dv.omega_n
 
 

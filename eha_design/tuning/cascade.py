@@ -110,17 +110,19 @@ class CascadeTargets:
       2.71 V/A, a third of the 8.3 V/A the bus allows (:func:`tune_cascade`).
     * speed loop wc = 300 rad/s, PM 60 deg: 8.3x below the current loop and above the
       hydraulic mode (~190 rad/s), so that the loop stiffens the mode instead of crossing on it.
-    * position loop wc = 20 rad/s, PM 65 deg, sampled at 200 Hz: 15x below the speed loop. At
+    * position loop wc = 20 rad/s, PM 70 deg, sampled at 200 Hz: 15x below the speed loop. At
       20 rad/s the plant omega_ref -> y has -104.9 deg (integrator -90, hydraulic mode -5.6,
       filter -6.5, ZOH -2.9); a PI reaches at most 75 deg there, and PM 60 deg at most 39 rad/s.
-      PM 65 rather than 60 because the loop is type 2 (integrator plant, PI): the linear step
+      PM 70 rather than 60 because the loop is type 2 (integrator plant, PI): the linear step
       overshoots 18.1 % at PM 60, 12.8 % at 65 and 7.2 % at 70 deg, settling (1 %) in 0.57,
-      0.80 and 1.26 s (``control.step_response`` of the closed loop, measured).
+      0.80 and 1.26 s (``control.step_response`` of the closed loop); in the nonlinear
+      simulation, where 5-50 mm steps all reach the current limit, PM 65 overshoots 3.0 /
+      15.7 / 14.3 % and PM 70 1.7 / 9.4 / 8.0 % (50 / 15 / 5 mm; all measured).
     """
 
     current: LoopTarget = LoopTarget(2500.0, 60.0)
     speed: LoopTarget = LoopTarget(300.0, 60.0)
-    position: LoopTarget = LoopTarget(20.0, 65.0, sample_time=0.005)
+    position: LoopTarget = LoopTarget(20.0, 70.0, sample_time=0.005)
     feedback_filter_hz: float = 40.0
     min_separation: float = 5.0
 

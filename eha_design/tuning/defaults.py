@@ -46,13 +46,14 @@ def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: f
       A thin layer would leave epsilon, the only drive of the reaching phase, far too small
       (measured with e_phi = 1 mm at omega_n = 15: epsilon/g3 = 0.8 rad/s of motor speed, and a
       50 mm step was 41 mm short after 2 s).
-
-    * DV-SMC: ``xi_min = 0.3``, ``xi_max = 0.7`` (xi = 1.0 at e = 0) and ``delta = 10 /
-      e_ref^2`` with ``e_ref = 0.05 * stroke`` (5 mm, the smallest step of the paper, for the
-      0.1 m stroke): at the start of a 5 mm step ``delta e^2 = 10`` and xi = xi_min +
-      xi_max/11 (0.36), at the start of a 50 mm step xi = 0.3007, and xi passes
-      xi_min + xi_max/2 at e = e_ref/sqrt(10) = 1.6 mm. (The paper's delta = 1 in SI would
-      leave xi at xi_min + xi_max throughout, SPEC §3.)
+    * DV-SMC: ``xi_min = 0``, ``xi_max = 1`` (the paper's experiment, Section 5.2: xi moves
+      from 0 at large errors to 1 at e = 0) and ``delta = 1 / e_ref^2`` with
+      ``e_ref = 0.1 * stroke`` (10 mm for the 0.1 m stroke), so that xi = 0.5 at e = e_ref,
+      0.04 at the start of a 50 mm step and 0.8 at 5 mm. (The paper's delta = 1 in SI would
+      leave xi at xi_min + xi_max throughout, SPEC §3.) In the sampled nonlinear simulation of
+      wang2021 (5/15/50 mm steps under 5 kN, 200 Hz, `python benchmarks/bench_defaults.py`)
+      this gave no overshoot on any step, where xi_min = 0.3, xi_max = 0.7, delta = 4e5 1/m^2
+      overshot 0.38 mm on 50 mm with the continuous law.
     * SMC: xi = 0.707 with the same omega_n, epsilon and phi.
 
     Parameters
@@ -77,7 +78,7 @@ def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: f
     --------
     >>> g = default_outer_gains(300.0, 0.005, 40.0, 0.1)
     >>> g["omega0"], g["omega_n"], round(g["delta"]), g["phi"], g["epsilon"]
-    (80.0, 20.0, 400000, 10.0, 600.0)
+    (80.0, 20.0, 10000, 10.0, 600.0)
     """
     bounds = [0.4 / sample_time]
     if filter_hz:
@@ -88,9 +89,9 @@ def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: f
     e_phi = 0.25 * stroke
     phi = _round(omega_n**2 * e_phi)
     epsilon = _round(3.0 * omega_n * phi)
-    e_ref = 0.05 * stroke
+    e_ref = 0.1 * stroke
     return {"omega0": omega0, "omega_n": omega_n, "epsilon": epsilon, "phi": phi,
-            "delta": _round(10.0 / e_ref**2), "xi_min": 0.3, "xi_max": 0.7, "xi": 0.707}
+            "delta": _round(1.0 / e_ref**2), "xi_min": 0.0, "xi_max": 1.0, "xi": 0.707}
 
 
 def _round(x: float) -> float:
