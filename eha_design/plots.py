@@ -51,6 +51,8 @@ __all__ = [
     "plot_bars",
     "plot_bode_margins",
     "plot_closed_loop_steps",
+    "plot_damping_surface",
+    "plot_lines",
     "plot_response",
     "plot_step_comparison",
     "save",
@@ -567,6 +569,47 @@ def plot_closed_loop_steps(loops: Any, *, title: str | None = None,
         ax.grid(True, alpha=0.4)
     if title:
         fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+# ============================================================================ study figures
+
+
+def plot_lines(x, series: Mapping[str, Any], xlabel: str, ylabel: str,
+               title: str | None = None, *, logx: bool = False, marker: str = "o") -> Figure:
+    """Several y(x) curves on one axis (sweeps: a metric against a gain), labelled."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    for label, y in series.items():
+        ax.plot(x, y, marker=marker, label=label)
+    if logx:
+        ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def plot_damping_surface(e_m, delta_per_m2, xi, *, title: str | None = None) -> Figure:
+    """The damping ratio xi(e, delta) of the DV surface as a filled contour map.
+
+    ``e_m`` [m] on the x axis (shown in mm), ``delta_per_m2`` [1/m^2] on a log y axis,
+    ``xi`` of shape (len(delta), len(e)).
+    """
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    cs = ax.contourf(np.asarray(e_m) * 1e3, delta_per_m2, xi, levels=21, cmap="viridis")
+    ax.contour(np.asarray(e_m) * 1e3, delta_per_m2, xi, levels=[0.25, 0.5, 0.75],
+               colors="w", linewidths=0.8)
+    ax.set_yscale("log")
+    ax.set_xlabel(_label("error e", "mm"))
+    ax.set_ylabel(_label("sensitivity factor δ", "1/m²"))
+    fig.colorbar(cs, ax=ax, label="damping ratio ξ")
+    if title:
+        ax.set_title(title)
     fig.tight_layout()
     return fig
 

@@ -85,7 +85,7 @@ class Report:
                 out += [f"- {item}" for item in rest[0]] + [""]
             elif kind == "table":
                 header, rows = rest
-                out.append("| " + " | ".join(header) + " |")
+                out.append("| " + " | ".join(h.replace("|", "\\|") for h in header) + " |")
                 out.append("|" + "---|" * len(header))
                 out += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |"
                         for r in rows]
