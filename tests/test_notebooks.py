@@ -20,6 +20,10 @@ def _code_cells(nb):
     return [c.source.strip() for c in nb.cells if c.cell_type == "code"]
 
 
+def test_the_five_design_studies_are_there():
+    assert len(NOTEBOOKS) >= 5, [p.name for p in NOTEBOOKS]
+
+
 @pytest.mark.parametrize("script", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_is_paired(script):
     paired = script.with_suffix(".ipynb")
