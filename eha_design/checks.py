@@ -227,7 +227,7 @@ def check_design(model, design, *, disturbance_rate: float | None = None, envelo
     >>> all(r.passed for r in check_design(load_model(), d) if r.required)
     True
     """
-    cm = L.model_coefficients(model)
+    cm = L.controller_coefficients(model, design)
     return [*_surface_checks(design), *_eso_checks(model, design, cm), *_sampling_checks(design),
             *_lyapunov_checks(model, design, disturbance_rate=disturbance_rate,
                               envelope=envelope, error_bounds=error_bounds)]

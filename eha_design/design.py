@@ -201,8 +201,16 @@ class Design:
     sample_time: float = 0.005
     feedback_filter_hz: float = 40.0
     source: str = ""
+    #: Time scale k in (0, 1] of the controller's model of the plant: the SMC/DV-SMC law and
+    #: the model-assisted ESO use g3*k^2, A1*k^3, A2*k^2, A3*k (a copy of the plant slowed by
+    #: k; 1: the plant itself). See eha_design.tuning.defaults.controller_time_scale.
+    controller_time_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        k = self.controller_time_scale
+        if isinstance(k, bool) or not isinstance(k, int | float) or not 0 < k <= 1:
+            raise DesignError("design.controller_time_scale must be in (0, 1]; "
+                              f"received {k!r}")
         if not (math.isfinite(self.sample_time) and self.sample_time > 0):
             raise DesignError(f"design.sample_time must be > 0 s; received {self.sample_time!r}")
         if not (math.isfinite(self.feedback_filter_hz) and self.feedback_filter_hz >= 0):
@@ -219,7 +227,8 @@ class Design:
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"sample_time": self.sample_time,
-                               "feedback_filter_hz": self.feedback_filter_hz}
+                               "feedback_filter_hz": self.feedback_filter_hz,
+                               "controller_time_scale": self.controller_time_scale}
         if self.source:
             out["source"] = self.source
         for name in ("dvsmc", "smc", "observer", "position_loop", "speed_loop", "current_loop"):
@@ -300,7 +309,7 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
             raise DesignError(f"design.{name}: {exc}") from None
         except DesignError as exc:
             raise DesignError(str(exc).replace("design.loop.", f"design.{name}.")) from None
-    top = {"sample_time", "feedback_filter_hz", "source"}
+    top = {"sample_time", "feedback_filter_hz", "source", "controller_time_scale"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise DesignError(f"unknown key design.{unknown[0]}; known top-level keys: "
@@ -308,7 +317,8 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
     kwargs = {k: data[k] for k in top if k in data}
     if base is not None:
         kwargs = {"sample_time": base.sample_time, "feedback_filter_hz": base.feedback_filter_hz,
-                  "source": base.source, **kwargs}
+                  "source": base.source, "controller_time_scale": base.controller_time_scale,
+                  **kwargs}
     return Design(**blocks, **kwargs)
 
 

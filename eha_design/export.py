@@ -184,7 +184,7 @@ def build_functions(model, design) -> list[ExportedFunction]:
     DesignError
         If the design's sample time is not > 0 (from the ZOH discretisation).
     """
-    cm = L.model_coefficients(model)
+    cm = L.controller_coefficients(model, design)
     variant = design.observer.variant
     Ts = design.sample_time
     mconst = _model_constants(cm)
@@ -388,7 +388,7 @@ def manifest(functions: Sequence[ExportedFunction], model, design, lang: str,
         "files": list(files),
         "model": {"name": model.name, "source": model.source,
                   "reduced_form": {s.name: {"value": float(v), "unit": u} for s, v, u in
-                                   zip(L.MODEL_COEFFS, L.model_coefficients(model),
+                                   zip(L.MODEL_COEFFS, L.controller_coefficients(model, design),
                                        L.MODEL_COEFF_UNITS, strict=True)}},
         "design": design.to_dict(),
         "sample_time_s": design.sample_time,

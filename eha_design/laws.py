@@ -341,6 +341,20 @@ def model_coefficients(model) -> np.ndarray:
     return np.array([float(num[k]) for k in ("g3", "A1", "A2", "A3")])
 
 
+def controller_coefficients(model, design=None) -> np.ndarray:
+    """``[g3, A1, A2, A3]`` of the controller's model: the plant's, time-scaled by
+    ``design.controller_time_scale`` k (g3*k^2, A1*k^3, A2*k^2, A3*k; k = 1: the plant).
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> np.round(controller_coefficients(load_model("wang2021")), 2).tolist()
+    [12.74, 0.0, -37008.88, -175.62]
+    """
+    k = 1.0 if design is None else float(design.controller_time_scale)
+    return model_coefficients(model) * np.array([k**2, k**3, k**2, k])
+
+
 def _block(design, kind: str):
     block = getattr(design, _BLOCK[_check_kind(kind)], design)
     names = [s.name for s in GAINS[kind]]

@@ -338,7 +338,7 @@ def epsilon_bound(model, design, kind: str = "dvsmc", *, disturbance_rate: float
     """
     block = design.dvsmc if kind == "dvsmc" else design.smc
     variant = design.observer.variant
-    cm = L.model_coefficients(model)
+    cm = L.controller_coefficients(model, design)
     env = envelope or default_envelope(model)
     res = estimation_residual(kind, "sign", variant)
     gains = dict(zip(L.GAINS[kind], L.gain_vector(design, kind), strict=True))

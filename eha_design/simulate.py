@@ -306,8 +306,9 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         nz = np.random.default_rng(seed).normal(0.0, noise_std, K + 1) if noise_std > 0 \
             else np.zeros(K + 1)
     p = parameter_vector(model)
-    cm = model_coefficients(model, p) if controller_model is None else \
-        model_coefficients(controller_model)
+    k = design.controller_time_scale  # the controller's model, slowed by k (1: the plant)
+    cm = (model_coefficients(model, p) if controller_model is None else
+          model_coefficients(controller_model)) * np.array([k**2, k**3, k**2, k])
     updates = _inner_updates(design)
     if n_sub is None:
         # the default substep count, raised to a multiple of the discrete drive-loop rates

@@ -26,6 +26,6 @@ def test_markdown_and_html_carry_the_same_table(tmp_path):
     doc = Report("T").heading("H").table(["a", "b|c"], [[1.23456, "x"]]).figure(png, "cap")
     md, ht = doc.write(tmp_path)
     text = md.read_text()
-    assert "| a | b|c |" in text and "| 1.23 | x |" in text and "](fig.png)" in text
+    assert "| a | b\\|c |" in text and "| 1.23 | x |" in text and "](fig.png)" in text
     page = ht.read_text()
     assert "<td>1.23</td>" in page and "data:image/png;base64," in page

@@ -41,6 +41,11 @@ from eha_design.tuning import (
     tune_pi,
     tune_pid,
 )
+from eha_design.tuning.defaults import (
+    controller_time_scale,
+    default_controller_model,
+    fastest_model_mode,
+)
 
 # control.stability_margins finds crossings by its own root finding / interpolation; on the
 # loops here it agrees with the tuning equations to ~1e-8 relative (measured). The
@@ -381,7 +386,7 @@ def test_default_design_on_second_model_and_cache(compact):
     t = tune_cascade(compact)
     assert d.current_loop == t.loops["current"].gains
     assert d.position_loop.sample_time == d.sample_time == 0.005
-    assert d.source.startswith("tuning.default_design v1")
+    assert d.source.startswith("tuning.default_design v2")
 
 
 def test_default_design_of_the_as_printed_model_is_relaxed_and_says_so(model_as_printed):
@@ -412,6 +417,62 @@ def test_outer_defaults_follow_the_documented_rules(model):
     assert xi(0.005) == pytest.approx(1 / 1.25, rel=1e-12)
     assert xi(0.05) == pytest.approx(1 / 26, rel=1e-12)
     assert d.smc.xi == 0.707 and d.smc.omega_n == dv.omega_n
+
+
+def _hydraulic_mode(m):
+    """sqrt(-A2) by hand for Ks = 0 [rad/s]: the oil column k = 4 beta_e / V0 (SPEC §1) against
+    the mass, with the viscous-leakage coupling, -A2 = k (A^2 + Bc Lc) / M."""
+    c = m.cylinder
+    return math.sqrt(4 * c.bulk_modulus / c.volume * (c.area**2 + c.viscous_friction * c.leakage)
+                     / m.load.mass)
+
+
+def test_controller_model_rule_caps_the_fastest_mode_at_a_third_of_nyquist(model, compact):
+    Ts = 0.005
+    limit = math.pi / (3 * Ts)
+    # wang2021: 192.4 rad/s < 209.4 rad/s, the controller keeps the plant model
+    assert _hydraulic_mode(model) < limit
+    assert controller_time_scale(model, Ts) == 1.0
+    assert default_controller_model(model, Ts) is model
+    wh = _hydraulic_mode(compact)
+    k = controller_time_scale(compact, Ts)
+    # 1e-9: the hand formula and the symbolic reduced form differ by rounding only
+    assert fastest_model_mode(compact) == pytest.approx(wh, rel=1e-9)
+    assert k == pytest.approx(limit / wh, rel=1e-9)
+    cm = default_controller_model(compact, Ts)
+    plant_c, ctrl_c = laws.model_coefficients(compact), laws.model_coefficients(cm)
+    # a time scaling by k: g3, A2 times k^2 and A3 times k (A1 = 0 for Ks = 0) ...
+    np.testing.assert_allclose(ctrl_c[[0, 2, 3]], plant_c[[0, 2, 3]] * [k**2, k**2, k],
+                               rtol=1e-12)
+    # ... so the poles of s^3 - A3 s^2 - A2 s - A1 are the plant's times k (rtol: np.roots)
+    np.testing.assert_allclose(np.sort_complex(np.roots([1, -ctrl_c[3], -ctrl_c[2], -ctrl_c[1]])),
+                               k * np.sort_complex(np.roots([1, -plant_c[3], -plant_c[2],
+                                                             -plant_c[1]])), rtol=1e-9,
+                               atol=1e-9)
+    assert fastest_model_mode(cm) == pytest.approx(limit, rel=1e-9)
+    # ... keeping the motor speed that matches a velocity, -A2/g3 = (A^2 + Bc Lc) / (A Dp)
+    c = compact.cylinder
+    assert -ctrl_c[2] / ctrl_c[0] == pytest.approx(
+        (c.area**2 + c.viscous_friction * c.leakage) / (c.area * compact.pump.displacement),
+        rel=1e-12)
+    # with Ks != 0 (A1 != 0) A1 scales by k^3
+    stiff = compact.with_values({"load.stiffness": 1e6})
+    ks = controller_time_scale(stiff, Ts)
+    assert laws.model_coefficients(default_controller_model(stiff, Ts))[1] == pytest.approx(
+        laws.model_coefficients(stiff)[1] * ks**3, rel=1e-12)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"sample_time": 0.0}, "sample_time must be a finite number > 0 s; received 0.0"),
+    ({"sample_time": float("nan")}, "sample_time must be a finite number > 0 s"),
+    ({"sample_time": 0.005, "fraction": 0.0}, r"fraction must lie in \(0, 1\]; received 0.0"),
+    ({"sample_time": 0.005, "fraction": 1.5}, r"fraction must lie in \(0, 1\]; received 1.5"),
+])
+def test_controller_model_rule_rejects_bad_input(model, kwargs, match):
+    with pytest.raises(DesignError, match=match):
+        controller_time_scale(model, **kwargs)
+    with pytest.raises(DesignError, match=match):
+        default_controller_model(model, **kwargs)
 
 
 # ---------------------------------------------------------------- command line

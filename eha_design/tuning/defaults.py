@@ -1,5 +1,10 @@
 """The default design of a model: the tuned cascade plus rule-based outer-loop gains.
 
+The outer gains (:func:`default_outer_gains`) are the same for every model at a given sample
+time and filter; what adapts the SMC / DV-SMC and its ESO to a plant whose hydraulic mode is
+too fast for the sample rate is the controller's model (:func:`default_controller_model`, the
+plant time-scaled so that its fastest mode is at most pi/(3 Ts), :func:`controller_time_scale`).
+
 Examples
 --------
 >>> from eha_design.params import load_model
@@ -13,11 +18,18 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from ..design import Design, DVSMCGains, ObserverGains, SMCGains
+from ..errors import DesignError
 from ..params import Model
 from .cascade import CascadeTuning, tune_cascade
 
-__all__ = ["default_design", "default_outer_gains", "design_from_tuning"]
+__all__ = ["CONTROLLER_MODE_FRACTION", "controller_time_scale", "default_controller_model",
+           "default_design", "default_outer_gains", "design_from_tuning", "fastest_model_mode"]
+
+#: Fastest mode of the controller's model, as a fraction of the Nyquist frequency pi/Ts.
+CONTROLLER_MODE_FRACTION = 1.0 / 3.0
 
 
 def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: float,
@@ -94,6 +106,116 @@ def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: f
             "delta": _round(1.0 / e_ref**2), "xi_min": 0.0, "xi_max": 1.0, "xi": 0.707}
 
 
+def fastest_model_mode(model: Model) -> float:
+    """The largest ``|s|`` [rad/s] among the roots of ``s^3 - A3 s^2 - A2 s - A1``.
+
+    The poles of the reduced model ``z3' = g3 u + A3 z3 + A2 z2 + A1 z1 + fd`` that the SMC /
+    DV-SMC law and the model-assisted ESO are built on: for a load without stiffness (Ks = 0)
+    0 and the hydraulic pair, of modulus ``sqrt(-A2)`` (wang2021: 192.4 rad/s, compact_eha:
+    777.7 rad/s, as printed by ``python benchmarks/bench_defaults.py [MODEL]``).
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> round(fastest_model_mode(load_model("wang2021")), 1)
+    192.4
+    """
+    from ..laws import model_coefficients
+
+    _, a1, a2, a3 = model_coefficients(model)
+    return float(np.max(np.abs(np.roots([1.0, -a3, -a2, -a1]))))
+
+
+def controller_time_scale(model: Model, sample_time: float,
+                          fraction: float = CONTROLLER_MODE_FRACTION) -> float:
+    """Time-scale factor ``k = min(1, fraction * pi / (Ts * w_max))`` of the controller's model.
+
+    Rule: the SMC / DV-SMC law cancels the modes of its model (``A1..A3`` through ``g3``) and
+    the model-assisted ESO integrates them, with a zero-order-hold controller that sees the
+    plant only every Ts. A mode above about a third of the Nyquist frequency ``pi/Ts`` cannot
+    be cancelled from samples: the law then depends on a motor-speed term ``-(A2/g3) zh2``
+    (the flow that matches the estimated velocity) whose relative error, not the designed
+    surface, decides the motion. So the controller gets a model whose fastest mode
+    (:func:`fastest_model_mode`, ``w_max``) is at most ``fraction * pi / Ts``; slower plants
+    keep their own model (``k = 1``). 200 Hz: ``pi/(3 Ts) = 209.4 rad/s``, so wang2021
+    (192.4 rad/s) keeps k = 1 and compact_eha (777.7 rad/s) gets k = 0.269.
+
+    Measured with ``python benchmarks/bench_defaults.py compact_eha --steps 3,10,30
+    [--controller-model plant] [--fraction F]`` (default design, 2 kN load, 200 Hz, 2.5 s
+    runs): with its own model (``plant``) the compact SMC and DV-SMC never settle (continuous
+    law 1.2/3.8/15.5 mm short at 2.5 s, sampled law diverges); with this rule (k = 0.269)
+    every 3/10/30 mm step settles with no overshoot, in 0.56-0.78 s (continuous law) and
+    0.72-0.86 s (sampled law), error at 2.5 s <= 5.0 um. wang2021 (k = 1) is unchanged. The
+    fraction has a floor and a ceiling: F = 0.318 (mode at 200 rad/s) lets the continuous
+    30 mm DV-SMC step overshoot 0.147 mm against 0.041 mm for SMC, F = 0.239 (150 rad/s)
+    1.35 mm (SMC) and 2.17 mm (DV-SMC); F = 0.374 (235 rad/s) gives no overshoot but settling
+    in 0.83-1.00 s and 9.7 um left at 2.5 s on the continuous 30 mm DV-SMC step.
+
+    Parameters
+    ----------
+    model : Model
+        The plant model the controller would otherwise use.
+    sample_time : float
+        Outer-loop sample time Ts [s], > 0.
+    fraction : float
+        Allowed fastest mode as a fraction of ``pi/Ts``, in (0, 1].
+
+    Returns
+    -------
+    float
+        k in (0, 1] (dimensionless).
+
+    Raises
+    ------
+    DesignError
+        If ``sample_time`` or ``fraction`` is out of range.
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> controller_time_scale(load_model("wang2021"), 0.005)
+    1.0
+    >>> round(controller_time_scale(load_model("compact_eha"), 0.005), 3)
+    0.269
+    """
+    if not (isinstance(sample_time, int | float) and math.isfinite(sample_time)
+            and sample_time > 0):
+        raise DesignError(f"sample_time must be a finite number > 0 s; received {sample_time!r}")
+    if not (isinstance(fraction, int | float) and 0 < fraction <= 1):
+        raise DesignError(f"fraction must lie in (0, 1]; received {fraction!r}")
+    w_max = fastest_model_mode(model)
+    limit = fraction * math.pi / sample_time
+    return 1.0 if w_max <= limit else limit / w_max
+
+
+def default_controller_model(model: Model, sample_time: float,
+                             fraction: float = CONTROLLER_MODE_FRACTION) -> Model:
+    """The model the default SMC / DV-SMC and ESO are given: ``model`` slowed down by k.
+
+    ``k = controller_time_scale(model, sample_time, fraction)``; for k = 1 ``model`` itself.
+    Otherwise the copy has ``load.mass / k``, ``cylinder.bulk_modulus * k`` and
+    ``load.stiffness * k``: every term of the reduced form then scales as a time scaling by k
+    (``g3, A2 -> k^2``, ``A3 -> k``, ``A1 -> k^3``), so the model's poles are those of
+    ``model`` times k (same damping ratios) and its static relations are unchanged
+    (``A2 / g3``, the motor speed that matches a piston velocity, and ``A1 / g3``). Use it
+    as ``simulate(model, ..., controller_model=default_controller_model(model, Ts))``.
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> cm = default_controller_model(load_model("compact_eha"), 0.005)
+    >>> round(fastest_model_mode(cm), 1)
+    209.4
+    """
+    k = controller_time_scale(model, sample_time, fraction)
+    if k == 1.0:
+        return model
+    return model.with_values({"load.mass": model.load.mass / k,
+                              "cylinder.bulk_modulus": model.cylinder.bulk_modulus * k,
+                              "load.stiffness": model.load.stiffness * k},
+                             name=f"{model.name} (controller model, time scale {k:.4g})")
+
+
 def _round(x: float) -> float:
     """``x`` to 6 significant digits (so that 0.3/0.005 is written as 60, not 59.99999...)."""
     return float(f"{x:.6g}")
@@ -111,6 +233,7 @@ def design_from_tuning(model: Model, tuning: CascadeTuning) -> Design:
         + (" (relaxed)" if lp.notes else "")
         for n, lp in tuning.loops.items()
     )
+    k = controller_time_scale(model, ts)
     return Design(
         dvsmc=DVSMCGains(omega_n=outer["omega_n"], xi_min=outer["xi_min"],
                          xi_max=outer["xi_max"], delta=outer["delta"],
@@ -123,8 +246,9 @@ def design_from_tuning(model: Model, tuning: CascadeTuning) -> Design:
         current_loop=tuning.loops["current"].gains,
         sample_time=ts,
         feedback_filter_hz=t.feedback_filter_hz,
-        source=f"tuning.default_design v1: {summary}; omega0={outer['omega0']:g} rad/s, "
-               f"omega_n={outer['omega_n']:g} rad/s",
+        controller_time_scale=k,
+        source=f"tuning.default_design v2: {summary}; omega0={outer['omega0']:g} rad/s, "
+               f"omega_n={outer['omega_n']:g} rad/s, controller model time scale {k:.3g}",
     )  # fmt: skip
 
 
@@ -146,7 +270,7 @@ def default_design(model: Model) -> Design:
     --------
     >>> from eha_design.params import load_model
     >>> d = default_design(load_model("wang2021"))
-    >>> d.source.startswith("tuning.default_design v1")
+    >>> d.source.startswith("tuning.default_design v2")
     True
     """
     key = _model_key(model)
