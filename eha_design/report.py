@@ -39,6 +39,14 @@ def fmt(value, digits: int = 3) -> str:
     return f"{value:.{digits}g}"
 
 
+def markdown_table(header: list[str], rows: list[list], digits: int = 3) -> str:
+    """A Markdown table; numbers to ``digits`` significant digits (:func:`fmt`), ``|`` escaped."""
+    def line(cells):
+        return "| " + " | ".join(fmt(c, digits).replace("|", "\\|") for c in cells) + " |"
+
+    return "\n".join([line(header), "|" + "---|" * len(header), *(line(r) for r in rows)])
+
+
 @dataclass
 class Report:
     """An ordered list of blocks with a title."""
@@ -84,12 +92,7 @@ class Report:
             elif kind == "bullets":
                 out += [f"- {item}" for item in rest[0]] + [""]
             elif kind == "table":
-                header, rows = rest
-                out.append("| " + " | ".join(h.replace("|", "\\|") for h in header) + " |")
-                out.append("|" + "---|" * len(header))
-                out += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |"
-                        for r in rows]
-                out.append("")
+                out += [markdown_table(*rest), ""]
             elif kind == "figure":
                 path, caption = rest
                 rel = path.relative_to(base) if base is not None else path

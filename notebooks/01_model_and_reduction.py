@@ -48,7 +48,7 @@ from scipy.integrate import solve_ivp
 
 from eha_design import derived, errata, plant
 from eha_design.params import load_model, parameter_keys, parameter_unit
-from eha_design.report import fmt
+from eha_design.report import markdown_table
 
 EHA_QUICK = os.environ.get("EHA_QUICK") == "1"
 RNG = np.random.default_rng(20210103)
@@ -56,11 +56,7 @@ RNG = np.random.default_rng(20210103)
 
 def show_table(header, rows, digits=4):
     """Render a Markdown table (numbers to ``digits`` significant digits)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        cells = [fmt(v, digits) if not isinstance(v, str) else v for v in row]
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    display(Markdown("\n".join(lines)))
+    display(Markdown(markdown_table(header, rows, digits)))
 
 
 # %% [markdown]

@@ -52,7 +52,7 @@ from eha_design import checks, errata, export, lyapunov, observer, stability
 from eha_design import laws as L
 from eha_design.design import design_for
 from eha_design.params import load_model
-from eha_design.report import fmt
+from eha_design.report import markdown_table
 
 EHA_QUICK = os.environ.get("EHA_QUICK") == "1"
 RNG = np.random.default_rng(20210103)
@@ -60,11 +60,7 @@ RNG = np.random.default_rng(20210103)
 
 def show_table(header, rows, digits=4):
     """Render a Markdown table (numbers to ``digits`` significant digits)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        cells = [fmt(v, digits) if not isinstance(v, str) else v for v in row]
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    display(Markdown("\n".join(lines)))
+    display(Markdown(markdown_table(header, rows, digits)))
 
 
 model = load_model("wang2021")

@@ -45,7 +45,7 @@ from IPython.display import Markdown, display
 from eha_design import plots
 from eha_design.derived import derived_quantities
 from eha_design.params import load_model
-from eha_design.report import fmt
+from eha_design.report import markdown_table
 from eha_design.simulate import simulate
 from eha_design.tuning import (
     LOOP_NAMES,
@@ -66,11 +66,7 @@ EHA_QUICK = os.environ.get("EHA_QUICK") == "1"
 
 def show_table(header, rows, digits=4):
     """Render a Markdown table (numbers to ``digits`` significant digits)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        cells = [fmt(v, digits) if not isinstance(v, str) else v for v in row]
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    display(Markdown("\n".join(lines)))
+    display(Markdown(markdown_table(header, rows, digits)))
 
 
 model = load_model("wang2021")

@@ -46,7 +46,7 @@ from eha_design import plots
 from eha_design.checks import check_design, failures
 from eha_design.design import design_for
 from eha_design.params import load_model
-from eha_design.report import fmt
+from eha_design.report import markdown_table
 from eha_design.simulate import EndStopWarning, simulate
 
 EHA_QUICK = os.environ.get("EHA_QUICK") == "1"
@@ -57,11 +57,7 @@ CONTROLLERS = {"PID": "pid", "SMC": "smc", "DV-SMC": "dvsmc"}
 
 def show_table(header, rows, digits=4):
     """Render a Markdown table (numbers to ``digits`` significant digits)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        cells = [fmt(v, digits) if not isinstance(v, str) else v for v in row]
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    display(Markdown("\n".join(lines)))
+    display(Markdown(markdown_table(header, rows, digits)))
 
 
 model = load_model("wang2021")

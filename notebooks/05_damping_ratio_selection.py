@@ -46,7 +46,7 @@ from eha_design import plots
 from eha_design.design import DVSMCGains, design_for
 from eha_design.metrics import step_metrics
 from eha_design.params import load_model
-from eha_design.report import fmt
+from eha_design.report import fmt, markdown_table
 from eha_design.sim.graph import OUT, gain_names
 from eha_design.simulate import gain_vector, simulate, simulate_batch
 
@@ -57,11 +57,7 @@ STEPS_MM = (5, 15, 50)
 
 def show_table(header, rows, digits=4):
     """Render a Markdown table (numbers to ``digits`` significant digits)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        cells = [fmt(v, digits) if not isinstance(v, str) else v for v in row]
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    display(Markdown("\n".join(lines)))
+    display(Markdown(markdown_table(header, rows, digits)))
 
 
 _xi_fn = sp.lambdify([L.E0, L.xi_min, L.xi_max, L.delta], L.gamma() / (2 * L.omega_n), "numpy")
