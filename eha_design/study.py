@@ -264,6 +264,9 @@ def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reprodu
         for c in ("smc", "dvsmc"):
             extra[f"{c}_{law}"] = {f"{s * 1e3:g}mm": _metrics(simulate(
                 model, c, s, duration=t_step, design=design, law=law)) for s in STEPS}
+    for c in ("smc", "dvsmc"):  # the law alone: true states instead of the ESO's estimates
+        extra[f"{c}_true_states"] = {f"{s * 1e3:g}mm": _metrics(simulate(
+            model, c, s, duration=t_step, design=design, estimates="true")) for s in STEPS}
     printed = simulate(model, "dvsmc", 0.05, duration=t_step, design=design, law="printed",
                        on_divergence="return")
     extra["printed_eq21"] = {"diverged": bool(printed.meta.get("diverged", False)),
@@ -322,15 +325,19 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
         "Why results differ: the paper gives none of its PID gains, ωn, ε, φ, ESO gains or τ, "
         "and Table 1's Ks cannot be what it simulated; this run uses the toolkit's tuned "
         "default design (section 3) on the corrected model, sampled at 200 Hz with the 40 Hz "
-        "feedback filter. The default boundary layer makes the reaching law act linearly on "
-        "these steps, which removes most of the SMC overshoot the paper reports; the "
-        "optimiser (`eha-design optimise`) and the ξmax sweep explore the trade-off.")
+        "feedback filter. The default ESO (bandwidth of the base polynomial, model-assisted) "
+        "leaves one slow estimation-error pole (see `eha-design check`), which slows the "
+        "final approach of SMC and DV-SMC alike and removes their overshoot here; with the "
+        "true states instead of the estimates (section 6, 'true states' rows) both overshoot "
+        "and the DV surface's advantage can be judged on the law alone.")
     doc.heading("6. Beyond the paper", level=3)
     brow = []
     for key, label in (("smc_xi_1", "SMC ξ = 1"), ("smc_continuous", "SMC, continuous law"),
                        ("smc_sampled", "SMC, sampled-data law"),
                        ("dvsmc_continuous", "DV-SMC, continuous law"),
-                       ("dvsmc_sampled", "DV-SMC, sampled-data law")):
+                       ("dvsmc_sampled", "DV-SMC, sampled-data law"),
+                       ("smc_true_states", "SMC, true states (no ESO)"),
+                       ("dvsmc_true_states", "DV-SMC, true states (no ESO)")):
         brow.append([label] + [f"{extra[key][f'{s * 1e3:g}mm']['overshoot_m'] * 1e3:.3f} / "
                                f"{fmt(extra[key][f'{s * 1e3:g}mm']['settling_time_s'])}"
                                for s in STEPS])
