@@ -1,0 +1,478 @@
+"""The ``[optimise]`` configuration: scenarios, cost weights, gain bounds, limits, robust set.
+
+A configuration comes from a model file's ``[optimise]`` section, from a separate TOML file
+with that section, or from the defaults; command-line flags override it
+(:meth:`OptimiseConfig.replace`). Every key is optional::
+
+    [optimise]
+    controller = "dvsmc"        # "dvsmc" | "smc"
+    horizon = 0.6               # s, simulated time of each step scenario
+    steps = [0.005, 0.015, 0.05]  # m, step sizes from x0 (the paper's 5, 15, 50 mm)
+    x0 = 0.0                    # m, initial position
+    load = 5000.0               # N, load force (default: the model's load.force)
+    n_sub = 5                   # RK4 substeps per 5 ms sample inside the NLP
+    law = "continuous"          # "continuous" | "sampled" (the DV-SMC law variant)
+    starts = 4                  # multistart: the design's gains + the (starts - 1) best of
+                                # 10 (starts - 1) seeded Latin-hypercube points
+    seed = 0
+    max_iter = 60               # IPOPT iterations per start
+    tol = 1e-6                  # IPOPT tolerance (on the scaled problem)
+    fix = []                    # decision variables held at the design's value
+    eso_placement = "design"    # omega0 -> ESO gains as design.observer.placement: "base"
+                                # (l = [4, 6, 4, 1] omega0^i) | "error" (every error pole at
+                                # -omega0) | "design" (the starting design's placement)
+    baseline = "none"           # "none" | "differential-evolution" | "nelder-mead"
+    baseline_evaluations = 3000 # cost evaluations the derivative-free baseline may use
+
+    [optimise.sine]             # optional sinusoidal tracking scenario
+    amplitude = 0.01            # m
+    frequency_hz = 1.0          # Hz
+    duration = 2.0              # s
+    x0 = 0.01                   # m, start (and trough) of x0 + A (1 - cos 2 pi f t); default
+                                # optimise.x0 -- keep it off the end stop at 0
+
+    [optimise.weights]          # cost = mean over scenarios of the weighted terms below
+    itae = 1.0                  # ITAE / (step * T^2 / 2): 1 = never moves, 0 = perfect
+    overshoot = 1.0             # overshoot / step
+    effort = 0.0                # mean U^2 / bus^2
+    tracking = 1.0              # sine MAE / amplitude
+
+    [optimise.bounds]           # [low, high] per decision variable (SI units)
+    omega_n = [3.0, 60.0]       # rad/s
+    xi_min = [0.0, 1.5]
+    xi_max = [0.0, 1.5]
+    delta = [1e2, 1e8]          # 1/m^2
+    epsilon = [1e-2, 1e4]       # m/s^3
+    phi = [1e-3, 50.0]          # m/s^2
+    omega0 = [10.0, 150.0]      # rad/s, ESO bandwidth (all error poles at -omega0)
+
+    [optimise.limits]           # path constraints of the NLP (verified on the true loop)
+    margin = 0.95               # fraction of each limit the smoothed NLP may use
+    aggregate = "ks"            # "ks": one KS aggregate per quantity and run (conservative
+                                # by <= ln(2K)/ks_rho of the limit); "samples": one
+                                # constraint per sample, quantity and run
+    ks_rho = 200.0
+    pressure = 11e6             # Pa (default: the model's ratings.pressure)
+
+    [optimise.stability]        # design conditions imposed as NLP constraints
+    max_omega0_Ts = 0.5         # omega0 * Ts <= 0.5 (ESO slow against the sample rate)
+    min_observer_ratio = 2.0    # omega0 >= 2 omega_n (estimates faster than the surface)
+    max_reaching_Ts = 1.0       # (k_exp + epsilon/phi) Ts <= 1: inside the boundary layer
+                                # sigma[k+1] = (1 - r) sigma[k] contracts without changing
+                                # sign (r < 2 contracts, but r > 1 alternates sample to sample)
+    min_damping = 0.1           # xi_min + xi_max >= 0.1 (surface Hurwitz at e = 0)
+
+    [optimise.smoothing]        # smooth stand-ins for |e| and max in the cost only
+    abs_eps = 1e-3              # |e| ~ sqrt(e^2 + (abs_eps*step)^2) - abs_eps*step
+    ks_rho = 1000.0             # max(0, y_1..y_K) ~ ln(1 + sum exp(rho y_k)) / rho (KS;
+                                # above the max by <= ln(K+1)/rho of the step)
+
+    [optimise.robust]           # plant variations (relative +- ranges); --robust enables
+    enabled = false
+    mode = "worst"              # "worst" (minimise the worst case) | "mean"
+    set = "axes"                # "axes": nominal + each parameter at +-range; "corners": 2^n
+    starts = 2                  # robust starts: the nominal optimum + screened points
+    bulk_modulus = 0.3
+    mass = 0.3
+    leakage = 0.5
+    load = 0.2
+
+Examples
+--------
+>>> cfg = config_from_dict({"steps": [0.01], "weights": {"overshoot": 5.0}})
+>>> cfg.steps, cfg.weights.overshoot, cfg.weights.itae
+((0.01,), 5.0, 1.0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import ParameterError
+
+CONTROLLERS = ("dvsmc", "smc")
+#: Decision variables of each controller (order of the NLP's x).
+VARIABLES = {
+    "dvsmc": ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "omega0"),
+    "smc": ("omega_n", "xi", "epsilon", "phi", "omega0"),
+}
+#: How each variable is scaled to [0, 1]: "log" (spans decades) or "lin".
+SCALE = {"omega_n": "log", "xi_min": "lin", "xi_max": "lin", "xi": "lin", "delta": "log",
+         "epsilon": "log", "phi": "log", "omega0": "log"}
+UNITS = {"omega_n": "rad/s", "xi_min": "-", "xi_max": "-", "xi": "-", "delta": "1/m^2",
+         "epsilon": "m/s^3", "phi": "m/s^2", "omega0": "rad/s"}
+DEFAULT_BOUNDS = {"omega_n": (3.0, 60.0), "xi_min": (0.0, 1.5), "xi_max": (0.0, 1.5),
+                  "xi": (0.05, 2.0), "delta": (1e2, 1e8), "epsilon": (1e-2, 1e4),
+                  "phi": (1e-3, 50.0), "omega0": (10.0, 150.0)}
+#: Short names of the robust variations -> model parameter keys.
+ROBUST_KEYS = {"bulk_modulus": "cylinder.bulk_modulus", "mass": "load.mass",
+               "leakage": "cylinder.leakage", "load": "load.force"}
+BASELINES = ("none", "differential-evolution", "nelder-mead")
+LAWS = ("continuous", "sampled")
+
+
+def _number(where: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(f"{where} must be a number; received {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(f"{where} must be finite; received {value!r}")
+    if positive and not v > 0:
+        raise ParameterError(f"{where} must be > 0; received {value!r}")
+    if nonneg and v < 0:
+        raise ParameterError(f"{where} must be >= 0; received {value!r}")
+    return v
+
+
+def _integer(where: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ParameterError(f"{where} must be an integer >= {minimum}; received {value!r}")
+    return int(value)
+
+
+def _choice(where: str, value: Any, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise ParameterError(f"{where} must be one of {choices}; received {value!r}")
+    return value
+
+
+def _unknown(where: str, data: Mapping, known) -> None:
+    extra = sorted(set(data) - set(known))
+    if extra:
+        raise ParameterError(f"unknown key {where}.{extra[0]}; known: {', '.join(sorted(known))}")
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Cost weights (dimensionless; each term is normalised, see the module docstring)."""
+
+    itae: float = 1.0
+    overshoot: float = 1.0
+    effort: float = 0.0
+    tracking: float = 1.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _number(f"optimise.weights.{f.name}",
+                                                     getattr(self, f.name), nonneg=True))
+
+
+@dataclass(frozen=True)
+class Sine:
+    """Sinusoidal tracking scenario: ``x0 + A (1 - cos 2 pi f t)`` over ``duration`` [s], from
+    rest at ``x0`` [m] (None: the configuration's x0)."""
+
+    amplitude: float
+    frequency_hz: float
+    duration: float = 2.0
+    x0: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("amplitude", "frequency_hz", "duration"):
+            object.__setattr__(self, name, _number(f"optimise.sine.{name}", getattr(self, name),
+                                                   positive=True))
+        if self.x0 is not None:
+            object.__setattr__(self, "x0", _number("optimise.sine.x0", self.x0, nonneg=True))
+
+
+@dataclass(frozen=True)
+class Stability:
+    """Design conditions imposed as NLP constraints (see the module docstring)."""
+
+    max_omega0_Ts: float = 0.5
+    min_observer_ratio: float = 2.0
+    max_reaching_Ts: float = 1.0
+    min_damping: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _number(f"optimise.stability.{f.name}",
+                                                     getattr(self, f.name), positive=True))
+        if not self.max_reaching_Ts < 2:
+            raise ParameterError("optimise.stability.max_reaching_Ts must be < 2 (the sampled "
+                                 "boundary layer diverges at 2); received "
+                                 f"{self.max_reaching_Ts!r}")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Path constraints: ``|U| <= margin bus``, ``|i|, |i_ref| <= margin i_max``,
+    ``|dp| <= margin pressure``; ``pressure`` [Pa] None: the model's rated pressure."""
+
+    margin: float = 0.95
+    pressure: float | None = None
+    aggregate: str = "ks"
+    ks_rho: float = 200.0
+
+    def __post_init__(self) -> None:
+        _choice("optimise.limits.aggregate", self.aggregate, ("samples", "ks"))
+        object.__setattr__(self, "ks_rho", _number("optimise.limits.ks_rho", self.ks_rho,
+                                                   positive=True))
+        m = _number("optimise.limits.margin", self.margin, positive=True)
+        if m > 1:
+            raise ParameterError(f"optimise.limits.margin must be <= 1; received {self.margin!r}")
+        object.__setattr__(self, "margin", m)
+        if self.pressure is not None:
+            object.__setattr__(self, "pressure", _number("optimise.limits.pressure",
+                                                         self.pressure, positive=True))
+
+
+@dataclass(frozen=True)
+class Smoothing:
+    """Smooth stand-ins for ``|e|`` and ``max`` in the cost (the closed loop is not smoothed)."""
+
+    abs_eps: float = 1e-3
+    ks_rho: float = 1000.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _number(f"optimise.smoothing.{f.name}",
+                                                     getattr(self, f.name), positive=True))
+
+
+@dataclass(frozen=True)
+class Robust:
+    """Plant variations: ``ranges`` maps model parameter keys to relative +- ranges."""
+
+    enabled: bool = False
+    mode: str = "worst"
+    set: str = "axes"
+    starts: int = 2
+    ranges: Mapping[str, float] = field(default_factory=lambda: {
+        "cylinder.bulk_modulus": 0.3, "load.mass": 0.3, "cylinder.leakage": 0.5,
+        "load.force": 0.2})
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ParameterError(f"optimise.robust.enabled must be true or false; received "
+                                 f"{self.enabled!r}")
+        _choice("optimise.robust.mode", self.mode, ("worst", "mean"))
+        _choice("optimise.robust.set", self.set, ("axes", "corners"))
+        object.__setattr__(self, "starts", _integer("optimise.robust.starts", self.starts, 1))
+        from ..params import parameter_keys
+
+        keys = set(parameter_keys())
+        clean = {}
+        for key, r in dict(self.ranges).items():
+            if key not in keys:
+                raise ParameterError(f"optimise.robust: unknown parameter {key!r}; use "
+                                     f"{', '.join(ROBUST_KEYS)} or a model key")
+            v = _number(f"optimise.robust.{key}", r, nonneg=True)
+            if not v < 1:
+                raise ParameterError(f"optimise.robust.{key} must be a relative range < 1; "
+                                     f"received {r!r}")
+            clean[key] = v
+        object.__setattr__(self, "ranges", clean)
+
+
+@dataclass(frozen=True)
+class OptimiseConfig:
+    """What to optimise and how; see the module docstring for every key and unit."""
+
+    controller: str = "dvsmc"
+    horizon: float = 0.6
+    steps: tuple[float, ...] = (0.005, 0.015, 0.05)
+    x0: float = 0.0
+    load: float | None = None
+    sine: Sine | None = None
+    n_sub: int = 5
+    law: str = "continuous"
+    starts: int = 4
+    seed: int = 0
+    max_iter: int = 60
+    tol: float = 1e-6
+    fix: tuple[str, ...] = ()
+    eso_placement: str = "design"
+    baseline: str = "none"
+    baseline_evaluations: int = 3000
+    weights: Weights = field(default_factory=Weights)
+    bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    limits: Limits = field(default_factory=Limits)
+    stability: Stability = field(default_factory=Stability)
+    smoothing: Smoothing = field(default_factory=Smoothing)
+    robust: Robust = field(default_factory=Robust)
+
+    def __post_init__(self) -> None:
+        _choice("optimise.controller", self.controller, CONTROLLERS)
+        _choice("optimise.law", self.law, LAWS)
+        _choice("optimise.baseline", self.baseline, BASELINES)
+        _choice("optimise.eso_placement", self.eso_placement, ("design", "base", "error"))
+        object.__setattr__(self, "horizon", _number("optimise.horizon", self.horizon,
+                                                    positive=True))
+        object.__setattr__(self, "x0", _number("optimise.x0", self.x0, nonneg=True))
+        if self.load is not None:
+            object.__setattr__(self, "load", _number("optimise.load", self.load, nonneg=True))
+        if isinstance(self.steps, str | bytes) or not hasattr(self.steps, "__iter__"):
+            raise ParameterError(f"optimise.steps must be a list of step sizes [m]; received "
+                                 f"{self.steps!r}")
+        steps = tuple(_number("optimise.steps[]", s) for s in self.steps)
+        if any(s == 0 for s in steps):
+            raise ParameterError(f"optimise.steps must be non-zero step sizes [m]; received "
+                                 f"{list(self.steps)!r}")
+        if not steps and self.sine is None:
+            raise ParameterError("optimise needs at least one scenario: optimise.steps is empty "
+                                 "and there is no optimise.sine")
+        object.__setattr__(self, "steps", steps)
+        for name, lo in (("n_sub", 1), ("starts", 1), ("max_iter", 1),
+                         ("baseline_evaluations", 1)):
+            object.__setattr__(self, name, _integer(f"optimise.{name}", getattr(self, name), lo))
+        object.__setattr__(self, "seed", _integer("optimise.seed", self.seed, 0))
+        object.__setattr__(self, "tol", _number("optimise.tol", self.tol, positive=True))
+        names = VARIABLES[self.controller]
+        fix = tuple(self.fix)
+        for n in fix:
+            _choice("optimise.fix[]", n, names)
+        if len(set(fix)) == len(names):
+            raise ParameterError("optimise.fix holds every decision variable; nothing to optimise")
+        object.__setattr__(self, "fix", fix)
+        bounds = {}
+        for n, b in dict(self.bounds).items():
+            _choice("optimise.bounds key", n, names)
+            if isinstance(b, str | bytes) or not hasattr(b, "__len__") or len(b) != 2:
+                raise ParameterError(f"optimise.bounds.{n} must be [low, high]; received {b!r}")
+            lo, hi = (_number(f"optimise.bounds.{n}", v) for v in b)
+            if not lo < hi:
+                raise ParameterError(f"optimise.bounds.{n} must have low < high; received {b!r}")
+            if SCALE[n] == "log" and not lo > 0:
+                raise ParameterError(f"optimise.bounds.{n} low must be > 0 {UNITS[n]} (searched "
+                                     f"on a log scale); received {b!r}")
+            if n in ("xi_min", "xi_max", "xi") and lo < 0:
+                raise ParameterError(f"optimise.bounds.{n} low must be >= 0 (negative damping "
+                                     f"is not Hurwitz); received {b!r}")
+            bounds[n] = (lo, hi)
+        object.__setattr__(self, "bounds", bounds)
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        """The decision variables (the controller's, minus ``fix``)."""
+        return tuple(n for n in VARIABLES[self.controller] if n not in self.fix)
+
+    def bound(self, name: str) -> tuple[float, float]:
+        """``(low, high)`` of a decision variable [SI]."""
+        return self.bounds.get(name, DEFAULT_BOUNDS[name])
+
+    def replace(self, **changes) -> OptimiseConfig:
+        """A copy with fields replaced (validated again); ``weights``/``bounds`` may be partial
+        dicts merged into the current ones, ``robust`` a dict of Robust fields."""
+        if isinstance(changes.get("weights"), Mapping):
+            changes["weights"] = Weights(**{**dataclasses.asdict(self.weights),
+                                            **changes["weights"]})
+        if isinstance(changes.get("bounds"), Mapping):
+            changes["bounds"] = {**self.bounds, **changes["bounds"]}
+        if isinstance(changes.get("robust"), Mapping):
+            changes["robust"] = dataclasses.replace(self.robust, **changes["robust"])
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (JSON-ready), every bound filled in."""
+        d = dataclasses.asdict(self)
+        d["bounds"] = {n: list(self.bound(n)) for n in VARIABLES[self.controller]}
+        d["steps"] = list(self.steps)
+        d["fix"] = list(self.fix)
+        return d
+
+
+_SUB = {"weights": Weights, "sine": Sine, "limits": Limits, "stability": Stability,
+        "smoothing": Smoothing}
+
+
+def _block(name: str, cls, raw) -> Any:
+    if not isinstance(raw, Mapping):
+        raise ParameterError(f"optimise.{name} must be a table; received {raw!r}")
+    _unknown(f"optimise.{name}", raw, [f.name for f in dataclasses.fields(cls)])
+    try:
+        return cls(**raw)
+    except TypeError as exc:  # a required key missing
+        raise ParameterError(f"optimise.{name}: {exc}") from None
+
+
+def _robust(raw) -> Robust:
+    if not isinstance(raw, Mapping):
+        raise ParameterError(f"optimise.robust must be a table; received {raw!r}")
+    raw = dict(raw)
+    kw = {k: raw.pop(k) for k in ("enabled", "mode", "set", "starts") if k in raw}
+    if raw:
+        from ..params import parameter_keys
+
+        known = set(ROBUST_KEYS) | set(parameter_keys())
+        _unknown("optimise.robust", raw, known | {"enabled", "mode", "set", "starts"})
+        kw["ranges"] = {ROBUST_KEYS.get(k, k): v for k, v in raw.items()}
+    return Robust(**kw)
+
+
+def config_from_dict(data: Mapping[str, Any]) -> OptimiseConfig:
+    """An :class:`OptimiseConfig` from the contents of an ``[optimise]`` section.
+
+    Raises
+    ------
+    ParameterError
+        On an unknown key (named with its table), a wrong type or an out-of-range value.
+    """
+    if not isinstance(data, Mapping):
+        raise ParameterError(f"[optimise] must be a table; received {data!r}")
+    data = dict(data)
+    top = [f.name for f in dataclasses.fields(OptimiseConfig)]
+    _unknown("optimise", data, top)
+    kw: dict[str, Any] = {}
+    for name, cls in _SUB.items():
+        if name in data:
+            kw[name] = _block(name, cls, data.pop(name))
+    if "robust" in data:
+        kw["robust"] = _robust(data.pop("robust"))
+    if "bounds" in data:
+        b = data.pop("bounds")
+        if not isinstance(b, Mapping):
+            raise ParameterError(f"optimise.bounds must be a table; received {b!r}")
+        kw["bounds"] = dict(b)
+    for key in ("steps", "fix"):
+        if key in data:
+            v = data.pop(key)
+            if not isinstance(v, list):
+                raise ParameterError(f"optimise.{key} must be a list; received {v!r}")
+            kw[key] = tuple(v)
+    kw.update(data)
+    return OptimiseConfig(**kw)
+
+
+def load_config(path: str | Path) -> OptimiseConfig:
+    """Read the ``[optimise]`` section of a TOML file (a model file or a separate one).
+
+    Raises
+    ------
+    ParameterError
+        If the file is missing, is not valid TOML or has no ``[optimise]`` section, or as
+        :func:`config_from_dict` (the message starts with the file name).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError(f"optimise config file {str(path)!r} not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: malformed TOML: {exc}") from None
+    if "optimise" not in data:
+        raise ParameterError(f"{path}: no [optimise] section")
+    try:
+        return config_from_dict(data["optimise"])
+    except ParameterError as exc:
+        raise ParameterError(f"{path}: {exc}") from None
+
+
+def config_for(model, path: str | Path | None = None) -> OptimiseConfig:
+    """The configuration for ``model``: ``path``'s ``[optimise]`` section, else the model
+    file's, else the defaults."""
+    if path is not None:
+        return load_config(path)
+    if "optimise" in model.extra:
+        where = str(model.path) if model.path else model.name
+        try:
+            return config_from_dict(model.extra["optimise"])
+        except ParameterError as exc:
+            raise ParameterError(f"{where}: {exc}") from None
+    return OptimiseConfig()

@@ -1,0 +1,644 @@
+"""Multistart IPOPT on the gain NLP, the derivative-free baseline, and true-loop verification.
+
+:func:`optimise` builds the :class:`~eha_design.optimise.problem.Problem`, compiles it
+(:mod:`eha_design.optimise.compile`), runs IPOPT from the design's gains and from seeded random
+points, and re-simulates the best design with the *true* closed loop (:func:`resimulate`:
+:func:`eha_design.simulate.simulate`, compiled C backend, the default 10 RK4 substeps, no
+smoothing anywhere), taking the best start whose true loop respects every limit. It reports the
+stated cost before and after both in the NLP's smoothed form and exactly on the re-simulation,
+each scenario's overshoot and settling time, the design checks
+(:func:`eha_design.checks.check_design`) and, on request, a derivative-free baseline
+(:func:`run_baseline`: SciPy differential evolution or Nelder-Mead on the same compiled cost).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..design import Design
+from ..errors import DesignError
+from ..params import Model
+from .compile import Compiled, build
+from .config import OptimiseConfig, config_for
+from .problem import TERM_NAMES, ExactOps, Problem, run_terms
+
+#: A start counts as feasible when its summed constraint violation is below this (the rows are
+#: normalised by their limits, so 1e-4 is 0.01 % of a limit; IPOPT's constr_viol_tol is 1e-4).
+FEASIBILITY_TOL = 1e-4
+#: Penalty on the summed violation in the derivative-free baseline's objective.
+BASELINE_PENALTY = 1e3
+
+
+@dataclass
+class StartResult:
+    """One IPOPT start: scaled initial and final points, objective, status, iterations, time."""
+
+    index: int
+    origin: str
+    u0: list
+    u: list
+    objective: float
+    violation: float
+    status: str
+    iterations: int
+    wall_s: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.violation <= FEASIBILITY_TOL and math.isfinite(self.objective)
+
+
+@dataclass
+class TrueEvaluation:
+    """A design re-simulated with the true closed loop (see :func:`resimulate`)."""
+
+    objective: float
+    J: list
+    runs: list[dict]
+    violations: list[str]
+    #: Positions after samples 1..K of each run [m] (None if it diverged); not in the JSON.
+    positions: list = field(default_factory=list, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+
+@dataclass
+class BaselineResult:
+    """The derivative-free baseline on the same (smoothed, compiled) cost."""
+
+    method: str
+    gains: dict
+    objective: float
+    violation: float
+    evaluations: int
+    wall_s: float
+    true: TrueEvaluation | None = None
+
+
+@dataclass
+class OptimisationResult:
+    """Everything :func:`optimise` found; :meth:`to_dict` is the ``--json`` output."""
+
+    model: str
+    config: OptimiseConfig
+    names: tuple[str, ...]
+    design_before: Design
+    design_after: Design
+    gains_before: dict
+    gains_after: dict
+    cost_before: dict
+    cost_after: dict
+    true_before: TrueEvaluation
+    true_after: TrueEvaluation
+    starts: list[StartResult]
+    checks: list
+    smoothing: dict
+    timing: dict
+    baseline: BaselineResult | None = None
+    notes: list[str] = field(default_factory=list)
+    #: The plant variations (label, parameter changes); one entry without --robust.
+    variations: list = field(default_factory=list)
+    #: With the robust set: nominal / mean / worst true cost of the default design, the
+    #: nominal optimum and the robust optimum over the set.
+    tradeoff: dict | None = None
+
+    @property
+    def improved(self) -> bool:
+        """True cost after < before and the true loop after respects every limit."""
+        return self.true_after.objective < self.true_before.objective and self.true_after.ok
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (infinite values written as the string "inf")."""
+        scen = []
+        for b, a in zip(self.true_before.runs, self.true_after.runs, strict=True):
+            scen.append({"label": b["label"], "variation": b["variation"],
+                         "before": b["metrics"], "after": a["metrics"],
+                         "limits_before": b["limits"], "limits_after": a["limits"]})
+        out = {
+            "model": self.model,
+            "controller": self.config.controller,
+            "variables": list(self.names),
+            "gains_before": self.gains_before,
+            "gains_after": self.gains_after,
+            "cost_before": self.cost_before,
+            "cost_after": self.cost_after,
+            "improved": self.improved,
+            "limits_violated_after": self.true_after.violations,
+            "limits_violated_before": self.true_before.violations,
+            "scenarios": scen,
+            "checks": {"passed": not [c for c in self.checks if c.required and not c.passed],
+                       "failed": [c.name for c in self.checks if c.required and not c.passed]},
+            "smoothing": self.smoothing,
+            "starts": [asdict(s) | {"feasible": s.feasible} for s in self.starts],
+            "baseline": None if self.baseline is None else {
+                "method": self.baseline.method, "gains": self.baseline.gains,
+                "objective_nlp": self.baseline.objective, "violation": self.baseline.violation,
+                "evaluations": self.baseline.evaluations, "wall_s": self.baseline.wall_s,
+                "objective_true": None if self.baseline.true is None
+                else self.baseline.true.objective},
+            "variations": self.variations,
+            "tradeoff": self.tradeoff,
+            "timing": self.timing,
+            "notes": self.notes,
+            "config": self.config.to_dict(),
+            "design": self.design_after.to_dict(),
+        }
+        return _json_safe(out)
+
+
+def _json_safe(v):
+    if isinstance(v, dict):
+        return {str(k): _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return "inf" if v > 0 else ("-inf" if v < 0 else "nan")
+    return v
+
+
+# --------------------------------------------------------------------------- true loop
+
+
+def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
+    """Re-simulate every run of ``problem`` with ``design`` on the true closed loop.
+
+    :func:`eha_design.simulate.simulate` with its default substeps (10 RK4 per sample) and
+    backend, the law and structure of the NLP, no smoothing; the cost is the NLP's formula
+    with exact ``|e|`` and ``max``. Limits: the drive never saturated the bus voltage nor
+    limited the current reference at any substep, ``|i| <= current_limit``, ``|dp| <=
+    pressure limit``, no end stop, no divergence.
+    """
+    from ..simulate import EndStopWarning, simulate
+
+    c = problem.config
+    runs, violations, positions = [], [], []
+    costs = [[] for _ in problem.variations]
+    w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])
+    for r in problem.runs:
+        var = problem.variations[r.variation]
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", EndStopWarning)
+            res = simulate(var.model, c.controller, r.reference, r.duration, design, x0=r.x0,
+                           law=c.law, controller_model=problem.variations[0].model,
+                           on_divergence="return")
+        K = r.K
+        bus, ilim = var.model.motor.bus_voltage, var.model.motor.current_limit
+        plim = problem._pressure(r)
+        bad = []
+        if "diverged" in res.meta or len(res.time) < K + 1:
+            terms = [math.inf] * 4
+            bad.append("diverged")
+            positions.append(None)
+        else:
+            positions.append(np.asarray(res.x[1:K + 1], dtype=float))
+            terms = run_terms(r.kind, res.x[1:K + 1], res.reference[1:K + 1],
+                              res.outputs["voltage"][:K], Ts=problem.Ts, size=r.size,
+                              target=r.target, direction=r.direction,
+                              bus=bus, ops=ExactOps)
+        lim = {"max_voltage_V": float(np.max(res.outputs["voltage_peak"])),
+               "max_current_A": float(np.max(np.abs(res.i))),
+               "max_current_ref_A": float(np.max(res.outputs["current_ref_peak"])),
+               "max_pressure_Pa": float(np.max(np.abs(res.dp))),
+               "voltage_saturated": bool(res.flags["voltage_saturated"].any()),
+               "current_limited": bool(res.flags["current_limited"].any())}
+        if lim["voltage_saturated"]:
+            bad.append(f"voltage saturated at the {bus:g} V bus")
+        if lim["current_limited"] or lim["max_current_A"] > ilim:
+            bad.append(f"current beyond the {ilim:g} A limit")
+        if lim["max_pressure_Pa"] > plim:
+            bad.append(f"pressure beyond {plim:g} Pa")
+        if any(issubclass(x.category, EndStopWarning) for x in caught):
+            bad.append("left the stroke")
+        metrics = _metrics(res, r)
+        runs.append({"label": r.label, "variation": problem.variations[r.variation].label,
+                     "terms": dict(zip(TERM_NAMES, map(float, terms), strict=True)),
+                     "metrics": metrics, "limits": lim, "violations": bad})
+        violations += [f"{r.label} ({runs[-1]['variation']}): {b}" for b in bad]
+        costs[r.variation].append(float(np.dot(w, terms)))
+    J = [float(np.mean(cs)) for cs in costs]
+    worst = problem.config.robust.mode == "worst" and len(J) > 1
+    obj = max(J) if worst else float(np.mean(J))
+    return TrueEvaluation(obj, J, runs, violations, positions)
+
+
+def _metrics(res, run) -> dict:
+    keys_step = ("overshoot_m", "overshoot_pct", "settling_time_s",
+                 "settling_time_first_entry_s", "rise_time_s", "itae_m_s2", "max_voltage_V",
+                 "max_current_A", "max_pressure_Pa", "effort_V2_s")
+    try:
+        if run.kind == "step":
+            d = res.metrics(step=True).to_dict()
+            return {k: float(d[k]) for k in keys_step if k in d}
+        return {k: float(v) for k, v in res.metrics(step=False).to_dict().items()}
+    except Exception as exc:  # a diverged run has no meaningful metrics
+        return {"error": str(exc)}
+
+
+# --------------------------------------------------------------------------- progress
+
+
+class _Progress(ca.Callback):
+    """IPOPT iteration callback: forwards (iteration, objective) to ``report`` and keeps the
+    best feasible iterate (IPOPT returns its last iterate, which on this piecewise-smooth
+    problem is not always its best)."""
+
+    def __init__(self, nx: int, lbg: np.ndarray, ubg: np.ndarray, npar: int):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.npar = nx, len(lbg), npar
+        self.lbg, self.ubg = np.asarray(lbg), np.asarray(ubg)
+        self.report = None
+        self.reset()
+        self.construct("eha_opt_progress", {})
+
+    def reset(self) -> None:
+        self.iteration = 0
+        self.best_f, self.best_x = math.inf, None
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity.dense(self.npar) if n == "lam_p" else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.iteration += 1
+        names = ca.nlpsol_out()
+        f = float(arg[names.index("f")])
+        g = np.asarray(arg[names.index("g")]).ravel()
+        with np.errstate(invalid="ignore"):
+            viol = float(np.sum(np.maximum(0, self.lbg - g) + np.maximum(0, g - self.ubg)))
+        if viol <= FEASIBILITY_TOL and f < self.best_f:
+            self.best_f, self.best_x = f, np.asarray(arg[names.index("x")]).ravel().copy()
+        if self.report is not None:
+            self.report(self.iteration, f)
+        return [0]
+
+
+def _say(progress, msg: str, final: bool = True) -> None:
+    if progress is not None:
+        progress(msg, final)
+
+
+# --------------------------------------------------------------------------- optimise
+
+
+def prepare_problem(model: Model, config: OptimiseConfig | None = None,
+                    design: Design | None = None, *, compile: bool | None = None,
+                    progress=None) -> tuple[Problem, Compiled, _Progress]:
+    """Build and compile the problem (see :func:`optimise`)."""
+    from ..design import design_for
+
+    config = config_for(model) if config is None else config
+    design = design_for(model) if design is None else design
+    t0 = time.perf_counter()
+    problem = Problem(model, config, design)
+    nx = len(problem.names) + (1 if problem.epigraph else 0)
+    cb = _Progress(nx, problem.lbg, problem.ubg, problem.P.size)
+    _say(progress, f"problem: {len(problem.names)} gains, {len(problem.runs)} runs, "
+         f"{len(problem.lbg)} constraints ({time.perf_counter() - t0:.1f} s); compiling ...")
+    built = build(problem, compile=compile, callback=cb)
+    _say(progress, f"solver ready ({'compiled C' if built.compiled else 'CasADi VM'}, "
+         f"{built.build_s:.1f} s)")
+    return problem, built, cb
+
+
+#: Random candidates screened per random start (cheap: one compiled cost evaluation each).
+SCREEN_FACTOR = 10
+
+
+def _draw_starts(problem: Problem, built: Compiled, n: int, seed: int,
+                 first: tuple | None = None) -> list[tuple]:
+    """``first`` (default: the design's point), then the ``n - 1`` best of ``SCREEN_FACTOR
+    (n - 1)`` seeded Latin hypercube points in [0, 1]^n, ranked by violation, then cost."""
+    starts = [first or ("design", problem.start())]
+    if n <= 1:
+        return starts
+    cand = _lhs(SCREEN_FACTOR * (n - 1), len(problem.names), seed)
+    scored = []
+    for u in cand:
+        r = built.eval_theta(u, problem.P)
+        f, v = float(r[0]), float(r[1])
+        if math.isfinite(f) and math.isfinite(v):
+            scored.append((v > FEASIBILITY_TOL, v, f, u))
+    scored.sort(key=lambda t: t[:3])
+    starts += [(f"screened {k + 1}", t[3]) for k, t in enumerate(scored[: n - 1])]
+    return starts
+
+
+def run_starts(problem: Problem, built: Compiled, cb: _Progress, *, progress=None,
+               first: tuple | None = None, count: int | None = None) -> list[StartResult]:
+    """IPOPT from each multistart point: ``first`` = ``(label, u)`` (default the design's
+    gains), then seeded screened draws, ``count`` in all (default ``config.starts``)."""
+    c = problem.config
+    n = len(problem.names)
+    results = []
+    starts = _draw_starts(problem, built, c.starts if count is None else count, c.seed, first)
+    for k, (origin, u0) in enumerate(starts):
+        x0, lbx, ubx = list(u0), [0.0] * n, [1.0] * n
+        if problem.epigraph:
+            J0 = np.asarray(built.eval_theta(u0, problem.P)[2]).ravel()
+            x0, lbx, ubx = x0 + [float(np.max(J0))], lbx + [0.0], ubx + [np.inf]
+        cb.reset()
+
+        def report(it, f, k=k):
+            _say(progress, f"start {k + 1}/{len(starts)}: iteration {it:3d}  cost {f:.6g}",
+                 final=False)
+
+        cb.report = report
+        t = time.perf_counter()
+        sol = built.solver(x0=x0, p=problem.P, lbx=lbx, ubx=ubx, lbg=problem.lbg,
+                           ubg=problem.ubg)
+        wall = time.perf_counter() - t
+        st = built.solver.stats()
+        u = np.clip(np.asarray(sol["x"]).ravel()[:n], 0.0, 1.0)
+        ev = built.eval_theta(u, problem.P)
+        status = str(st["return_status"])
+        if cb.best_x is not None:
+            ub = np.clip(cb.best_x[:n], 0.0, 1.0)
+            eb = built.eval_theta(ub, problem.P)
+            if float(eb[1]) <= FEASIBILITY_TOL and (float(eb[0]) < float(ev[0])
+                                                   or float(ev[1]) > FEASIBILITY_TOL):
+                u, ev, status = ub, eb, status + " (best feasible iterate)"
+        res = StartResult(k, origin, [float(v) for v in u0], [float(v) for v in u],
+                          float(ev[0]), float(ev[1]), status, int(st["iter_count"]), wall)
+        results.append(res)
+        _say(progress, f"start {k + 1}/{len(starts)} ({origin}): cost {res.objective:.6g}, "
+             f"violation {res.violation:.2g}, {res.iterations} iterations, {wall:.1f} s, "
+             f"{res.status}")
+    return results
+
+
+def optimise(model: Model, config: OptimiseConfig | None = None, design: Design | None = None,
+             *, compile: bool | None = None, progress=None) -> OptimisationResult:
+    """Optimise the DV-SMC (or SMC) and ESO gains of ``design`` for ``model``.
+
+    Parameters
+    ----------
+    model : Model
+    config : OptimiseConfig, optional
+        Default :func:`eha_design.optimise.config.config_for(model)` (the model file's
+        ``[optimise]`` section, else the defaults).
+    design : Design, optional
+        Starting design (default :func:`eha_design.design.design_for(model)`); its inner
+        loops, ``k_exp``, reaching law and observer variant are kept.
+    compile : bool, optional
+        Compile the NLP to C (default: if a C compiler is available).
+    progress : callable, optional
+        ``progress(message, final)``; ``final=False`` for transient per-iteration lines.
+
+    Returns
+    -------
+    OptimisationResult
+        The best feasible start whose true (re-simulated) loop respects every limit, with
+        costs and metrics before and after. With ``config.robust.enabled`` the nominal
+        problem is optimised first; its optimum is the first of ``robust.starts`` starts of
+        the robust problem, and ``result.tradeoff`` holds the nominal, mean and worst true
+        cost over the plant set of the default design, the nominal and the robust optimum.
+
+    Raises
+    ------
+    DesignError
+        If the design's reaching law is "sign" (discontinuous) or no start converged to a
+        feasible point.
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> from eha_design.optimise import OptimiseConfig, optimise
+    >>> cfg = OptimiseConfig(steps=(0.015,), horizon=0.4, starts=1, max_iter=5)
+    >>> res = optimise(load_model("wang2021"), cfg)  # doctest: +SKIP
+    >>> res.improved  # doctest: +SKIP
+    True
+    """
+    t_all = time.perf_counter()
+    from ..design import design_for
+
+    config = config_for(model) if config is None else config
+    design = design_for(model) if design is None else design
+    nominal = None
+    first = None
+    if config.robust.enabled:
+        # The nominal optimum first: it warm-starts the robust problem and is the other
+        # side of the nominal-vs-robust trade-off.
+        _say(progress, "robust: nominal optimisation first")
+        nominal = optimise(model, config.replace(robust={"enabled": False}, baseline="none"),
+                           design, compile=compile, progress=progress)
+    problem, built, cb = prepare_problem(model, config, design, compile=compile,
+                                         progress=progress)
+    c = problem.config
+    if nominal is not None:
+        first = ("nominal optimum", problem.unit(nominal.gains_after))
+        _say(progress, f"robust ({c.robust.mode} of {len(problem.variations)} plants): "
+             f"{c.robust.starts} starts")
+    t_solve = time.perf_counter()
+    starts = run_starts(problem, built, cb, progress=progress, first=first,
+                        count=c.robust.starts if nominal is not None else None)
+    solve_s = time.perf_counter() - t_solve
+    t_ver = time.perf_counter()
+    before = resimulate(problem, problem.design)
+    order = sorted((s for s in starts if s.feasible), key=lambda s: s.objective)
+    notes = []
+    if not order:
+        raise DesignError("no IPOPT start reached a feasible point (constraint violation "
+                          f"<= {FEASIBILITY_TOL:g}); violations: "
+                          f"{[round(s.violation, 4) for s in starts]}; widen the bounds, "
+                          "raise max_iter or add starts")
+    chosen, after, design_after = None, None, None
+    for s in order:
+        d = problem.to_design(np.array(s.u), source=_source(problem, s))
+        ev = resimulate(problem, d)
+        if ev.ok:
+            chosen, after, design_after = s, ev, d
+            break
+        notes.append(f"start {s.index + 1} (NLP cost {s.objective:.6g}) rejected: the true "
+                     f"loop violates {ev.violations[0]}")
+    if chosen is None:
+        s = order[0]
+        chosen, design_after = s, problem.to_design(np.array(s.u), source=_source(problem, s))
+        after = resimulate(problem, design_after)
+        notes.append("no start's true loop respects every limit; the best NLP point is "
+                     "returned with its violations listed")
+    tradeoff = None
+    if nominal is not None:
+        nom_on_set = resimulate(problem, nominal.design_after)
+        tradeoff = {name: _spread(ev) for name, ev in (("default design", before),
+                                                       ("nominal optimum", nom_on_set),
+                                                       ("robust optimum", after))}
+    verify_s = time.perf_counter() - t_ver
+    notes = problem.notes + notes
+    from ..checks import check_design
+
+    checks = check_design(problem.variations[0].model, design_after)
+    cost_before = {"nlp": float(built.eval_gains(problem.base_gains, problem.P)[0]),
+                   "true": before.objective}
+    cost_after = {"nlp": chosen.objective, "true": after.objective}
+    baseline, baseline_s = None, 0.0
+    if c.baseline != "none":
+        t_b = time.perf_counter()
+        baseline = run_baseline(problem, built, c.baseline, c.baseline_evaluations, c.seed,
+                                progress=progress)
+        baseline.true = resimulate(problem, problem.to_design(problem.unit(baseline.gains)))
+        baseline_s = time.perf_counter() - t_b
+    smoothing = smoothing_gap(problem, np.array(chosen.u), chosen.objective, after)
+    total = time.perf_counter() - t_all
+    timing = {"build_s": built.build_s, "solve_s": solve_s, "verify_s": verify_s,
+              "baseline_s": baseline_s, "total_s": total,
+              "optimiser_s": total - baseline_s, "compiled": built.compiled}
+    return OptimisationResult(
+        model=model.name, config=c, names=problem.names, design_before=problem.design,
+        design_after=design_after, gains_before=problem.design_values(),
+        gains_after=problem.gains(chosen.u), cost_before=cost_before, cost_after=cost_after,
+        true_before=before, true_after=after, starts=starts, checks=checks,
+        smoothing=smoothing, timing=timing, baseline=baseline, notes=notes,
+        variations=[{"label": v.label, "changes": v.changes} for v in problem.variations],
+        tradeoff=tradeoff)
+
+
+def _spread(ev: TrueEvaluation) -> dict:
+    """Nominal, mean and worst true cost over the plant variations, and the limit verdict."""
+    return {"nominal": ev.J[0], "mean": float(np.mean(ev.J)), "worst": float(np.max(ev.J)),
+            "limits_ok": ev.ok}
+
+
+def _source(problem: Problem, s: StartResult) -> str:
+    c = problem.config
+    return (f"eha_design.optimise: {c.controller} gains by IPOPT (start {s.index + 1}, "
+            f"{s.origin}) on steps {[f'{v * 1e3:g} mm' for v in c.steps]}"
+            f"{' + sine' if c.sine else ''}, horizon {c.horizon:g} s, weights "
+            f"itae={c.weights.itae:g} overshoot={c.weights.overshoot:g} "
+            f"effort={c.weights.effort:g} tracking={c.weights.tracking:g}"
+            f"{', robust ' + c.robust.mode if problem.epigraph or c.robust.enabled else ''}; "
+            f"NLP cost {s.objective:.6g}")
+
+
+def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
+                  true: TrueEvaluation) -> dict:
+    """How the NLP's smoothed closed loop differs from the true one at ``u``.
+
+    Three costs: the NLP objective (smoothed |e| and max, ``n_sub`` substeps), the exact cost
+    on the NLP's own rollout (the difference isolates the cost smoothing) and the exact cost of
+    the true re-simulation (10 substeps; the difference isolates the integration), plus the
+    largest position difference between the NLP rollout and the true loop over every run [m].
+    """
+    from ..sim import engine
+    from ..sim.graph import OUT
+    from ..simulate import DEFAULT_SUBSTEPS
+
+    g = problem.full_gains(u)
+    c = problem.config
+    w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])
+    costs = [[] for _ in problem.variations]
+    dx = 0.0
+    for r, xt in zip(problem.runs, true.positions, strict=True):
+        p = r.prep
+        X, O = engine.casadi_rollout(p.step(), p.xc0, p.ref[: r.K], p.F_L[: r.K],
+                                     p.noise[: r.K], p.p, g, p.cm, p.aux)
+        x = X[:, 0]
+        if np.isfinite(x).all():
+            terms = run_terms(r.kind, x, p.ref[1:r.K + 1, 0], O[:, OUT["voltage"]],
+                              Ts=problem.Ts, size=r.size, target=r.target,
+                              direction=r.direction, bus=p.aux[0],
+                              ops=ExactOps)
+        else:
+            terms = [math.inf] * 4
+        costs[r.variation].append(float(np.dot(w, terms)))
+        if xt is not None and len(xt) == len(x):
+            dx = max(dx, float(np.max(np.abs(xt - x))))
+    J = [float(np.mean(cs)) for cs in costs]
+    exact_nlp = max(J) if problem.epigraph else float(np.mean(J))
+    return {"nlp_objective_smoothed": nlp_objective,
+            "nlp_rollout_exact_cost": exact_nlp,
+            "true_loop_exact_cost": true.objective,
+            "cost_smoothing_effect": nlp_objective - exact_nlp,
+            "integration_effect": exact_nlp - true.objective,
+            "max_position_difference_m": dx,
+            "nlp_substeps": c.n_sub, "true_substeps": DEFAULT_SUBSTEPS}
+
+
+# --------------------------------------------------------------------------- baseline
+
+
+def run_baseline(problem: Problem, built: Compiled, method: str, evaluations: int, seed: int,
+                 *, progress=None) -> BaselineResult:
+    """A derivative-free optimiser on the same compiled, smoothed cost.
+
+    The objective is the NLP's (for the worst case: ``max_v J_v`` directly) plus
+    :data:`BASELINE_PENALTY` times the summed violation of the path and stability rows; the
+    search space is the same ``[0, 1]^n``. ``"differential-evolution"``:
+    :func:`scipy.optimize.differential_evolution` (population 10 n, Latin hypercube, seeded,
+    the design's gains in the initial population, no gradient polish);
+    ``"nelder-mead"``: :func:`scipy.optimize.minimize` from the design's gains, with bounds.
+    Both stop after ``evaluations`` cost evaluations.
+    """
+    from scipy.optimize import differential_evolution, minimize
+
+    n = len(problem.names)
+    count = [0]
+    best = [math.inf, None]
+
+    def phi(u):
+        count[0] += 1
+        r = built.eval_theta(u, problem.P)
+        f, v = float(r[0]), float(r[1])
+        val = f + BASELINE_PENALTY * v if math.isfinite(f) else 1e6
+        if val < best[0]:
+            best[0], best[1] = val, np.array(u)
+            if progress is not None and count[0] % 50 == 0:
+                _say(progress, f"baseline {method}: {count[0]} evaluations, best {val:.6g}",
+                     final=False)
+        return val
+
+    t = time.perf_counter()
+    u0 = problem.start()
+    if method == "differential-evolution":
+        pop = 10
+        maxiter = max(1, evaluations // (pop * n) - 1)
+        init = _lhs(pop * n, n, seed)
+        init[0] = u0
+        differential_evolution(phi, [(0.0, 1.0)] * n, maxiter=maxiter, popsize=pop, tol=0.0,
+                               atol=0.0, seed=seed, polish=False, init=init)
+    elif method == "nelder-mead":
+        minimize(phi, u0, method="Nelder-Mead", bounds=[(0.0, 1.0)] * n,
+                 options={"maxfev": evaluations, "xatol": 1e-8, "fatol": 1e-10})
+    else:
+        raise DesignError(f"baseline must be 'differential-evolution' or 'nelder-mead'; "
+                          f"received {method!r}")
+    wall = time.perf_counter() - t
+    u = best[1] if best[1] is not None else u0
+    r = built.eval_theta(u, problem.P)
+    _say(progress, f"baseline {method}: cost {float(r[0]):.6g}, violation {float(r[1]):.2g}, "
+         f"{count[0]} evaluations, {wall:.1f} s")
+    return BaselineResult(method, problem.gains(u), float(r[0]), float(r[1]), count[0], wall)
+
+
+def _lhs(m: int, n: int, seed: int) -> np.ndarray:
+    from scipy.stats import qmc
+
+    return qmc.LatinHypercube(d=n, seed=seed).random(m)
