@@ -108,8 +108,9 @@ def _encode_float(v: float) -> float | str:
     return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
 
 
-def _jsonable(obj: Any) -> Any:
-    """Convert ``obj`` to JSON-compatible values (see :meth:`SimResult.to_dict`)."""
+def jsonable(obj: Any) -> Any:
+    """Convert ``obj`` to strict-JSON values: numpy to Python, inf/nan to strings, dataclasses
+    and mappings to dicts (used by :meth:`SimResult.to_dict` and every JSON writer)."""
     if obj is None or isinstance(obj, bool | str):
         return obj
     if isinstance(obj, int | np.integer) and not isinstance(obj, np.bool_):
@@ -121,13 +122,13 @@ def _jsonable(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         if obj.dtype.kind == "f" and np.isfinite(obj).all():
             return obj.tolist()
-        return [_jsonable(v) for v in obj.tolist()] if obj.ndim else _jsonable(obj.item())
+        return [jsonable(v) for v in obj.tolist()] if obj.ndim else jsonable(obj.item())
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple | set | frozenset):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, os.PathLike):
         return os.fspath(obj)
     return str(obj)
@@ -438,15 +439,15 @@ class SimResult:
         return {
             "format": _FORMAT,
             "version": _VERSION,
-            "time": _jsonable(self.time),
+            "time": jsonable(self.time),
             "state_names": list(self.state_names),
-            "states": {s: _jsonable(self.state(s)) for s in self.state_names},
-            "reference": _jsonable(self.reference),
-            "outputs": {k: _jsonable(v) for k, v in self.outputs.items()},
+            "states": {s: jsonable(self.state(s)) for s in self.state_names},
+            "reference": jsonable(self.reference),
+            "outputs": {k: jsonable(v) for k, v in self.outputs.items()},
             "flags": {k: v.tolist() for k, v in self.flags.items()},
-            "events": _jsonable(self.events),
-            "meta": _jsonable(self.meta),
-            "units": _jsonable(self.units),
+            "events": jsonable(self.events),
+            "meta": jsonable(self.meta),
+            "units": jsonable(self.units),
         }
 
     def to_json(self, path: str | os.PathLike | None = None, *, indent: int | None = None) -> str:

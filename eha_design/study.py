@@ -29,6 +29,7 @@ from .design import design_for
 from .params import DEFAULT_MODEL, Model, load_model
 from .plant import reduced_form
 from .report import Report, fmt
+from .results import jsonable
 from .sim.references import Sine
 from .simulate import simulate
 
@@ -70,25 +71,6 @@ class _Progress:
 def _metrics(res) -> dict:
     return {k: (None if isinstance(v, float) and math.isnan(v) else v)
             for k, v in res.metrics().to_dict().items()}
-
-
-def _json_default(v):
-    if isinstance(v, float | np.floating):
-        return "inf" if math.isinf(v) else float(v)
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    return str(v)
-
-
-def _finite(obj):
-    """inf -> "inf" so that results.json is strict JSON."""
-    if isinstance(obj, dict):
-        return {str(k): _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return "inf" if obj > 0 else ("-inf" if obj < 0 else "nan")
-    return obj
 
 
 def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reproduce_out", *,
@@ -278,8 +260,7 @@ def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reprodu
     # 9. Report.
     _comparison(doc, steps, sweep, track, extra)
     results["wall_s"] = time.perf_counter() - tick.t0
-    (out / "results.json").write_text(json.dumps(_finite(results), indent=1,
-                                                 default=_json_default))
+    (out / "results.json").write_text(json.dumps(jsonable(results), indent=1))
     doc.write(out)
     tick(f"report written to {out}/report.md, report.html, results.json")
     return results

@@ -25,6 +25,7 @@ import numpy as np
 from ..design import Design
 from ..errors import DesignError
 from ..params import Model
+from ..results import jsonable
 from .compile import Compiled, build
 from .config import OptimiseConfig, config_for
 from .problem import TERM_NAMES, ExactOps, Problem, run_terms
@@ -152,19 +153,7 @@ class OptimisationResult:
             "config": self.config.to_dict(),
             "design": self.design_after.to_dict(),
         }
-        return _json_safe(out)
-
-
-def _json_safe(v):
-    if isinstance(v, dict):
-        return {str(k): _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_json_safe(x) for x in v]
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return "inf" if v > 0 else ("-inf" if v < 0 else "nan")
-    return v
+        return jsonable(out)
 
 
 # --------------------------------------------------------------------------- true loop
