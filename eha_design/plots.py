@@ -412,7 +412,10 @@ def plot_bars(
     ax.grid(True, axis="y", alpha=0.4)
     ax.set_axisbelow(True)
     if len(series) > 1:
-        ax.legend(fontsize="small")
+        # Headroom above the tallest bar so that the legend covers no bar or label.
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(lo, hi + 0.3 * (hi - lo))
+        ax.legend(fontsize="small", ncols=min(len(series), 3), loc="upper center")
     if title:
         ax.set_title(title)
     return fig
