@@ -128,9 +128,9 @@ def _surface_checks(design) -> list[CheckResult]:
 def _eso_symbolic(obs, variant: str) -> tuple[list, str]:
     """Error-polynomial coefficients in the design parameters (l_i, tau or omega_0)."""
     coeffs = error_polynomial(variant)
-    if obs.l is not None:
+    if obs.l is not None or obs.placement == "base":  # as observer.observer_gains maps them
         Ls = [L_SYM[k] / TAU ** (k + 1) for k in range(4)]
-        params = (f"l = {list(obs.l)}, tau = {obs.tau:g}")
+        params = f"l = {[float(f'{v:.6g}') for v in obs.gains()]}, tau = {obs.tau:g}"
     else:
         Ls = [e.subs(omega0, omega0 / TAU) for e in bandwidth_L(variant)]
         params = f"omega_0 = {obs.omega0:g} rad/s, tau = {obs.tau:g}"

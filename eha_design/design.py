@@ -54,7 +54,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from .errors import DesignError
+from .errors import DesignError, IncompleteDesignError
 
 REACHING_LAWS = ("sign", "sat", "exponential")
 OBSERVER_VARIANTS = ("model", "integrator")
@@ -292,7 +292,7 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
         raw = data.pop(name, None)
         if raw is None:
             if base is None:
-                raise DesignError(f"design.{name} is missing")
+                raise IncompleteDesignError(f"design.{name} is missing")
             blocks[name] = getattr(base, name)
             continue
         known = {f.name for f in fields(cls)}
@@ -335,8 +335,8 @@ def load_design(path: str | Path, base: Design | None = None) -> Design:
         raise DesignError(f"{path}: no [design] section")
     try:
         return design_from_dict(data["design"], base=base)
-    except DesignError as exc:
-        raise DesignError(f"{path}: {exc}") from None
+    except DesignError as exc:  # same type (IncompleteDesignError stays one), with the file
+        raise type(exc)(f"{path}: {exc}") from None
 
 
 def design_for(model, design_path: str | Path | None = None) -> Design:
@@ -350,10 +350,8 @@ def design_for(model, design_path: str | Path | None = None) -> Design:
     if design_path is not None:
         try:  # a complete design file needs no default design (computing one takes seconds)
             return load_design(design_path)
-        except DesignError as exc:
-            if "is missing" not in str(exc):
-                raise
-        return load_design(design_path, base=default_design(model))
+        except IncompleteDesignError:
+            return load_design(design_path, base=default_design(model))
     if "design" in model.extra:
         return design_from_dict(model.extra["design"], base=default_design(model))
     return default_design(model)

@@ -13,5 +13,9 @@ class DesignError(EhaDesignError, ValueError):
     """A controller or observer design violates a stability or feasibility condition."""
 
 
+class IncompleteDesignError(DesignError):
+    """A design file lacks a block that a default design can supply."""
+
+
 class SimulationError(EhaDesignError, RuntimeError):
     """A simulation diverged, produced NaN or left the physical envelope."""

@@ -448,7 +448,7 @@ def export(model, design, lang: str, out_dir, basename: str = BASENAME, n_vector
         paths["python"].write_text(python_source(fns, model, design))
     paths["test_vectors"] = out_dir / "test_vectors.json"
     paths["test_vectors"].write_text(json.dumps(make_test_vectors(fns, n_vectors), indent=1))
-    paths["manifest"] = out_dir / "manifest.json"
     files = [p.name for p in paths.values()] + ["manifest.json"]
+    paths["manifest"] = out_dir / "manifest.json"
     paths["manifest"].write_text(json.dumps(manifest(fns, model, design, lang, files), indent=1))
     return paths

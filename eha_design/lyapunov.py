@@ -175,7 +175,8 @@ class Envelope:
         for name in ("position", "velocity", "acceleration", "jerk", "velocity_error",
                      "acceleration_error"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
+            if isinstance(v, bool) or not (isinstance(v, int | float) and np.isfinite(v)
+                                           and v >= 0):
                 raise DesignError(f"envelope.{name} must be a finite number >= 0; received {v!r}")
 
 
@@ -221,7 +222,7 @@ def disturbance_rate_bound(model, variant: str, envelope: Envelope | None = None
     for name, v in (("load_rate", load_rate), ("load_accel", load_accel),
                     ("friction_rate", friction_rate), ("friction_accel", friction_accel),
                     ("flow_rate", flow_rate)):
-        if not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
+        if isinstance(v, bool) or not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
             raise DesignError(f"{name} must be a finite number >= 0; received {v!r}")
     fd_expr = reduced_form().fd
     subs = parameter_subs(model)

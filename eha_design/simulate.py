@@ -17,7 +17,8 @@ What is simulated (SPEC §1, §6; :mod:`eha_design.sim.graph` for the equations)
   "pid" (position PID, derivative on the measurement, conditional-integration anti-windup),
   "smc" / "dvsmc" (law from :mod:`eha_design.laws`, continuous ESO from
   :mod:`eha_design.observer` integrated over the sample with its inputs held), or
-  "open-loop" (a voltage profile applied to the motor, clipped to the bus);
+  "open-loop" (a voltage profile applied to the motor; a demand beyond ±bus_voltage is an
+  error);
 - feedback: the measured position is the plant position plus seeded sensor noise through the
   rig's 2nd-order Butterworth filter (``design.feedback_filter_hz``, 40 Hz), sampled;
 - the speed command u* is limited to ±speed_limit (default bus_voltage / Ke, the no-load
@@ -286,8 +287,20 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     t = np.arange(K + 1) * Ts
     ref_profile = as_profile(reference, initial=x0, name="reference")
     ref = ref_profile.derivatives(t).T.copy()
+    if not np.isfinite(ref).all():
+        k = int(np.argmax(~np.isfinite(ref).all(axis=1)))
+        raise ParameterError(f"reference must be finite; at t = {t[k]:g} s it is "
+                             f"{ref[k].tolist()}")
+    lo, hi = float(ref[:, 0].min()), float(ref[:, 0].max())
     if controller == "open-loop":
         ref[:, 1:] = 0.0
+        bus = model.motor.bus_voltage
+        if max(abs(lo), abs(hi)) > bus:
+            raise ParameterError(f"open-loop voltage must lie within ±motor.bus_voltage = "
+                                 f"{bus:g} V; received values in [{lo:g}, {hi:g}] V")
+    elif lo < 0.0 or hi > model.cylinder.stroke:
+        raise ParameterError(f"reference must lie in the stroke [0, {model.cylinder.stroke:g}] "
+                             f"m; received values in [{lo:g}, {hi:g}] m")
     load_profile = as_profile(model.load.force if load is None else load, name="load",
                               initial=model.load.force)
     if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
@@ -462,8 +475,9 @@ def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
     if bad is not None:
         k, j = bad
         name = graph.STATE_LABELS[j]
-        msg = (f"simulation diverged at t = {t[k]:.6g} s: state {name} = {states[k, j]!r} "
-               f"(controller {prep.controller}, {prep.structure['law']} law)")
+        msg = (f"simulation diverged at t = {t[k]:.6g} s: state {name} = "
+               f"{float(states[k, j]):.6g} (controller {prep.controller}, "
+               f"{prep.structure['law']} law)")
         if on_divergence == "raise":
             raise SimulationError(msg)
         meta["diverged"] = {"t": float(t[k]), "state": name, "value": float(states[k, j])}

@@ -21,8 +21,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import sympy as sp
 
-from . import errata, plots
+from . import errata, laws, plots
 from .checks import check_design
 from .derived import derived_quantities, plausibility
 from .design import design_for
@@ -91,7 +92,12 @@ def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reprodu
     model = load_model(model) if not isinstance(model, Model) else model
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    warnings.simplefilter("ignore")  # findings are reported in the report, not as warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # findings are reported in the report, not as warnings
+        return _reproduce(model, out, quick, progress)
+
+
+def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     t_step, t_sine = (1.2, 2.0) if quick else (2.0, 4.0)
     xi_sweep = XI_MAX_SWEEP[::2] if quick else XI_MAX_SWEEP
     delta_sweep = DELTA_SWEEP[::2] if quick else DELTA_SWEEP
@@ -216,7 +222,10 @@ def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reprodu
                           out / "fig_xi_max_sweep.png"), "ξmax sweep (cf. paper Fig. 5)")
     e = np.linspace(0.0, 0.05, 101)
     deltas = np.logspace(0, 7, 57)
-    xi = design.dvsmc.xi_min + design.dvsmc.xi_max / (1 + deltas[:, None] * e[None, :] ** 2)
+    xi_of = sp.lambdify((laws.E0, laws.delta), laws.gamma(laws.E0).subs({
+        laws.omega_n: 0.5, laws.xi_min: design.dvsmc.xi_min,
+        laws.xi_max: design.dvsmc.xi_max}), "numpy")  # gamma / (2 omega_n) at omega_n = 1/2
+    xi = xi_of(e[None, :], deltas[:, None])
     doc.figure(plots.save(plots.plot_damping_surface(e, deltas, xi, title="ξ(e, δ) = ξmin + "
                                                      "ξmax/(1 + δe²), e in m"),
                           out / "fig_damping_surface.png"),
@@ -292,14 +301,15 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
     smc_os = all(steps[s]["smc"]["overshoot_pct"] > 5.0 for s in STEPS)
     dv_faster = all(steps[s]["dvsmc"]["settling_time_first_entry_s"]
                     <= steps[s]["smc"]["settling_time_first_entry_s"] for s in STEPS)
-    xs = sorted(sweep)
-    fig5 = sweep[xs[-1]]["settling_time_s"] < sweep[xs[0]]["settling_time_s"]
+    # Fig. 5: settling (the paper's first-entry definition) falls as xi_max grows.
+    st = [sweep[x]["settling_time_first_entry_s"] for x in sorted(sweep)]
+    fig5 = all(b <= a for a, b in zip(st, st[1:], strict=False)) and st[-1] < st[0]
     claims = [
         ["DV-SMC has no overshoot (< 0.5 %) on 5/15/50 mm", _yn(dv_none)],
         ["DV-SMC overshoot ≤ SMC (ξ = 0.707) on every step", _yn(dv_le_smc)],
         ["SMC (ξ = 0.707) overshoots > 5 % on every step (Fig. 4: 6.7–12 %)", _yn(smc_os)],
         ["DV-SMC settles first (first entry ±1 %) on every step (Fig. 9)", _yn(dv_faster)],
-        ["larger ξmax settles faster (Fig. 5: 0.8 s → 0.3 s)", _yn(fig5)],
+        ["larger ξmax settles faster, first entry ±1 % (Fig. 5: 0.8 s → 0.3 s)", _yn(fig5)],
     ]
     doc.table(["claim of the paper", "this run"], claims)
     doc.paragraph(

@@ -139,6 +139,8 @@ def zoh_casadi(A, B, Ts, order: int = TAYLOR_ORDER, squarings: int = SQUARINGS):
     >>> round(float(Gamma), 12)
     0.632120558829
     """
+    if not isinstance(Ts, ca.SX | ca.MX):
+        Ts = _check_ts(Ts)
     A = A if hasattr(A, "shape") else ca.DM(A)
     B = B if hasattr(B, "shape") else ca.DM(B)
     n, m = A.shape[0], B.shape[1]

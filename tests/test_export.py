@@ -156,6 +156,7 @@ def test_exported_laws_and_eso_agree_with_the_library(exported, model):
 
 def test_manifest_lists_every_function_with_units(exported):
     man = json.loads(exported["paths"]["manifest"].read_text())
+    assert man["files"].count("manifest.json") == 1
     header = exported["paths"]["h"].read_text()
     assert [f["name"] for f in man["functions"]] == list(exported["fns"])
     for f in man["functions"]:

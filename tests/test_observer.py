@@ -206,3 +206,14 @@ def test_bad_inputs_raise_named_errors():
 def test_model_coefficients_constant_is_the_shipped_model(model):
     # CM above is typed for speed; it must be the shipped model's reduced form.
     np.testing.assert_allclose(L.model_coefficients(model), CM, rtol=1e-15)
+
+
+@pytest.mark.parametrize("Ts", [0.0, -0.005, float("nan")])
+def test_non_positive_sample_times_are_rejected(Ts):
+    from eha_design.errors import DesignError
+    from eha_design.zoh import zoh_casadi
+
+    with pytest.raises(DesignError, match="sample time Ts must be a finite number > 0"):
+        zoh_casadi([[-1.0]], [[1.0]], Ts)
+    with pytest.raises(DesignError, match="sample time Ts must be a finite number > 0"):
+        L.sampled_law_casadi("smc", "sat", "model", Ts)

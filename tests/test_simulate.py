@@ -98,7 +98,8 @@ def test_fixed_step_engine_agrees_with_reference_integrator(model, design, contr
     ref = simulate(model, controller, 0.05, backend="reference", **kw)
     dev = np.max(np.abs(fast.x - ref.x))
     assert dev <= 1e-6, f"max deviation {dev * 1e6:.3f} um"
-    # Tolerance: the brief's 1 um; measured 0.02-0.8 um with 10 substeps (README benchmark).
+    # Tolerance: the brief's 1 um; benchmarks/bench_simulate.py measured 0.155 um (10
+    # substeps) on the 1 s benchmark run.
 
 
 def test_small_pid_step_matches_linearised_loop(model, design):
@@ -158,7 +159,7 @@ def test_load_step_is_rejected_without_steady_state_error(model, design, control
 
 
 @pytest.mark.parametrize("step", [0.005, 0.015, 0.05])
-def test_dvsmc_reaches_steps_and_report_overshoot_against_smc(model, design, step):
+def test_dvsmc_reaches_steps_without_steady_state_error(model, design, step):
     dv = simulate(model, "dvsmc", step, 4.0, design).metrics()
     smc = simulate(model, "smc", step, 4.0, design).metrics()
     # Zero steady-state error: the residual after 4 s is below 1 um (measured <= 0.4 um).
@@ -338,3 +339,15 @@ def test_sampled_law_runs_and_differs_from_the_continuous_law(model, design):
     b = simulate(model, "dvsmc", 0.015, 3.0, design, law="sampled")
     assert abs(b.metrics().steady_state_error_m) < 1e-5
     assert np.max(np.abs(a.x - b.x)) > 1e-4
+
+
+def test_bad_references_are_errors_naming_the_reason(model, design):
+    from eha_design.sim.references import Sine
+
+    with pytest.raises(ParameterError, match="reference must be finite"):
+        simulate(model, "dvsmc", Sine(0.01, 1.0, center=float("nan")), duration=0.1,
+                 design=design)
+    with pytest.raises(ParameterError, match=r"reference must lie in the stroke \[0, 0.1\] m"):
+        simulate(model, "dvsmc", 0.5, duration=0.1, design=design)
+    with pytest.raises(ParameterError, match="open-loop voltage must lie within"):
+        simulate(model, "open-loop", "voltage:1000", duration=0.1, design=design)

@@ -29,9 +29,9 @@ def test_report_and_figures_are_written(study):
     assert "paper exp. [mm] (Fig. 8)" in md and "claim of the paper" in md
 
 
-def test_reported_numbers_are_recomputed_by_an_independent_run(study):
-    # The study's 15 mm DV-SMC metrics must equal a fresh simulation of the same case (the
-    # same deterministic engine: equal to round-off, 1e-9 relative).
+def test_results_json_echoes_simulate(study):
+    # Plumbing: the study's 15 mm DV-SMC metrics equal a fresh simulation of the same case
+    # (the same deterministic engine: equal to round-off, 1e-9 relative).
     _, res = study
     model = load_model("wang2021")
     r = simulate(model, "dvsmc", 0.015, duration=1.2, design=design_for(model))
@@ -53,3 +53,45 @@ def test_only_the_paper_column_holds_published_numbers(study):
 def test_printed_eq21_diverges(study):
     _, res = study
     assert res["beyond"]["printed_eq21"]["diverged"] is True
+
+
+def _sweep(first_entry):
+    return {x: {"settling_time_first_entry_s": t, "settling_time_s": t}
+            for x, t in zip((0.5, 0.65, 0.8, 0.9, 1.0), first_entry, strict=True)}
+
+
+def _steps(dv_os, smc_os):
+    m = {"overshoot_m": 0.0, "overshoot_pct": 0.0, "settling_time_first_entry_s": 0.5,
+         "settling_time_s": 0.5, "mae_m": 0.0, "mse_m2": 0.0}
+    return {s: {"pid": dict(m), "smc": {**m, "overshoot_m": smc_os * s,
+                                          "overshoot_pct": 100 * smc_os},
+                "dvsmc": {**m, "overshoot_m": dv_os * s, "overshoot_pct": 100 * dv_os}}
+            for s in STEPS}
+
+
+@pytest.mark.parametrize("first_entry, verdict", [
+    ((0.8, 0.6, 0.5, 0.4, 0.3), "reproduced"),        # the paper's Fig. 5 trend
+    ((0.45, 0.47, 0.5, 0.52, 0.54), "not reproduced"),  # slower with xi_max
+    ((0.8, 0.4, 0.5, 0.45, 0.3), "not reproduced"),     # not monotone
+])
+def test_claims_table_verdicts(first_entry, verdict):
+    # Hand-built inputs with a known answer for the Fig. 5 claim and the overshoot claims.
+    from eha_design.report import Report
+    from eha_design.study import _comparison
+
+    track = {c: {"max_abs_error_m": 0.0, "mae_m": 0.0, "mse_m2": 0.0}
+             for c in ("pid", "smc", "dvsmc")}
+    extra = {k: {f"{s * 1e3:g}mm": {"overshoot_m": 0.0, "settling_time_s": 0.5}
+                 for s in STEPS}
+             for k in ("smc_xi_1", "smc_continuous", "smc_sampled", "dvsmc_continuous",
+                       "dvsmc_sampled", "smc_true_states", "dvsmc_true_states")}
+    extra["printed_eq21"] = {"diverged": True, "t_end_s": 0.4, "max_abs_x_m": 0.2}
+    doc = Report("t")
+    _comparison(doc, _steps(dv_os=0.0, smc_os=0.1), _sweep(first_entry), track, extra)
+    claims = dict(next(b[2] for b in doc.blocks if b[0] == "table" and
+                       b[1] == ["claim of the paper", "this run"]))
+    fig5 = next(v for k, v in claims.items() if k.startswith("larger ξmax"))
+    assert fig5 == verdict
+    assert claims["DV-SMC has no overshoot (< 0.5 %) on 5/15/50 mm"] == "reproduced"
+    assert claims["SMC (ξ = 0.707) overshoots > 5 % on every step (Fig. 4: 6.7–12 %)"] == \
+        "reproduced"

@@ -154,7 +154,7 @@ def test_cascade_meets_targets_measured_independently(name):
     np.testing.assert_allclose([wgc, pm], [t.targets.position.crossover_rad_s,
                                            t.targets.position.phase_margin_deg],
                                rtol=WC_RTOL, atol=PM_ATOL)
-    # and the tuner reports what stability_margins measures
+    # and the tuner's own report (from its margins computation) agrees with the targets
     for loop in t.loops.values():
         np.testing.assert_allclose(loop.crossover_rad_s, loop.target.crossover_rad_s,
                                    rtol=WC_RTOL)

@@ -33,17 +33,10 @@ def add_parser(sub) -> None:
 
 
 def resolve_design(model, path):
-    """The design for ``model``: a complete design file is read as is (no default design
-    computed); a partial one is completed by :func:`eha_design.design.design_for`."""
-    from ..design import design_for, load_design
-    from ..errors import DesignError
+    """The design for ``model`` (:func:`eha_design.design.design_for`: a complete design file
+    as is, a partial one completed by the default design)."""
+    from ..design import design_for
 
-    if path is not None:
-        try:
-            return load_design(path)
-        except DesignError as exc:
-            if "is missing" not in str(exc):
-                raise
     return design_for(model, path)
 
 

@@ -47,9 +47,11 @@ def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: f
       slower than its state estimates, than the speed loop that must realise the motor-speed
       command u* (the law assumes omega = u*), and than the sample rate. 200 Hz: 20 rad/s.
       The ratio omega0/omega_n = 4 matters: in the sampled nonlinear simulation of wang2021
-      (50/15/5 mm steps, ``eha_design.simulate``, casadi backend), ratio 4 at omega_n = 20
-      and 25 rad/s gave SMC and DV-SMC overshoots <= 0.75 % settling in 0.35-0.64 s, ratio
-      3.2 (25, 80) overshoots of 4-9 %, ratio 5 (20, 100) settling > 1.1 s.
+      (50/15/5 mm steps, ``eha_design.simulate``, this default design otherwise), ratio 4
+      (omega_n = 20, omega0 = 80) gives SMC and DV-SMC no overshoot, settling in 0.54-0.78 s
+      (``python benchmarks/bench_defaults.py``); ratio 3.2 (25, 80) overshoots of 1.1-6.6 %,
+      ratio 5 (20, 100) settling in 1.14-1.25 s (measured in review with the same script's
+      runs, gains edited).
     * Boundary layer: inside it ``sigma' = -(epsilon/phi) sigma``; ``epsilon/phi = 3 omega_n``
       puts that pole 3x faster than the surface, so sigma settles before e does. ``phi =
       omega_n^2 * e_phi`` with ``e_phi = 0.25 * stroke`` (25 mm for a 0.1 m stroke): steps up
