@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -324,17 +323,11 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
 
 def load_design(path: str | Path, base: Design | None = None) -> Design:
     """Read a design file (its ``[design]`` section); see :func:`design_from_dict`."""
-    path = Path(path)
-    if not path.is_file():
-        raise DesignError(f"design file {str(path)!r} not found")
+    from .params import read_toml_section
+
+    path, section = read_toml_section(path, "design", "design file", DesignError)
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"{path}: malformed TOML: {exc}") from None
-    if "design" not in data:
-        raise DesignError(f"{path}: no [design] section")
-    try:
-        return design_from_dict(data["design"], base=base)
+        return design_from_dict(section, base=base)
     except DesignError as exc:  # same type (IncompleteDesignError stays one), with the file
         raise type(exc)(f"{path}: {exc}") from None
 

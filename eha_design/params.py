@@ -208,6 +208,22 @@ def parameter_unit(key: str) -> str:
     return _SECTIONS[section].__dataclass_fields__[name].metadata["unit"]
 
 
+def read_toml_section(path: str | Path, section: str, what: str,
+                      error: type[Exception] = ParameterError) -> tuple[Path, Any]:
+    """``(path, data[section])`` of a TOML file; ``error`` names a missing file, malformed TOML
+    or a missing section (``what`` names the file's role, e.g. "design file")."""
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{what} {str(path)!r} not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: malformed TOML: {exc}") from None
+    if section not in data:
+        raise error(f"{path}: no [{section}] section")
+    return path, data[section]
+
+
 def resolve_model_path(model: str | Path) -> Path:
     """A model given as a path, or as the name of a shipped file in ``models/``."""
     path = Path(model)

@@ -88,13 +88,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import ParameterError
+from ..params import read_toml_section
 
 CONTROLLERS = ("dvsmc", "smc")
 #: Decision variables of each controller (order of the NLP's x).
@@ -449,17 +449,9 @@ def load_config(path: str | Path) -> OptimiseConfig:
         If the file is missing, is not valid TOML or has no ``[optimise]`` section, or as
         :func:`config_from_dict` (the message starts with the file name).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ParameterError(f"optimise config file {str(path)!r} not found")
+    path, section = read_toml_section(path, "optimise", "optimise config file")
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: malformed TOML: {exc}") from None
-    if "optimise" not in data:
-        raise ParameterError(f"{path}: no [optimise] section")
-    try:
-        return config_from_dict(data["optimise"])
+        return config_from_dict(section)
     except ParameterError as exc:
         raise ParameterError(f"{path}: {exc}") from None
 
