@@ -165,8 +165,9 @@ class ObserverGains(_Block):
         """``l1..l4`` (explicit ones, or the bandwidth parameterisation)."""
         if self.l is not None:
             return self.l
-        w = self.omega0
-        return (4 * w, 6 * w**2, 4 * w**3, w**4)
+        from .stability import bandwidth_gains
+
+        return tuple(float(g) for g in bandwidth_gains(self.omega0))
 
     def scaled_gains(self) -> tuple[float, float, float, float]:
         """The corrections ``l_i / tau^i`` [1/s^i] of the ESO (SPEC §4, corrected l1/tau)."""

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from . import laws, plant
+from . import laws, plant, stability
 from .errors import DesignError
 from .params import Model, parameter_keys, parameter_unit
 
@@ -509,7 +509,7 @@ def eso_characteristic(first_gain: str = "derived") -> sp.Poly:
 
 def _rhp_counter(poly: sp.Poly, omega0: float):
     """tau -> number of roots with Re > 0 (numpy roots), bandwidth gains for ``omega0``."""
-    gains = {_L[0]: 4 * omega0, _L[1]: 6 * omega0**2, _L[2]: 4 * omega0**3, _L[3]: omega0**4}
+    gains = dict(zip(_L, stability.bandwidth_gains(omega0), strict=True))
     coeffs = sp.lambdify([_TAU], [c.subs(gains) for c in poly.all_coeffs()], "math")
     return lambda tau: int(np.sum(np.roots(np.array(coeffs(tau), dtype=float)).real > 0))
 

@@ -142,7 +142,10 @@ def _make(name: str, description: str, inputs: Sequence[Port], outputs: Sequence
             raise ValueError(f"{name}: expected {n_in} inputs; received {len(v)}")
         if not all(math.isfinite(x) for x in v):
             raise ValueError(f"{name}: inputs must be finite; received {v!r}")
-        return [float(x) for x in f(v, cvals)]
+        out = [float(x) for x in f(v, cvals)]
+        if not all(math.isfinite(x) for x in out):  # the C returns 2 here
+            raise ValueError(f"{name}: output is not finite for inputs {v!r}: {out!r}")
+        return out
 
     sx = ca.SX.sym("in", n_in)
     cmap = {s: sx[k] for k, s in enumerate(input_symbols)}
