@@ -189,6 +189,38 @@ class PIDGains(_Block):
 
 
 @dataclass(frozen=True)
+class KalmanGains(_Block):
+    """The cascade law's Kalman filter and horizon (``law = "cascade"``, docs/controllers.md).
+
+    ``disturbance_rate`` [1/s]: the decay rate of the slowest estimation-error mode, reached by
+    weighting the disturbance random walks (:func:`eha_design.sim.cascade.kalman_design`).
+    The noise levels are standard deviations of the measurements: position [m], motor speed
+    [rad/s], current [A]. ``horizon``: samples over which the predicted surface is fitted.
+    """
+
+    _section = "kalman"
+    disturbance_rate: float = _num("1/s")
+    position_noise: float = _num("m")
+    speed_noise: float = _num("rad/s")
+    current_noise: float = _num("A")
+    horizon: float = _num("samples", default=3.0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.horizon != int(self.horizon) or not 1 <= self.horizon <= 10:
+            raise DesignError("design.kalman.horizon must be an integer in [1, 10] samples; "
+                              f"received {self.horizon!r}")
+        object.__setattr__(self, "horizon", int(self.horizon))
+
+
+#: What the SMC / DV-SMC of a design run: the paper's continuous law with the ESO
+#: ("continuous"), its printed Eq. 14/21 ("printed"), the sampled-data law on the reduced model
+#: with the ESO ("sampled"), or the cascade law with its Kalman filter ("cascade", needs a
+#: ``[design.kalman]`` block).
+DESIGN_LAWS = ("continuous", "printed", "sampled", "cascade")
+
+
+@dataclass(frozen=True)
 class Design:
     """A complete controller design for every controller the toolkit simulates."""
 
@@ -205,8 +237,17 @@ class Design:
     #: the model-assisted ESO use g3*k^2, A1*k^3, A2*k^2, A3*k (a copy of the plant slowed by
     #: k; 1: the plant itself). See eha_design.tuning.defaults.controller_time_scale.
     controller_time_scale: float = 1.0
+    #: The SMC / DV-SMC law this design runs (:data:`DESIGN_LAWS`).
+    law: str = "continuous"
+    #: The cascade law's Kalman filter and horizon (required by ``law = "cascade"``).
+    kalman: KalmanGains | None = None
 
     def __post_init__(self) -> None:
+        if self.law not in DESIGN_LAWS:
+            raise DesignError(f"design.law must be one of {DESIGN_LAWS}; received {self.law!r}")
+        if self.law == "cascade" and self.kalman is None:
+            raise DesignError("design.law = 'cascade' needs a [design.kalman] block "
+                              "(disturbance_rate, position_noise, speed_noise, current_noise)")
         k = self.controller_time_scale
         if isinstance(k, bool) or not isinstance(k, int | float) or not 0 < k <= 1:
             raise DesignError("design.controller_time_scale must be in (0, 1]; "
@@ -228,7 +269,8 @@ class Design:
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"sample_time": self.sample_time,
                                "feedback_filter_hz": self.feedback_filter_hz,
-                               "controller_time_scale": self.controller_time_scale}
+                               "controller_time_scale": self.controller_time_scale,
+                               "law": self.law}
         if self.source:
             out["source"] = self.source
         for name in ("dvsmc", "smc", "observer", "position_loop", "speed_loop", "current_loop"):
@@ -236,6 +278,8 @@ class Design:
             if "l" in block:
                 block["l"] = list(block["l"])
             out[name] = block
+        if self.kalman is not None:
+            out["kalman"] = self.kalman.to_dict()
         return out
 
     def to_toml(self) -> str:
@@ -309,7 +353,25 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
             raise DesignError(f"design.{name}: {exc}") from None
         except DesignError as exc:
             raise DesignError(str(exc).replace("design.loop.", f"design.{name}.")) from None
-    top = {"sample_time", "feedback_filter_hz", "source", "controller_time_scale"}
+    raw = data.pop("kalman", None)
+    if raw is None:
+        kalman = None if base is None else base.kalman
+    else:
+        if not isinstance(raw, Mapping):
+            raise DesignError(f"design.kalman must be a table; received {raw!r}")
+        known = {f.name for f in fields(KalmanGains)}
+        unknown = sorted(set(raw) - known)
+        if unknown:
+            raise DesignError(f"unknown key design.kalman.{unknown[0]}; known: "
+                              f"{', '.join(sorted(known))}")
+        kw = dict(raw)
+        if base is not None and base.kalman is not None:
+            kw = {**base.kalman.to_dict(), **kw}
+        try:
+            kalman = KalmanGains(**kw)
+        except TypeError as exc:
+            raise DesignError(f"design.kalman: {exc}") from None
+    top = {"sample_time", "feedback_filter_hz", "source", "controller_time_scale", "law"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise DesignError(f"unknown key design.{unknown[0]}; known top-level keys: "
@@ -318,8 +380,8 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
     if base is not None:
         kwargs = {"sample_time": base.sample_time, "feedback_filter_hz": base.feedback_filter_hz,
                   "source": base.source, "controller_time_scale": base.controller_time_scale,
-                  **kwargs}
-    return Design(**blocks, **kwargs)
+                  "law": base.law, **kwargs}
+    return Design(**blocks, **kwargs, kalman=kalman)
 
 
 def load_design(path: str | Path, base: Design | None = None) -> Design:

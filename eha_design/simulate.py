@@ -66,7 +66,7 @@ from .params import Model
 from .plant import STATE_NAMES, equilibrium, parameter_vector
 from .results import SimResult
 from .sim import engine, graph
-from .sim.graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
+from .sim.graph import CONTROLLERS, IDX, KF, N_STATE, OUT, gain_names
 from .sim.references import as_profile
 
 __all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
@@ -107,7 +107,8 @@ def _inner_gains(design: Design) -> list[float]:
             design.current_loop.ki]
 
 
-def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarray:
+def gain_vector(design: Design, controller: str, model_coeffs=None, *,
+                law: str = "continuous", cascade_data=None) -> np.ndarray:
     """The ``gains`` input of the step function, in the order of
     :func:`eha_design.sim.graph.gain_names`.
 
@@ -128,14 +129,19 @@ def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarra
     if controller == "pid":
         pl = design.position_loop
         return np.array([pl.kp, pl.ki, pl.kd, pl.tf, *inner], dtype=float)
-    law = laws.gain_vector(design, controller)
+    law_gains = laws.gain_vector(design, controller)
+    if law == "cascade":
+        if cascade_data is None:
+            raise DesignError("gain_vector: law='cascade' needs cascade_data "
+                              "(eha_design.sim.cascade.cascade_data)")
+        return np.array([*law_gains, *cascade_data, *inner], dtype=float)
     obs = design.observer
     if (obs.variant == "model" and obs.l is None and obs.placement == "error"
             and model_coeffs is None):
         raise DesignError("gain_vector: the model-assisted ESO's error-pole placement depends "
                           "on the controller's model; pass model_coeffs=[g3, A1, A2, A3]")
     L = observer.observer_gains(obs, model_coeffs)
-    return np.array([*law, *L, *inner], dtype=float)
+    return np.array([*law_gains, *L, *inner], dtype=float)
 
 
 _CM_CACHE: dict[tuple, np.ndarray] = {}
@@ -195,6 +201,9 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
     xc[IDX["zh1"]:IDX["zh4"] + 1] = [xp[0], xp[1], 0.0, fd0]
     if controller == "pid" and design.position_loop.ki > 0:
         xc[IDX["position_integral"]] = xp[3]
+    # the cascade law's Kalman estimate starts at the same rest state, holding the force
+    xc[KF][:9] = xc[:9]
+    xc[IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
     xc[IDX["previous_measurement"]] = xp[0]
     xc[IDX["previous_u_star"]] = xp[3]
     return xc
@@ -225,7 +234,8 @@ class Prepared:
     def eso_zoh(self):
         """The ESO's ZOH function for this structure (graph.eso_zoh_function)."""
         return graph.eso_zoh_function(self.controller, self.structure["variant"],
-                                      self.sample_time)
+                                      self.sample_time, self.structure["law"],
+                                      self.structure.get("horizon", 3))
 
     def runner(self):
         """The compiled C rollout of this structure (engine.compiled)."""
@@ -264,7 +274,7 @@ def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction) 
 def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
             design: Design | None = None, *, load=None, x0: float = 0.0, plant_state=None,
             noise_std: float = 0.0, noise=None, seed: int | None = 0, n_sub: int | None = None,
-            law: str = "continuous", observer_input: str = "omega", feedback_filter: bool = True,
+            law: str | None = None, observer_input: str = "omega", feedback_filter: bool = True,
             friction: dict | None = None, speed_limit: float | None = None,
             speed_rate_limit: float | None = None, controller_model: Model | None = None,
             estimates: str = "eso") -> Prepared:
@@ -319,6 +329,10 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         nz = np.random.default_rng(seed).normal(0.0, noise_std, K + 1) if noise_std > 0 \
             else np.zeros(K + 1)
     p = parameter_vector(model)
+    if controller not in ("smc", "dvsmc"):
+        law = "continuous"
+    elif law is None:
+        law = design.law
     k = design.controller_time_scale  # the controller's model, slowed by k (1: the plant)
     cm = (model_coefficients(model, p) if controller_model is None else
           model_coefficients(controller_model)) * np.array([k**2, k**3, k**2, k])
@@ -337,6 +351,15 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         structure["filtered"] = False
     if controller in ("smc", "dvsmc"):
         structure["reaching"] = getattr(design, controller).reaching
+    cascade_data = None
+    if law == "cascade":
+        from .sim.cascade import cascade_data as _cascade_data
+
+        if design.kalman is None:
+            raise DesignError("law='cascade' needs a design with a [design.kalman] block")
+        structure["horizon"] = design.kalman.horizon
+        cascade_data = _cascade_data(model if controller_model is None else controller_model,
+                                     design, controller, filtered=structure["filtered"])
     graph.Structure(controller, **structure)  # validates
     xc0 = initial_state(model, controller, design, x0=x0, F_L0=float(fl[0]), cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
@@ -350,7 +373,8 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
                 f"{slope:g} N/(m/s) needs regularisation_velocity >= "
                 f"{aux[7] * h / (2.5 * model.load.mass):.3g} m/s or more substeps")
     return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
-                    gain_vector(design, controller, cm), cm, aux)
+                    gain_vector(design, controller, cm, law=law, cascade_data=cascade_data),
+                    cm, aux)
 
 
 def _rollout(prep: Prepared, backend: str):

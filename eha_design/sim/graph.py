@@ -41,12 +41,16 @@ from functools import cache
 import casadi as ca
 
 from .. import laws, observer
+from ..controller import cascade_law
 from ..errors import DesignError
 from ..plant import DYNAMIC_KEYS, plant_function
 from ..symbolic import casadi_function
 
 CONTROLLERS = ("pid", "smc", "dvsmc", "open-loop")
-LAWS = ("continuous", "printed", "sampled")
+#: SMC/DV-SMC laws: the paper's derived continuous law, its printed Eq. 14/21, the sampled-data
+#: law on the reduced model (all three with the ESO), and the cascade law on the discrete model
+#: of the whole cascade with its Kalman filter (:mod:`eha_design.controller.cascade_law`).
+LAWS = ("continuous", "printed", "sampled", "cascade")
 OBSERVER_INPUTS = ("omega", "command")
 #: What the SMC/DV-SMC law is fed: the ESO's estimates, or the true sampled reduced states
 #: (x, v, acceleration and the true fd / h; a validation tool, no real rig has them).
@@ -63,6 +67,8 @@ STATE_LABELS = (
     "previous_measurement",                  # y_{k-1} [m] (PID derivative on measurement)
     "derivative_term",                       # filtered PID derivative term [rad/s]
     "previous_u_star",                       # u*_{k-1} [rad/s] (rate limit)
+    # the cascade law's Kalman estimate (KALMAN_LABELS; zero and unused by the other laws)
+    *(f"kf_{name}" for name in cascade_law.KALMAN_LABELS),
 )  # fmt: skip
 N_STATE = len(STATE_LABELS)
 #: The first N_CONT entries of xc are integrated continuously within a sample.
@@ -71,6 +77,8 @@ N_CONT = 13
 #: N_PLANT_LOOP..N_CONT-1, is linear with held inputs and is updated exactly).
 N_PLANT_LOOP = 9
 IDX = {name: k for k, name in enumerate(STATE_LABELS)}
+#: Where the Kalman estimate of the cascade law sits in xc.
+KF = slice(IDX["kf_x"], IDX["kf_x"] + cascade_law.NK)
 
 #: Limits, friction and unmodelled flow, the ``aux`` input of the step function.
 AUX_NAMES = (
@@ -114,10 +122,19 @@ GAIN_NAMES = {
 }
 
 
-def gain_names(controller: str) -> tuple[str, ...]:
-    """Names of the entries of the ``gains`` input of :func:`build_step` for ``controller``."""
+def gain_names(controller: str, law: str = "continuous",
+               horizon: int = cascade_law.HORIZON) -> tuple[str, ...]:
+    """Names of the entries of the ``gains`` input of :func:`build_step` for ``controller``.
+
+    With ``law="cascade"`` the ESO gains ``L1..L4`` are replaced by the controller's data vector
+    (``data0..``, :func:`eha_design.controller.cascade_law.data_layout`).
+    """
     check_controller(controller)
-    return GAIN_NAMES[controller]
+    names = GAIN_NAMES[controller]
+    if law == "cascade" and controller in ("smc", "dvsmc"):
+        data = tuple(f"data{k}" for k in range(cascade_law.data_size(horizon)))
+        return tuple(n for n in names if n not in _OBS and n not in _LOOPS) + data + _LOOPS
+    return names
 
 
 def check_controller(controller: str) -> None:
@@ -142,6 +159,8 @@ class Structure:
     #: Inner-loop updates per outer sample (0: continuous loop), speed and current loop.
     speed_updates: int = 0
     current_updates: int = 0
+    #: Prediction horizon of the cascade law [samples].
+    horizon: int = cascade_law.HORIZON
 
     def __post_init__(self) -> None:
         check_controller(self.controller)
@@ -171,13 +190,29 @@ class Structure:
             if m and self.n_sub % m:
                 raise DesignError(f"n_sub ({self.n_sub}) must be a multiple of {name} ({m}): "
                                   f"the discrete drive loop updates on substep boundaries")
+        if self.law == "cascade" and (self.speed_updates or self.current_updates):
+            raise DesignError("law='cascade' models continuous drive loops; speed_updates and "
+                              "current_updates must be 0")
+        if self.law == "cascade" and self.estimates != "eso":
+            raise DesignError("law='cascade' has its own Kalman filter; estimates must be "
+                              f"'eso' (the default); received {self.estimates!r}")
         if self.law != "continuous" and self.controller not in ("smc", "dvsmc"):
             raise DesignError(f"law={self.law!r} applies to smc/dvsmc only; "
                               f"controller is {self.controller!r}")
 
     @property
     def uses_observer(self) -> bool:
-        return self.controller in ("smc", "dvsmc")
+        """Whether the paper's ESO runs (SMC/DV-SMC with a law other than 'cascade')."""
+        return self.controller in ("smc", "dvsmc") and self.law != "cascade"
+
+    @property
+    def cascade(self) -> bool:
+        """Whether the cascade law with its Kalman filter runs."""
+        return self.controller in ("smc", "dvsmc") and self.law == "cascade"
+
+    def gain_names(self) -> tuple[str, ...]:
+        """Names of the ``gains`` input (:func:`gain_names`)."""
+        return gain_names(self.controller, self.law, self.horizon)
 
 
 # --------------------------------------------------------------------------- symbolic parts
@@ -212,10 +247,24 @@ class _Parts:
 
     def __init__(self, s: Structure):
         self.s = s
-        self.ng = len(GAIN_NAMES[s.controller])
+        self.gnames = s.gain_names()
+        self.ng = len(self.gnames)
 
     def names(self, k):
-        return {n: k[i] for i, n in enumerate(GAIN_NAMES[self.s.controller])}
+        return {n: k[i] for i, n in enumerate(self.gnames) if not n.startswith("data")}
+
+    def block(self, g, names):
+        """The entries of ``g`` named ``names`` (consecutive), as one column."""
+        i0 = self.gnames.index(names[0])
+        return g[i0:i0 + len(names)]
+
+    def law_gains(self, g):
+        return self.block(g, [str(v) for v in laws.GAINS[self.s.controller]])
+
+    def data(self, g):
+        n = cascade_law.data_size(self.s.horizon)
+        i0 = self.gnames.index("data0")
+        return g[i0:i0 + n]
 
     def algebra(self, c, held, g, aux, i_ref_held=None, U_held=None):
         """Inner-loop signals at continuous state ``c`` with the held sample values
@@ -273,7 +322,7 @@ class _Parts:
         if not with_eso:
             return ca.vertcat(*d), a
         if s.uses_observer:
-            L = g[GAIN_NAMES[s.controller].index("L1"):][:4]
+            L = self.block(g, _OBS)
             d.append(observer.eso_casadi(s.variant)(c[9:13], held[1], held[2], cm, L))
         else:
             d.append(ca.DM.zeros(4, 1))
@@ -286,7 +335,7 @@ class _Parts:
         held = ca.vertcat(x[3], x[0], x[3], fl, 0)
         dx, jac, _ = plant_function()(x, 0, p, fl, aux[5], aux[10])
         # z3' along the field: the voltage does not enter the acceleration's derivative.
-        dc, _ = self.rhs(c, held, p, ca.DM.zeros(len(GAIN_NAMES[self.s.controller])), cm, aux)
+        dc, _ = self.rhs(c, held, p, ca.DM.zeros(self.ng), cm, aux)
         z3 = dx[1]
         z3dot = ca.mtimes(jac[1, :], dc[0:5])
         drift = z3dot - cm[0] * x[3]
@@ -301,7 +350,8 @@ class _Parts:
         y = (xc[IDX["filter_y"]] if s.filtered else x[0]) + (0 if s.filtered else noise)
         zero = ca.SX(0)
         disc = {"position_integral": xc[IDX["position_integral"]],
-                "previous_measurement": y, "derivative_term": xc[IDX["derivative_term"]]}
+                "previous_measurement": y, "derivative_term": xc[IDX["derivative_term"]],
+                "kalman": xc[KF]}
         sigma = zero
         if s.controller == "open-loop":
             u_raw = ref[0]
@@ -315,11 +365,18 @@ class _Parts:
                      - kg["position_kd"] * (y - xc[IDX["previous_measurement"]])) / (tf + Ts)
             u_raw = kg["position_kp"] * e + xc[IDX["position_integral"]] + dterm
             disc["derivative_term"] = dterm
+        elif s.cascade:
+            ctrl = cascade_law.controller_function(s.controller, s.reaching, s.horizon, Ts,
+                                                   s.filtered)
+            meas = ca.vertcat(y, x[3], x[4])
+            u_raw, sigma, xh = ctrl(ref, meas, xc[KF], xc[IDX["previous_u_star"]],
+                                    self.data(g), self.law_gains(g), ca.vertcat(aux[2], aux[1]),
+                                    kg["speed_kp"])
+            disc["kalman"] = xh
         else:
             law = law_function(s, Ts)
-            kk = g[: len(GAIN_NAMES[s.controller]) - 8]
             zh = xc[9:13] if s.estimates == "eso" else self.true_estimates(xc, p, fl, cm, aux)
-            u_raw, sigma = law(ref, zh, cm, kk)
+            u_raw, sigma = law(ref, zh, cm, self.law_gains(g))
         u_lim = _clip(u_raw, aux[2])
         u_prev = xc[IDX["previous_u_star"]]
         du = aux[3] * Ts
@@ -346,7 +403,7 @@ def _aw(ki, kp, e, out_sat, out_raw):
 
 
 def _symbols(s: Structure):
-    ng = len(GAIN_NAMES[s.controller])
+    ng = len(s.gain_names())
     return (ca.SX.sym("xc", N_STATE), ca.SX.sym("ref", 4), ca.SX.sym("F_L"),
             ca.SX.sym("noise"), ca.SX.sym("p", len(DYNAMIC_KEYS)), ca.SX.sym("gains", ng),
             ca.SX.sym("cm", 4), ca.SX.sym("aux", len(AUX_NAMES)))  # fmt: skip
@@ -360,15 +417,17 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
                variant: str = "model", n_sub: int = 10, filtered: bool = True,
                observer_input: str = "omega", friction: bool = False, estimates: str = "eso",
                sample_time: float = 0.005, eso_input: bool = False, speed_updates: int = 0,
-               current_updates: int = 0) -> ca.Function:
+               current_updates: int = 0, horizon: int = cascade_law.HORIZON) -> ca.Function:
     """The closed loop over one controller sample, as an SX ``casadi.Function``.
 
     Parameters
     ----------
     controller : {"pid", "smc", "dvsmc", "open-loop"}
-    law : {"continuous", "printed", "sampled"}
+    law : {"continuous", "printed", "sampled", "cascade"}
         SMC/DV-SMC law: the derived continuous-time law evaluated at the samples, the paper's
-        Eq. 14/21 as printed, or the sampled-data law (needs ``laws.sampled_law``).
+        Eq. 14/21 as printed, the sampled-data law on the reduced model (these three with the
+        ESO), or the cascade law with its Kalman filter
+        (:mod:`eha_design.controller.cascade_law`; its model and gain are in ``gains``).
     reaching : {"sign", "sat", "exponential"}
     variant : {"model", "integrator"}
         ESO variant (SPEC §4).
@@ -390,6 +449,8 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
     speed_updates, current_updates : int
         0: continuous speed / current loop; M > 0: a discrete loop updated M times per outer
         sample (period Ts / M) on substep boundaries, its output held in between.
+    horizon : int
+        Prediction horizon of the cascade law [samples].
     eso_input : bool
         False (default): the ESO's exact ZOH matrices are computed inside the step from the
         gains. True: they are an extra last input ``eso_zoh[24]``
@@ -402,7 +463,7 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
         -> (xc_next[N_STATE], out[len(OUT_NAMES)])``.
     """
     s = Structure(controller, law, reaching, variant, n_sub, filtered, observer_input, friction,
-                  estimates, speed_updates, current_updates)
+                  estimates, speed_updates, current_updates, horizon)
     if not (math.isfinite(sample_time) and sample_time > 0):
         raise DesignError(f"sample_time must be > 0 s; received {sample_time!r}")
     parts = _Parts(s)
@@ -451,11 +512,19 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
             Phi = ca.reshape(ez[:16], 4, 4)
             Gam = ca.reshape(ez[16:], 4, 2)
         else:
-            Phi, Gam = _eso_zoh(s.variant, g[GAIN_NAMES[controller].index("L1"):][:4], cm, Ts)
+            Phi, Gam = _eso_zoh(s.variant, parts.block(g, _OBS), cm, Ts)
         zh = ca.mtimes(Phi, zh) + ca.mtimes(Gam, ca.vertcat(y, u_obs))
+    elif s.cascade:
+        # report the Kalman estimate in the ESO's slots: position, velocity, acceleration (the
+        # reduced-form disturbance is not estimated as such: 0)
+        xh = disc["kalman"]
+        off, (r, c_) = cascade_law.data_layout(s.horizon)["P0"]
+        P0 = ca.reshape(parts.data(g)[off:off + r * c_], r, c_)
+        z = ca.mtimes(P0, ca.vertcat(xh, 1))
+        zh = ca.vertcat(z[0], z[1], z[2], 0)
     c = ca.vertcat(c, zh)
     nxt = ca.vertcat(c, disc["position_integral"], disc["previous_measurement"],
-                     disc["derivative_term"], outs["u_star"])  # fmt: skip
+                     disc["derivative_term"], outs["u_star"], disc["kalman"])  # fmt: skip
     limited = controller != "open-loop"
     o = {
         **outs,
@@ -474,7 +543,7 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
     if eso_input:
         ins.append(ez)
         names.append("eso_zoh")
-    suffix = "_fast" if eso_input else ""
+    suffix = ("_cascade" if s.cascade else "") + ("_fast" if eso_input else "")
     return ca.Function(f"eha_step_{controller.replace('-', '_')}{suffix}", ins, [nxt, out],
                        names, ["xc_next", "out"])
 
@@ -492,19 +561,22 @@ def _eso_zoh(variant: str, L, cm, Ts: float):
 
 @cache
 def eso_zoh_function(controller: str, variant: str = "model",
-                     sample_time: float = 0.005) -> ca.Function:
+                     sample_time: float = 0.005, law: str = "continuous",
+                     horizon: int = cascade_law.HORIZON) -> ca.Function:
     """``ezoh(gains, cm) -> [vec(Phi) (16); vec(Gamma) (8)]``, the ESO's exact ZOH over one
-    sample (zeros for controllers without an observer); the ``eso_zoh`` input of the fast
-    step (``build_step(..., eso_input=True)``)."""
-    g = ca.SX.sym("gains", len(GAIN_NAMES[controller]))
+    sample (zeros for controllers without an ESO, and for the cascade law); the ``eso_zoh``
+    input of the fast step (``build_step(..., eso_input=True)``)."""
+    s = Structure(controller, law=law if controller in ("smc", "dvsmc") else "continuous",
+                  variant=variant, horizon=horizon)
+    g = ca.SX.sym("gains", len(s.gain_names()))
     cm = ca.SX.sym("cm", 4)
-    if controller in ("smc", "dvsmc"):
-        Phi, Gam = _eso_zoh(variant, g[GAIN_NAMES[controller].index("L1"):][:4], cm,
-                            float(sample_time))
+    if s.uses_observer:
+        Phi, Gam = _eso_zoh(variant, _Parts(s).block(g, _OBS), cm, float(sample_time))
         out = ca.vertcat(ca.vec(Phi), ca.vec(Gam))
     else:
         out = ca.SX.zeros(24, 1)
-    return ca.Function(f"eha_eso_zoh_{controller.replace('-', '_')}", [g, cm], [out],
+    suffix = "_cascade" if s.cascade else ""
+    return ca.Function(f"eha_eso_zoh_{controller.replace('-', '_')}{suffix}", [g, cm], [out],
                        ["gains", "cm"], ["eso_zoh"])
 
 
@@ -540,6 +612,37 @@ def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sa
     dc, _ = parts.rhs(c, held, p, g, cm, aux)
     rhs = ca.Function("eha_cont_rhs", [c, held, p, g, cm, aux], [dc])
     return sample, rhs
+
+
+@cache
+def drive_rhs_function(filtered: bool = True) -> ca.Function:
+    """The continuous part that the outer controller drives, with its exact Jacobians.
+
+    ``f(c[9], u, force, flow, p, loop_gains[4], omega_c) -> (dc, A, B_u, B_force, B_flow, c0)``:
+    ``dc`` the rate of the plant, speed/current-loop integrals and filter (the first
+    N_PLANT_LOOP entries of xc, as :func:`build_step` integrates them) with the motor-speed
+    command ``u`` [rad/s] held, ``force`` [N] opposing extension (load plus constant friction),
+    ``flow`` = Q_un [m^3/s], ``loop_gains`` = [speed kp, ki, current kp, ki] and the filter
+    cut-off ``omega_c`` [rad/s]; the limits are left out (this is the model of the unsaturated
+    cascade). ``A, B_*`` are the Jacobians; ``c0`` is ``dc`` at zero state and inputs (constant
+    terms such as a friction torque). Used by :mod:`eha_design.sim.cascade`.
+    """
+    s = Structure("smc", filtered=filtered)
+    parts = _Parts(s)
+    c = ca.SX.sym("c", N_PLANT_LOOP)
+    u, force, flow = ca.SX.sym("u"), ca.SX.sym("force"), ca.SX.sym("flow")
+    p, kg, wc = ca.SX.sym("p", len(DYNAMIC_KEYS)), ca.SX.sym("loop_gains", 4), ca.SX.sym("wc")
+    g = ca.vertcat(ca.SX.zeros(len(s.gain_names()) - 4), kg)
+    big = 1e300
+    aux = ca.vertcat(big, big, big, big, wc, 0, 0, 0, 1, 1, flow)
+    held = ca.vertcat(u, 0, 0, force, 0)
+    dc, _ = parts.rhs(c, held, p, g, ca.SX.zeros(4), aux, with_eso=False)
+    inputs = ca.vertcat(c, u, force, flow)
+    outs = [dc, ca.jacobian(dc, c), ca.jacobian(dc, u), ca.jacobian(dc, force),
+            ca.jacobian(dc, flow), ca.substitute(dc, inputs, ca.DM.zeros(inputs.shape))]
+    return ca.Function("eha_drive_rhs", [c, u, force, flow, p, kg, wc], outs,
+                       ["c", "u", "force", "flow", "p", "loop_gains", "omega_c"],
+                       ["dc", "A", "B_u", "B_force", "B_flow", "c0"])
 
 
 @cache

@@ -1,0 +1,1 @@
+"""Controllers: gains and designs, surfaces and laws, observers (see the modules)."""

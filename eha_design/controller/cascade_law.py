@@ -1,0 +1,382 @@
+"""Sampled-data SMC / DV-SMC on the discrete model of the whole cascade (the ``"cascade"`` law).
+
+The paper's laws (:mod:`eha_design.laws`) are continuous-time: they assume that the motor turns
+at the commanded speed ``u*`` at once, and they see the position through estimates of a
+continuous observer. At 200 Hz with a feedback filter neither holds: the zero-order hold, the
+filter and the inner speed and current loops add about 10 ms of lag that the law does not know
+(``docs/controllers.md``). This module derives the law that does know it.
+
+**Prediction model.** The outer controller drives, through a zero-order hold, the plant together
+with the inner PI loops and the feedback filter; with the limits inactive that is a linear
+system, and over one sample it is exactly ``X[k+1] = Phi X[k] + Gamma u[k] (+ disturbances,
+held)`` (:mod:`eha_design.sim.cascade` computes ``Phi, Gamma`` from the same CasADi graph the
+simulation integrates). From the observer's estimate ``X_hat[k]`` the position, velocity and
+acceleration ``j`` samples ahead are affine in the held command ``u``::
+
+    [x, v, a][k+j] = f_j + h_j u,    f_j = T Phi^j X_hat[k],   h_j = T (sum_{i<j} Phi^i) Gamma
+
+**Surface and reaching law in discrete time.** The surface ``sigma = e'' + D(e) e' + K e`` is the
+paper's (classical ``D = 2 xi omega_n``, or the damping-variable ``D = gamma(e)``, Eq. 19), with
+``D`` frozen at the current error over the horizon. The targets are the *exact* sampled flow of
+the continuous reaching law ``sigma' = -epsilon sat(sigma/phi)`` (:func:`reaching_flow`): a
+constant rate ``epsilon`` outside the boundary layer, the exponential ``exp(-epsilon Ts/phi)``
+inside it, so the discrete targets approach 0 monotonically for every ``Ts`` (Gao's forward-Euler
+law ``sigma + Ts rate`` overshoots 0 once ``epsilon Ts / phi > 1``).
+
+**The law.** ``u`` makes the predicted surface follow the targets over ``N`` samples in the
+least-squares sense, ``min_u sum_j (sigma_j(u) - sigma*_j)^2``; ``sigma_j`` is affine in ``u``, so
+the minimiser is one closed formula, derived here by SymPy (:func:`cascade_law`).
+
+**Limits inside the law.** The drive limits enter as bounds on ``u`` (:mod:`eha_design.sim.graph`
+builds them): ``|u| <= speed limit`` and, because the speed-loop current reference
+``i_ref = kp_w (u - omega) + I_w`` is affine in ``u`` at every predicted sample,
+``|i_ref[k+j]| <= current limit`` gives an interval for ``u`` at each ``j = 0..N``. With one
+decision variable the small QP "least squares subject to these bounds" is solved exactly by
+clipping the unconstrained minimiser to the intersection of the intervals; an interval that
+would make the intersection empty (the limit cannot be met within the horizon, e.g. a load
+beyond the rating) is dropped, later samples first, so the command stays one the drive can
+follow now. This is why the limits do not make the law a relay: it never asks for a current
+the drive would clip.
+
+Units (SI): positions m, velocities m/s, accelerations m/s^2, u rad/s, sigma m/s^2, epsilon
+m/s^3, phi m/s^2, omega_n rad/s, delta 1/m^2, Ts s.
+
+Examples
+--------
+>>> law = cascade_law("smc", "sat", horizon=2)
+>>> sorted(str(s) for s in law.u.free_symbols)[:4]
+['T_s', 'a0', 'fa1', 'fa2']
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import sympy as sp
+
+from ..errors import DesignError
+from ..laws import (
+    E0,
+    E1,
+    E2,
+    REFERENCE,
+    TS,
+    Surface,
+    classical_surface,
+    dv_surface,
+    epsilon,
+    k_exp,
+    phi,
+    reference_prediction,
+    sigma,
+    surface_parts,
+)
+
+__all__ = ["CascadeLaw", "HORIZON", "KALMAN_IDX", "KALMAN_LABELS", "KALMAN_UNITS", "MAX_HORIZON",
+           "MEASUREMENTS", "NK", "PREDICTED", "cascade_law", "controller_function",
+           "data_layout", "data_size", "prediction_symbols",
+           "reaching_flow", "target_symbols"]
+
+#: Default prediction horizon [samples]: a one-sample fit was fragile on lightly damped
+#: hydraulic modes (the first-sample sensitivity h_1 of the acceleration is small), three
+#: samples see the hydraulic response without relying on the model far ahead
+#: (docs/controllers.md).
+HORIZON = 3
+#: Longest horizon the graph builds (each sample adds 6 prediction symbols).
+MAX_HORIZON = 10
+
+#: Estimates at the sample k: position [m], velocity [m/s], acceleration [m/s^2].
+x0, v0, a0 = sp.symbols("x0 v0 a0", real=True)
+#: The command being chosen [rad/s].
+U = sp.Symbol("u", real=True)
+
+
+def prediction_symbols(horizon: int) -> tuple[tuple[sp.Symbol, ...], tuple[sp.Symbol, ...]]:
+    """``(f, h)``: symbols ``f{q}{j}``, ``h{q}{j}`` for q in x, v, a and j = 1..horizon.
+
+    Ordered ``(fx1, fv1, fa1, fx2, ...)``: the free response and the sensitivity to ``u`` of
+    ``[x, v, a]`` at sample ``k + j``.
+    """
+    _check_horizon(horizon)
+    f = tuple(sp.Symbol(f"f{q}{j}", real=True) for j in range(1, horizon + 1) for q in "xva")
+    h = tuple(sp.Symbol(f"h{q}{j}", real=True) for j in range(1, horizon + 1) for q in "xva")
+    return f, h
+
+
+def target_symbols(horizon: int) -> tuple[sp.Symbol, ...]:
+    """Symbols ``t1..tN`` [m/s^2]: the reaching-law targets of the surface at ``k + 1..k + N``."""
+    _check_horizon(horizon)
+    return tuple(sp.Symbol(f"t{j}", real=True) for j in range(1, horizon + 1))
+
+
+def _check_horizon(horizon) -> int:
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or not (
+            1 <= horizon <= MAX_HORIZON):
+        raise DesignError(f"horizon must be an integer in [1, {MAX_HORIZON}] samples; "
+                          f"received {horizon!r}")
+    return horizon
+
+
+def reaching_flow(reaching: str, s: sp.Expr, Ts: sp.Expr = TS) -> sp.Expr:
+    """The exact value after ``Ts`` of the continuous reaching law started at ``sigma = s``.
+
+    - ``"sign"``: ``sigma' = -epsilon sign(sigma)``: ``sign(s) max(|s| - epsilon Ts, 0)``;
+    - ``"sat"``: ``sigma' = -epsilon sat(sigma/phi)``: ``|s|`` falls at the rate epsilon down to
+      the layer ``phi``, then decays as ``exp(-(epsilon/phi) t)``;
+    - ``"exponential"``: ``sigma' = -epsilon sat(sigma/phi) - k_exp sigma``: the sat flow times
+      ``exp(-k_exp Ts)`` (exact inside the layer; outside it a first-order splitting).
+
+    Every branch maps ``|s|`` to a value in ``[0, |s|]`` with the sign of ``s``, so the targets
+    never cross the surface, whatever ``Ts``.
+
+    Examples
+    --------
+    >>> Ts = sp.Rational(1, 100)
+    >>> v = reaching_flow("sat", sp.Integer(5), Ts).subs({epsilon: 100, phi: 1})
+    >>> float(v)  # 5 - 100 * 0.01
+    4.0
+    """
+    a = sp.Abs(s)
+    if reaching == "sign":
+        return sp.sign(s) * sp.Max(a - epsilon * Ts, 0)
+    if reaching not in ("sat", "exponential"):
+        raise DesignError(f"reaching law must be 'sign', 'sat' or 'exponential'; "
+                          f"received {reaching!r}")
+    rate = epsilon / phi
+    outside = sp.Piecewise(
+        (a - epsilon * Ts, a - epsilon * Ts >= phi),
+        # reaches the layer after (a - phi)/epsilon, then decays for the rest of the sample
+        (phi * sp.exp(-rate * (Ts - (a - phi) / epsilon)), True),
+    )
+    flow = sp.sign(s) * sp.Piecewise((a * sp.exp(-rate * Ts), a <= phi), (outside, True))
+    if reaching == "exponential":
+        flow = flow * sp.exp(-k_exp * Ts)
+    return flow
+
+
+@dataclass(frozen=True)
+class CascadeLaw:
+    """The cascade law and what it was derived from (see the module docstring).
+
+    ``u`` is the unconstrained least-squares command in the prediction symbols
+    (:func:`prediction_symbols`), the estimates ``x0, v0, a0``, the reference at ``k``
+    (:data:`eha_design.laws.REFERENCE`), the surface gains, epsilon, phi (k_exp) and ``Ts``;
+    ``sigma`` is the surface now, ``sigma_pred[j]`` the predicted surface at ``k + j + 1`` as a
+    function of :data:`U`. ``u`` takes the targets as the symbols ``t1..tN``
+    (:func:`target_symbols`); ``targets[j]`` is the reaching-law target at ``k + j + 1`` in terms
+    of the symbol :data:`eha_design.laws.sigma` (the surface now): the flow of
+    :func:`reaching_flow` applied ``j + 1`` times.
+    """
+
+    surface: Surface
+    reaching: str
+    horizon: int
+    u: sp.Expr
+    sigma: sp.Expr
+    sigma_pred: tuple[sp.Expr, ...]
+    targets: tuple[sp.Expr, ...]
+
+
+@cache
+def cascade_law(surface_kind: str = "dvsmc", reaching: str = "sat",
+                horizon: int = HORIZON) -> CascadeLaw:
+    """Derive the cascade law for a surface, a reaching law and a horizon (cached).
+
+    Parameters
+    ----------
+    surface_kind : {"smc", "dvsmc"}
+        Classical surface (``xi``) or the damping-variable surface (``xi_min, xi_max, delta``).
+    reaching : {"sign", "sat", "exponential"}
+    horizon : int
+        Samples ``N`` over which the predicted surface is fitted to its targets, 1..10.
+
+    Returns
+    -------
+    CascadeLaw
+
+    Raises
+    ------
+    DesignError
+        Unknown surface or reaching law, horizon out of range, or a prediction that does not
+        depend on ``u`` (no law exists).
+    """
+    if surface_kind not in ("smc", "dvsmc"):
+        raise DesignError(f"surface_kind must be 'smc' or 'dvsmc'; received {surface_kind!r}")
+    _check_horizon(horizon)
+    surface = classical_surface() if surface_kind == "smc" else dv_surface()
+    D, K = surface_parts(surface)
+    xd, xd1, xd2, _ = REFERENCE
+    e_now = (x0 - xd, v0 - xd1, a0 - xd2)
+    sigma_now = surface.sigma.subs({E0: e_now[0], E1: e_now[1], E2: e_now[2]},
+                                   simultaneous=True)
+    D_frozen = D.subs(E0, e_now[0])
+    f, h = prediction_symbols(horizon)
+    t = target_symbols(horizon)
+    preds = []
+    for j in range(horizon):
+        # the reference j+1 samples ahead, with its jerk held (exact for polynomial references)
+        r = reference_prediction((j + 1) * TS)
+        e = [f[3 * j + q] + h[3 * j + q] * U - r[q] for q in range(3)]
+        preds.append(e[2] + D_frozen * e[1] + K * e[0])
+    cost = sum((p - tj) ** 2 for p, tj in zip(preds, t, strict=True))
+    grad = sp.diff(cost, U)
+    # every predicted surface is affine in u, so the cost is quadratic: its gradient is
+    # curvature * u + grad(0), with curvature = 2 sum_j (d sigma_j / du)^2 > 0
+    curvature = sp.expand(sp.diff(grad, U))
+    if curvature == 0 or curvature.has(U):
+        raise DesignError(f"cascade law ({surface_kind}): the predicted surface does not depend "
+                          "on u affinely")
+    u_star = -grad.subs(U, 0) / curvature
+    targets = []
+    target = sigma
+    for _ in range(horizon):
+        target = reaching_flow(reaching, target)
+        targets.append(target)
+    return CascadeLaw(surface, reaching, horizon, u_star, sigma_now, tuple(preds),
+                      tuple(targets))
+
+
+# --------------------------------------------------------------------------- the controller step
+
+#: The states of the controller's model of the cascade (and of its Kalman filter): the nine
+#: continuous states the simulation integrates within a sample (plant, speed- and current-loop
+#: integral terms, feedback filter) and two offset-free disturbance states, held constant by the
+#: model: the force opposing extension ``F_L + F_f`` [N] and the unmodelled flow term ``Q_un``
+#: [m^3/s] of the pressure equation.
+KALMAN_LABELS = ("x", "v", "dp", "omega", "i", "speed_integral", "current_integral",
+                 "filter_y", "filter_dy", "force", "flow")
+KALMAN_UNITS = ("m", "m/s", "Pa", "rad/s", "A", "A", "V", "m", "m/s", "N", "m^3/s")
+NK = len(KALMAN_LABELS)
+KALMAN_IDX = {name: k for k, name in enumerate(KALMAN_LABELS)}
+#: Measurements a drive has, in this order: position (through the feedback filter when there is
+#: one) [m], motor speed [rad/s], motor current [A].
+MEASUREMENTS = ("position", "omega", "i")
+#: Predicted quantities, rows of the prediction matrices: position [m], velocity [m/s],
+#: acceleration [m/s^2], motor speed [rad/s], speed-loop integral term [A].
+PREDICTED = ("x", "v", "a", "omega", "speed_integral")
+
+
+def data_layout(horizon: int = HORIZON) -> dict[str, tuple[int, tuple[int, int]]]:
+    """Where each block of the controller's data vector sits: ``name -> (offset, shape)``.
+
+    Blocks (matrices stored column-major, as :func:`casadi.reshape` reads them):
+
+    - ``Phi`` (NK x NK+1): ``[Phi, gamma0]``, the ZOH model acting on ``[X; 1]`` (``gamma0``: the
+      constant terms, e.g. a friction torque, over one sample);
+    - ``Gamma`` (NK x 1): the ZOH input column of the held command u [rad/s];
+    - ``M`` (NK x 3): the Kalman gain (current-estimator form) on :data:`MEASUREMENTS`;
+    - ``P{j}`` (5 x NK+1), ``H{j}`` (5 x 1), j = 0..horizon: the :data:`PREDICTED` quantities at
+      ``k + j`` are ``P_j [X_hat; 1] + H_j u``.
+    """
+    _check_horizon(horizon)
+    blocks = [("Phi", (NK, NK + 1)), ("Gamma", (NK, 1)), ("M", (NK, len(MEASUREMENTS)))]
+    for j in range(horizon + 1):
+        blocks += [(f"P{j}", (len(PREDICTED), NK + 1)), (f"H{j}", (len(PREDICTED), 1))]
+    out, off = {}, 0
+    for name, shape in blocks:
+        out[name] = (off, shape)
+        off += shape[0] * shape[1]
+    return out
+
+
+def data_size(horizon: int = HORIZON) -> int:
+    """Length of the controller's data vector (:func:`data_layout`)."""
+    off, shape = list(data_layout(horizon).values())[-1]
+    return off + shape[0] * shape[1]
+
+
+def _block(data, layout, name):
+    import casadi as ca
+
+    off, (r, c) = layout[name]
+    return ca.reshape(data[off:off + r * c], r, c)
+
+
+@cache
+def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
+                        horizon: int = HORIZON, sample_time: float = 0.005,
+                        filtered: bool = True):
+    """One sample of the cascade controller as a ``casadi.Function`` (SX).
+
+    ``ctrl(ref[4], y[3], x_prev[NK], u_prev, data, gains, limits[2], kp_speed)
+    -> (u, sigma, x_hat[NK])``
+
+    1. Kalman update (current-estimator form): ``X_bar = Phi [x_prev; 1] + Gamma u_prev``,
+       ``X_hat = X_bar + M (y - C X_bar)`` with ``C`` picking the filtered (or, without a filter,
+       the raw) position, the motor speed and the current;
+    2. the prediction ``P_j [X_hat; 1] + H_j u`` and the least-squares command of
+       :func:`cascade_law` on the reaching-law targets;
+    3. the bounds ``|u| <= limits[0]`` (speed [rad/s]) and ``|i_ref[k+j]| <= limits[1]``
+       (current [A], ``i_ref = kp_speed (u - omega) + I_w``) for j = 0..horizon, intersected in
+       order and an interval dropped if it would empty the intersection; the command is the
+       least-squares one clipped to the result (the exact solution of the one-variable QP).
+
+    ``ref`` = [xd, xd', xd'', xd'''] [m, m/s, m/s^2, m/s^3] at the sample; ``y`` [m, rad/s, A];
+    ``data`` :func:`data_layout`; ``gains`` as :data:`eha_design.laws.GAINS` for the surface.
+    """
+    import casadi as ca
+
+    from ..laws import GAINS, REFERENCE, TS, sigma as sigma_sym
+    from ..symbolic import to_casadi
+
+    law = cascade_law(surface_kind, reaching, horizon)
+    layout = data_layout(horizon)
+    ref, y = ca.SX.sym("ref", 4), ca.SX.sym("y", 3)
+    xp, up = ca.SX.sym("x_prev", NK), ca.SX.sym("u_prev")
+    data = ca.SX.sym("data", data_size(horizon))
+    gains = ca.SX.sym("gains", len(GAINS[surface_kind]))
+    lim, kps = ca.SX.sym("limits", 2), ca.SX.sym("kp_speed")
+    # 1. Kalman update
+    xbar = ca.mtimes(_block(data, layout, "Phi"), ca.vertcat(xp, 1)) + \
+        _block(data, layout, "Gamma") * up
+    pos = KALMAN_IDX["filter_y"] if filtered else KALMAN_IDX["x"]
+    innov = y - ca.vertcat(xbar[pos], xbar[KALMAN_IDX["omega"]], xbar[KALMAN_IDX["i"]])
+    xh = xbar + ca.mtimes(_block(data, layout, "M"), innov)
+    xe = ca.vertcat(xh, 1)
+    # 2. prediction and the unconstrained least-squares command
+    z0 = ca.mtimes(_block(data, layout, "P0"), xe)
+    f_sym, h_sym = prediction_symbols(horizon)
+    values = {x0: z0[0], v0: z0[1], a0: z0[2], TS: float(sample_time)}
+    values.update({s: ref[i] for i, s in enumerate(REFERENCE)})
+    values.update({s: gains[i] for i, s in enumerate(GAINS[surface_kind])})
+    fj, hj = [], []
+    for j in range(1, horizon + 1):
+        fj.append(ca.mtimes(_block(data, layout, f"P{j}"), xe))
+        hj.append(_block(data, layout, f"H{j}"))
+        for q in range(3):
+            values[f_sym[3 * (j - 1) + q]] = fj[-1][q]
+            values[h_sym[3 * (j - 1) + q]] = hj[-1][q]
+    (sigma_now,) = to_casadi([law.sigma], values)
+    s_in = ca.SX.sym("s")
+    flow_values = {k: v for k, v in values.items() if k in law.targets[0].free_symbols}
+    flow_values[sigma_sym] = s_in
+    (flow_expr,) = to_casadi([reaching_flow(reaching, sigma_sym)], flow_values)
+    flow = ca.Function("reaching_flow", [s_in, gains], [flow_expr])
+    target = sigma_now
+    for j, t in enumerate(target_symbols(horizon)):
+        target = flow(target, gains)
+        values[t] = target
+    (u_ls,) = to_casadi([law.u], values)
+    # 3. the drive limits as bounds on u
+    i_max = lim[1]
+    lo, hi = -lim[0], lim[0]
+    big = 1e300
+    rows = [(z0, ca.SX.zeros(len(PREDICTED), 1))] + list(zip(fj, hj, strict=True))
+    w, iw = PREDICTED.index("omega"), PREDICTED.index("speed_integral")
+    for f, h in rows:
+        a = -kps * f[w] + f[iw]
+        b = kps * (1 - h[w]) + h[iw]
+        ok = ca.fabs(b) > 1e-12 * ca.fmax(kps, 1e-300)
+        bb = ca.if_else(ok, b, 1)
+        l1, l2 = (-i_max - a) / bb, (i_max - a) / bb
+        lj = ca.if_else(ok, ca.fmin(l1, l2), -big)
+        hj_ = ca.if_else(ok, ca.fmax(l1, l2), big)
+        nlo, nhi = ca.fmax(lo, lj), ca.fmin(hi, hj_)
+        keep = nlo <= nhi
+        lo, hi = ca.if_else(keep, nlo, lo), ca.if_else(keep, nhi, hi)
+    u_cmd = ca.fmin(ca.fmax(u_ls, lo), hi)
+    name = f"cascade_{surface_kind}_{reaching}_N{horizon}" + ("" if filtered else "_nofilter")
+    return ca.Function(name, [ref, y, xp, up, data, gains, lim, kps], [u_cmd, sigma_now, xh],
+                       ["ref", "y", "x_prev", "u_prev", "data", "gains", "limits", "kp_speed"],
+                       ["u", "sigma", "x_hat"])

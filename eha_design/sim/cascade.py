@@ -1,0 +1,348 @@
+"""The cascade controller's model of what it drives, and its Kalman filter (numbers for the graph).
+
+The outer controller of an EHA commands a motor speed ``u*`` through a zero-order hold; what
+answers is the plant together with the inner speed and current PI loops and the feedback filter.
+With the limits inactive all of it is linear, and :func:`cascade_model` takes it, exactly, from
+the continuous right-hand side that the simulation integrates (:func:`eha_design.sim.graph.
+drive_rhs_function`, generated from the SymPy plant), by CasADi's exact Jacobians; the ZOH over
+one sample follows from the matrix exponential (:func:`eha_design.zoh.zoh`). Two offset-free
+disturbance states complete it: the force opposing extension (load plus constant friction) [N]
+and the unmodelled flow term ``Q_un`` [m^3/s], both held constant by the model.
+
+:func:`kalman_design` gives the steady-state Kalman gain of that model in current-estimator form
+from stated noise levels: measurement noise of the position, the motor speed and the current,
+and a disturbance weight chosen so that the disturbance estimate settles at a stated rate
+(default ``3 omega_n``: faster lets the estimate chase the law's own transients, slower leaves
+load changes uncorrected; docs/controllers.md). :func:`controller_data` assembles the data vector
+the graph's cascade controller reads (:func:`eha_design.controller.cascade_law.data_layout`).
+
+Examples
+--------
+>>> from eha_design.params import load_model
+>>> from eha_design.design import design_for
+>>> model = load_model("wang2021")
+>>> cm = cascade_model(model, design_for(model))
+>>> cm.Phi.shape
+(11, 11)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from ..controller.cascade_law import (
+    HORIZON,
+    KALMAN_IDX,
+    KALMAN_LABELS,
+    MEASUREMENTS,
+    NK,
+    PREDICTED,
+    data_layout,
+    data_size,
+)
+from ..errors import DesignError
+from ..plant import parameter_vector
+from ..zoh import zoh
+
+__all__ = ["CascadeModel", "KalmanDesign", "cascade_data", "cascade_model", "controller_data",
+           "kalman_design", "noise_levels"]
+
+
+@dataclass(frozen=True)
+class CascadeModel:
+    """The linear cascade over one sample (see the module docstring).
+
+    ``A, B, c0``: continuous ``X' = A X + B u + c0`` on :data:`KALMAN_LABELS`; ``Phi, Gamma,
+    gamma0``: its exact ZOH over ``Ts``; ``C`` (3 x NK): the measurements; ``acc`` (NK): the
+    acceleration row (``x'' = acc . X + acc0``).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    c0: np.ndarray
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    gamma0: np.ndarray
+    C: np.ndarray
+    acc: np.ndarray
+    acc0: float
+    Ts: float
+    filtered: bool
+
+    def prediction(self, horizon: int = HORIZON) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``[(P_j, H_j)]`` for j = 0..horizon: :data:`PREDICTED` at k+j = ``P_j [X; 1] + H_j u``
+        with u held over the horizon."""
+        T = np.zeros((len(PREDICTED), NK + 1))
+        T[0, KALMAN_IDX["x"]] = T[1, KALMAN_IDX["v"]] = 1.0
+        T[2, :NK], T[2, NK] = self.acc, self.acc0
+        T[3, KALMAN_IDX["omega"]] = T[4, KALMAN_IDX["speed_integral"]] = 1.0
+        # [X; 1] evolves as F [X; 1] + G u
+        F = np.zeros((NK + 1, NK + 1))
+        F[:NK, :NK], F[:NK, NK], F[NK, NK] = self.Phi, self.gamma0, 1.0
+        G = np.append(self.Gamma, 0.0)
+        out, Fj, Sj = [], np.eye(NK + 1), np.zeros(NK + 1)
+        for _ in range(horizon + 1):
+            out.append((T @ Fj, T @ Sj))
+            Sj = F @ Sj + G
+            Fj = F @ Fj
+        return out
+
+
+def _check_design_inputs(model, design):
+    for name in ("speed_loop", "current_loop"):
+        if getattr(design, name).sample_time:
+            # the prediction model integrates continuous drive loops; a discrete drive loop
+            # would need its own ZOH model
+            raise DesignError(f"the cascade law models continuous drive loops; "
+                              f"design.{name}.sample_time must be 0 (received "
+                              f"{getattr(design, name).sample_time!r} s)")
+
+
+def cascade_model(model, design, *, filtered: bool | None = None,
+                  sample_time: float | None = None) -> CascadeModel:
+    """The linear ZOH model of the cascade of ``model`` under ``design``'s inner loops.
+
+    Parameters
+    ----------
+    model : Model
+        The plant the controller believes in.
+    design : Design
+        Its inner-loop gains, sample time and feedback filter are used.
+    filtered : bool, optional
+        Whether the position is measured through the filter (default: ``feedback_filter_hz > 0``).
+    sample_time : float, optional
+        Ts [s] (default ``design.sample_time``).
+
+    Returns
+    -------
+    CascadeModel
+    """
+    _check_design_inputs(model, design)
+    Ts = float(design.sample_time if sample_time is None else sample_time)
+    filt = design.feedback_filter_hz > 0 if filtered is None else bool(filtered)
+    key = (tuple(parameter_vector(model)), design.speed_loop.kp, design.speed_loop.ki,
+           design.current_loop.kp, design.current_loop.ki, design.feedback_filter_hz, filt, Ts,
+           model.motor.bus_voltage, model.motor.current_limit)
+    return _cascade_model(key)
+
+
+@lru_cache(maxsize=256)
+def _cascade_model(key) -> CascadeModel:
+    from .graph import drive_rhs_function
+
+    p, kps, kis, kpc, kic, fhz, filt, Ts, _, _ = key
+    f = drive_rhs_function(filt)
+    wc = 2 * math.pi * max(fhz, 1e-9)
+    kg = [kps, kis, kpc, kic]
+    n9 = 9
+    c = np.zeros(n9)
+    res = f(c=c, u=0.0, force=0.0, flow=0.0, p=np.array(p), loop_gains=kg, omega_c=wc)
+    A9, Bu, BF, BQ, c0 = (np.asarray(res[n], dtype=float)
+                          for n in ("A", "B_u", "B_force", "B_flow", "c0"))
+    A = np.zeros((NK, NK))
+    A[:n9, :n9] = A9
+    A[:n9, KALMAN_IDX["force"]] = BF.ravel()
+    A[:n9, KALMAN_IDX["flow"]] = BQ.ravel()
+    if not filt:
+        # the filter is not in the loop: give its (unmeasured, unused) states a decay so the
+        # model stays detectable
+        for k in ("filter_y", "filter_dy"):
+            A[KALMAN_IDX[k], KALMAN_IDX[k]] = -1.0 / Ts
+    B = np.zeros(NK)
+    B[:n9] = Bu.ravel()
+    c0v = np.zeros(NK)
+    c0v[:n9] = c0.ravel()
+    Phi, G = zoh(A, np.column_stack([B, c0v]), Ts)
+    C = np.zeros((len(MEASUREMENTS), NK))
+    C[0, KALMAN_IDX["filter_y" if filt else "x"]] = 1.0
+    C[1, KALMAN_IDX["omega"]] = C[2, KALMAN_IDX["i"]] = 1.0
+    acc = A[KALMAN_IDX["v"]].copy()
+    return CascadeModel(A, B, c0v, Phi, G[:, 0], G[:, 1], C, acc, float(c0v[KALMAN_IDX["v"]]),
+                        Ts, filt)
+
+
+def noise_levels(model, design) -> tuple[float, float, float]:
+    """Default measurement noise (standard deviations) ``(position [m], speed [rad/s], current
+    [A])`` from the design's Kalman block, or from the model's ranges when it has none.
+
+    The defaults are stated sensor classes, scaled by the actuator: a 16-bit position sensor over
+    the stroke, a 12-bit speed measurement over the no-load speed ``U_bus/Ke`` and a 10-bit
+    current measurement over the current limit, each quantisation step ``q`` giving a
+    standard deviation ``q / sqrt(12)``.
+    """
+    kb = getattr(design, "kalman", None)
+    if kb is not None and kb.position_noise:
+        return kb.position_noise, kb.speed_noise, kb.current_noise
+    m = model.motor
+    return (model.cylinder.stroke / 2**16 / math.sqrt(12),
+            m.bus_voltage / m.back_emf_constant / 2**12 / math.sqrt(12),
+            2 * m.current_limit / 2**10 / math.sqrt(12))
+
+
+@dataclass(frozen=True)
+class KalmanDesign:
+    """Steady-state Kalman filter of a :class:`CascadeModel` in current-estimator form.
+
+    ``M`` (NK x 3): ``X_hat = X_bar + M (y - C X_bar)``; ``error_poles``: eigenvalues of
+    ``(I - M C) Phi`` (z-plane); ``rates`` their continuous decay rates ``-ln|z|/Ts`` [1/s];
+    ``slowest_rate`` [1/s] the smallest over the states the controller uses (the filter's
+    states are left out when there is no filter); ``disturbance_weight`` the dimensionless
+    weight found for the disturbance random walks.
+    """
+
+    M: np.ndarray
+    error_poles: np.ndarray
+    rates: np.ndarray
+    slowest_rate: float
+    target_rate: float
+    disturbance_weight: float
+    R: np.ndarray
+    Q: np.ndarray
+
+
+def _scales(model) -> np.ndarray:
+    """A natural magnitude of each Kalman state (SI), for the process-noise weights."""
+    m, r = model.motor, model.ratings
+    w_max = m.bus_voltage / m.back_emf_constant
+    stroke = model.cylinder.stroke
+    return np.array([stroke, r.speed, r.pressure, w_max, m.current_limit, m.current_limit,
+                     m.bus_voltage, stroke, r.speed, r.force,
+                     model.pump.displacement * w_max])
+
+
+def _kalman(cmod: CascadeModel, Q: np.ndarray, R: np.ndarray):
+    Phi, C = cmod.Phi, cmod.C
+    P = solve_discrete_are(Phi.T, C.T, Q, R)
+    S = C @ P @ C.T + R
+    M = np.linalg.solve(S.T, (P @ C.T).T).T
+    E = (np.eye(NK) - M @ C) @ Phi
+    z = np.linalg.eigvals(E)
+    return M, z
+
+
+def kalman_design(model, cmod: CascadeModel, target_rate: float,
+                  noise: tuple[float, float, float] | None = None,
+                  plant_noise: float = 1e-4) -> KalmanDesign:
+    """The Kalman gain whose disturbance estimate settles at ``target_rate`` [1/s].
+
+    Measurement noise ``R = diag(noise^2)``; process noise ``Q = diag((w s)^2)`` with ``s`` the
+    natural magnitude of each state (stroke, rated speed and pressure, no-load speed, current
+    limit, bus voltage, rated force, full pump flow) and ``w = plant_noise`` for the nine drive
+    states (model error per sample) and ``w = rho`` for the two disturbances, ``rho`` found by
+    bisection (log scale) so that the slowest error pole has the decay rate ``target_rate``
+    (or as close as the model allows: the result states what was reached).
+
+    Raises
+    ------
+    DesignError
+        On a non-positive target or noise level, or if the Riccati equation has no stabilising
+        solution (e.g. an unobservable disturbance).
+    """
+    if not (math.isfinite(target_rate) and target_rate > 0):
+        raise DesignError(f"observer target rate must be > 0 1/s; received {target_rate!r}")
+    noise = noise_levels(model, None) if noise is None else noise
+    for name, v in zip(MEASUREMENTS, noise, strict=True):
+        if not (math.isfinite(v) and v > 0):
+            raise DesignError(f"design.kalman {name} noise must be > 0; received {v!r}")
+    R = np.diag(np.square(noise))
+    s = _scales(model)
+    used = [k for k in range(NK) if cmod.filtered or KALMAN_LABELS[k] not in ("filter_y",
+                                                                              "filter_dy")]
+
+    def attempt(log_rho):
+        w = np.full(NK, plant_noise)
+        w[KALMAN_IDX["force"]] = w[KALMAN_IDX["flow"]] = 10.0**log_rho
+        Q = np.diag((w * s) ** 2)
+        try:
+            M, z = _kalman(cmod, Q, R)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise DesignError(f"Kalman design: no stabilising Riccati solution ({exc})") from exc
+        rates = -np.log(np.maximum(np.abs(z), 1e-300)) / cmod.Ts
+        return M, z, rates, Q
+
+    def slowest(rates, z):
+        # the filter's decoupled states (no filter) keep their model decay: leave them out
+        E_used = rates if cmod.filtered else _rates_used(cmod, z, rates, used)
+        return float(np.min(E_used))
+
+    lo, hi = -12.0, 2.0
+    best = None
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        M, z, rates, Q = attempt(mid)
+        r = slowest(rates, z)
+        best = (M, z, rates, Q, mid, r)
+        if r < target_rate:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-3:
+            break
+    M, z, rates, Q, log_rho, r = best
+    return KalmanDesign(M, z, rates, r, float(target_rate), 10.0**log_rho, R, Q)
+
+
+def _rates_used(cmod, z, rates, used):
+    """Decay rates of the error modes excluding the decoupled filter modes (no filter)."""
+    dummy = math.exp(-1.0)  # the filter states' model decay -1/Ts over one sample
+    keep = np.abs(np.abs(z) - dummy) > 1e-9
+    return rates[keep] if keep.any() else rates
+
+
+def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZON
+                    ) -> np.ndarray:
+    """The data vector of the graph's cascade controller (layout :func:`data_layout`)."""
+    layout = data_layout(horizon)
+    out = np.zeros(data_size(horizon))
+
+    def put(name, M):
+        off, shape = layout[name]
+        M = np.asarray(M, dtype=float).reshape(shape)
+        out[off:off + M.size] = M.ravel(order="F")
+
+    put("Phi", np.column_stack([cmod.Phi, cmod.gamma0]))
+    put("Gamma", cmod.Gamma)
+    put("M", kal.M)
+    for j, (P, H) in enumerate(cmod.prediction(horizon)):
+        put(f"P{j}", P)
+        put(f"H{j}", H)
+    if not np.isfinite(out).all():
+        raise DesignError("cascade controller data are not finite (model or gains out of range)")
+    return out
+
+
+
+def cascade_data(model, design, controller: str = "dvsmc", *, filtered: bool | None = None
+                 ) -> np.ndarray:
+    """The data vector of the cascade controller for ``model`` under ``design`` (cached).
+
+    :func:`cascade_model` of the model, :func:`kalman_design` with the design's
+    ``[design.kalman]`` noise levels and disturbance rate, :func:`controller_data` over its
+    horizon. ``controller`` is accepted for symmetry with the graph (the data do not depend on
+    the surface).
+    """
+    kb = design.kalman
+    if kb is None:
+        raise DesignError("the cascade law needs a [design.kalman] block")
+    cmod = cascade_model(model, design, filtered=filtered)
+    key = (cmod.Phi.tobytes(), cmod.C.tobytes(), tuple(_scales(model)), kb.disturbance_rate,
+           kb.position_noise, kb.speed_noise, kb.current_noise, kb.horizon)
+    return _data_cached(key, cmod, model, kb).copy()
+
+
+_DATA: dict = {}
+
+
+def _data_cached(key, cmod, model, kb):
+    if key not in _DATA:
+        if len(_DATA) > 256:
+            _DATA.clear()
+        kal = kalman_design(model, cmod, kb.disturbance_rate,
+                            (kb.position_noise, kb.speed_noise, kb.current_noise))
+        _DATA[key] = controller_data(cmod, kal, kb.horizon)
+    return _DATA[key]
