@@ -8,10 +8,15 @@ Lyapunov) → :mod:`export` (Python and C) → :mod:`simulate` (CasADi closed lo
 :mod:`plots` and :mod:`study` (the paper study).
 """
 
+from . import _moved
+from ._version import __version__
 from .errors import DesignError, EhaDesignError, ParameterError, SimulationError
-from .params import DEFAULT_MODEL, Model, load_model
+from .model.params import DEFAULT_MODEL, Model, load_model
+
+_moved.install()
 
 __all__ = [
+    "__version__",
     "DEFAULT_MODEL",
     "DesignError",
     "EhaDesignError",
@@ -20,4 +25,3 @@ __all__ = [
     "SimulationError",
     "load_model",
 ]
-__version__ = "0.1.0"

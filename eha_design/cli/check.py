@@ -35,14 +35,14 @@ def add_parser(sub) -> None:
 def resolve_design(model, path):
     """The design for ``model`` (:func:`eha_design.design.design_for`: a complete design file
     as is, a partial one completed by the default design)."""
-    from ..design import design_for
+    from ..controller.design import design_for
 
     return design_for(model, path)
 
 
 def run(args) -> int:
-    from ..checks import check_design, failures
-    from ..params import load_model
+    from ..model.params import load_model
+    from ..verify.checks import check_design, failures
 
     model = load_model(args.model)
     design = resolve_design(model, args.design)

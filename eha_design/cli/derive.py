@@ -29,8 +29,8 @@ def derive_dict(model) -> dict:
     """The reduced form (numbers in SI, expressions as strings and LaTeX) and the errata."""
     import sympy as sp
 
-    from ..errata import COEFFICIENT_UNITS, errata_report
-    from ..plant import reduced_form
+    from ..model.plant import reduced_form
+    from ..verify.errata import COEFFICIENT_UNITS, errata_report
 
     red = reduced_form()
     numbers = red.numeric(model)
@@ -72,7 +72,7 @@ def format_derive(data: dict, latex: bool = False) -> str:
 
 
 def run(args) -> int:
-    from ..params import load_model
+    from ..model.params import load_model
 
     model = load_model(args.model)
     data = derive_dict(model)
@@ -81,7 +81,7 @@ def run(args) -> int:
         return 0
     print(format_derive(data, latex=args.latex))
     if args.latex:
-        from ..errata import errata_markdown
+        from ..verify.errata import errata_markdown
 
         print()
         print(errata_markdown(model))

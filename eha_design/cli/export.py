@@ -26,9 +26,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..codegen.export import export
     from ..errors import DesignError
-    from ..export import export
-    from ..params import load_model
+    from ..model.params import load_model
     from .check import resolve_design
 
     if args.vectors < 1:

@@ -63,8 +63,8 @@ def _number(v: float) -> str:
 
 def info_dict(model) -> dict:
     """Everything ``info`` shows, as a JSON-ready dict."""
-    from ..derived import UNITS, derived_quantities, plausibility
-    from ..params import parameter_keys, parameter_unit
+    from ..model.derived import UNITS, derived_quantities, plausibility
+    from ..model.params import parameter_keys, parameter_unit
 
     params = {k: {"value": model.value(k), "unit": parameter_unit(k),
                   "source": model.sources.get(k, "")} for k in parameter_keys()}
@@ -112,7 +112,7 @@ def format_info(data: dict) -> str:
 
 
 def run(args) -> int:
-    from ..params import load_model
+    from ..model.params import load_model
 
     data = info_dict(load_model(args.model))
     if args.json:

@@ -14,7 +14,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..study import reproduce
+    from ..study.reproduction import reproduce
 
     reproduce(args.model, args.out, quick=args.quick)
     return 0

@@ -59,9 +59,9 @@ def _num(v):
 
 
 def run(args) -> int:
-    from ..design import design_for
-    from ..params import load_model
-    from ..simulate import EndStopWarning, simulate
+    from ..controller.design import design_for
+    from ..model.params import load_model
+    from ..sim.run import EndStopWarning, simulate
 
     model = load_model(args.model)
     design = design_for(model, args.design)
@@ -86,7 +86,7 @@ def run(args) -> int:
     if args.csv:
         res.to_csv(args.csv)
     if args.plot:
-        from .. import plots
+        from ..sim import plots
 
         plots.save(res.plot(), args.plot)
     if args.json:

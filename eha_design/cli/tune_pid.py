@@ -111,7 +111,7 @@ def _targets(args):
 
 
 def run(args) -> int:
-    from ..params import load_model
+    from ..model.params import load_model
     from ..tuning import design_from_tuning, tune_cascade
 
     model = load_model(args.model)
@@ -126,7 +126,7 @@ def run(args) -> int:
         import matplotlib
 
         matplotlib.use("Agg")
-        from .. import plots
+        from ..sim import plots
 
         folder = Path(args.plot)
         figures.append(str(plots.save(plots.plot_bode_margins(

@@ -67,14 +67,14 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from .. import laws, observer
-from ..design import Design, DVSMCGains, ObserverGains, SMCGains
+from ..controller import laws, observer
+from ..controller.design import Design, DVSMCGains, ObserverGains, SMCGains
 from ..errors import DesignError, ParameterError
-from ..params import Model
+from ..model.params import Model
+from ..model.symbolic import to_casadi
 from ..sim import engine
 from ..sim.graph import IDX, OUT, gain_names
-from ..stability import bandwidth_gains, hurwitz_conditions
-from ..symbolic import to_casadi
+from ..verify.stability import bandwidth_gains, hurwitz_conditions
 from .config import SCALE, UNITS, OptimiseConfig
 
 N_TERMS = 4
@@ -276,7 +276,7 @@ class Problem:
     """
 
     def __init__(self, model: Model, config: OptimiseConfig, design: Design):
-        from ..simulate import gain_vector
+        from ..sim.run import gain_vector
 
         self.model, self.config, self.design = model, config, design
         c = config
@@ -321,7 +321,7 @@ class Problem:
 
     # ------------------------------------------------------------------ scenarios
     def _runs(self) -> list[Run]:
-        from ..simulate import prepare
+        from ..sim.run import prepare
 
         c = self.config
         runs = []
@@ -573,7 +573,7 @@ def _violation(g, lb, ub):
 
 def _nominal_cm(model: Model, design: Design) -> np.ndarray:
     """The controller's model: the nominal plant, time-scaled as the design says."""
-    from ..laws import controller_coefficients
+    from ..controller.laws import controller_coefficients
 
     return controller_coefficients(model, design)
 

@@ -22,10 +22,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..design import Design
+from ..controller.design import Design
 from ..errors import DesignError
-from ..params import Model
-from ..results import jsonable
+from ..model.params import Model
+from ..sim.results import jsonable
 from .compile import Compiled, build
 from .config import OptimiseConfig, config_for
 from .problem import TERM_NAMES, ExactOps, Problem, run_terms
@@ -168,7 +168,7 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     limited the current reference at any substep, ``|i| <= current_limit``, ``|dp| <=
     pressure limit``, no end stop, no divergence.
     """
-    from ..simulate import EndStopWarning, simulate
+    from ..sim.run import EndStopWarning, simulate
 
     c = problem.config
     runs, violations, positions = [], [], []
@@ -302,7 +302,7 @@ def prepare_problem(model: Model, config: OptimiseConfig | None = None,
                     design: Design | None = None, *, compile: bool | None = None,
                     progress=None) -> tuple[Problem, Compiled, _Progress]:
     """Build and compile the problem (see :func:`optimise`)."""
-    from ..design import design_for
+    from ..controller.design import design_for
 
     config = config_for(model) if config is None else config
     design = design_for(model) if design is None else design
@@ -427,7 +427,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     True
     """
     t_all = time.perf_counter()
-    from ..design import design_for
+    from ..controller.design import design_for
 
     config = config_for(model) if config is None else config
     design = design_for(model) if design is None else design
@@ -482,7 +482,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
                                                        ("robust optimum", after))}
     verify_s = time.perf_counter() - t_ver
     notes = problem.notes + notes
-    from ..checks import check_design
+    from ..verify.checks import check_design
 
     checks = check_design(problem.variations[0].model, design_after)
     cost_before = {"nlp": float(built.eval_gains(problem.base_gains, problem.P)[0]),
@@ -538,7 +538,7 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
     """
     from ..sim import engine
     from ..sim.graph import OUT
-    from ..simulate import DEFAULT_SUBSTEPS
+    from ..sim.run import DEFAULT_SUBSTEPS
 
     g = problem.full_gains(u)
     c = problem.config

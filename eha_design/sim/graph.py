@@ -40,10 +40,10 @@ from functools import cache
 
 import casadi as ca
 
-from .. import laws, observer
+from ..controller import laws, observer
 from ..errors import DesignError
-from ..plant import DYNAMIC_KEYS, plant_function
-from ..symbolic import casadi_function
+from ..model.plant import DYNAMIC_KEYS, plant_function
+from ..model.symbolic import casadi_function
 
 CONTROLLERS = ("pid", "smc", "dvsmc", "open-loop")
 LAWS = ("continuous", "printed", "sampled")
@@ -481,7 +481,7 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
 
 def _eso_zoh(variant: str, L, cm, Ts: float):
     """Exact ZOH (Phi[4x4], Gamma[4x2]) of the linear ESO over Ts, inputs [y, u_obs]."""
-    from ..zoh import zoh_casadi
+    from ..controller.zoh import zoh_casadi
 
     zh, yu = ca.SX.sym("zh", 4), ca.SX.sym("yu", 2)
     d = observer.eso_casadi(variant)(zh, yu[0], yu[1], cm, L)
@@ -546,7 +546,7 @@ def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sa
 def model_coefficient_function() -> ca.Function:
     """``cm(p[15]) -> [g3, A1, A2, A3]``, the reduced form of :func:`eha_design.plant.reduced_form`
     as a CasADi function of the plant parameters (order DYNAMIC_KEYS)."""
-    from ..plant import P, reduced_form
+    from ..model.plant import P, reduced_form
 
     red = reduced_form()
     return casadi_function("model_coeffs", [("p", [P[k] for k in DYNAMIC_KEYS])],

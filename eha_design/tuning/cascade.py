@@ -28,10 +28,10 @@ from typing import Any
 import control
 import numpy as np
 
-from ..design import PIDGains
+from ..controller.design import PIDGains
 from ..errors import DesignError
-from ..params import Model
-from ..plant import STATE_NAMES, equilibrium
+from ..model.params import Model
+from ..model.plant import STATE_NAMES, equilibrium
 from .pid import InfeasibleTarget, _freqresp, bandwidth, loop_margins, tune_pi, tune_pid
 from .plants import current_loop_plant, position_loop_plant, speed_loop_plant
 

@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from ..design import Design, DVSMCGains, ObserverGains, SMCGains
+from ..controller.design import Design, DVSMCGains, ObserverGains, SMCGains
 from ..errors import DesignError
-from ..params import Model
+from ..model.params import Model
 from .cascade import CascadeTuning, tune_cascade
 
 __all__ = ["CONTROLLER_MODE_FRACTION", "controller_time_scale", "default_controller_model",
@@ -122,7 +122,7 @@ def fastest_model_mode(model: Model) -> float:
     >>> round(fastest_model_mode(load_model("wang2021")), 1)
     192.4
     """
-    from ..laws import model_coefficients
+    from ..controller.laws import model_coefficients
 
     _, a1, a2, a3 = model_coefficients(model)
     return float(np.max(np.abs(np.roots([1.0, -a3, -a2, -a1]))))

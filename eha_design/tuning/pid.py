@@ -40,7 +40,7 @@ import warnings
 import control
 import numpy as np
 
-from ..design import PIDGains
+from ..controller.design import PIDGains
 from ..errors import DesignError
 
 __all__ = [

@@ -31,10 +31,10 @@ import math
 import control
 import numpy as np
 
-from ..design import PIDGains
+from ..controller.design import PIDGains
 from ..errors import DesignError
-from ..params import Model
-from ..plant import STATE_NAMES, equilibrium, linearize
+from ..model.params import Model
+from ..model.plant import STATE_NAMES, equilibrium, linearize
 from .pid import PADE_ORDER, controller_tf
 
 __all__ = [

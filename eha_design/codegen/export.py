@@ -55,11 +55,11 @@ import numpy as np
 import sympy as sp
 from sympy.printing.pycode import pycode
 
-from . import __version__
-from . import laws as L
-from . import observer as ob
-from .errors import DesignError
-from .symbolic import to_casadi
+from .._version import __version__
+from ..controller import laws as L
+from ..controller import observer as ob
+from ..errors import DesignError
+from ..model.symbolic import to_casadi
 
 LANGS = ("c", "python")
 BASENAME = "eha_controller"

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from scipy.integrate import trapezoid as _trapezoid
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 # --------------------------------------------------------------------------- validation
 

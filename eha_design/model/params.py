@@ -25,10 +25,11 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
-#: Folder of the model files shipped with the package's source tree.
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+#: Folder of the model files shipped with the package (package data; ``models/`` at the root of
+#: the source tree links here).
+MODELS_DIR = Path(__file__).resolve().parent / "files"
 
 #: Name of the default model (``models/wang2021.toml``).
 DEFAULT_MODEL = "wang2021"

@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from ..errors import ParameterError
 from . import plant
-from .errors import ParameterError
 from .params import Model
 
 __all__ = [

@@ -30,9 +30,11 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from . import laws, plant, stability
-from .errors import DesignError
-from .params import Model, parameter_keys, parameter_unit
+from ..controller import laws
+from ..errors import DesignError
+from ..model import plant
+from ..model.params import Model, parameter_keys, parameter_unit
+from . import stability
 
 __all__ = [
     "ILLUSTRATIVE_GAINS",
@@ -498,7 +500,7 @@ def eso_characteristic(first_gain: str = "derived") -> sp.Poly:
 
     Computed as det(sI - F) of :func:`eha_design.observer.error_matrix` ("integrator").
     """
-    from .observer import LG, error_matrix
+    from ..controller.observer import LG, error_matrix
 
     s = sp.Symbol("s")
     F = error_matrix("integrator")

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
-from .errors import DesignError
+from ..errors import DesignError
 
 #: Default Taylor degree and number of squarings of :func:`expm_casadi`. With them the CasADi
 #: ZOH matrices agree with scipy's to 1.2e-14 of the largest entry, measured for the wang2021

@@ -21,7 +21,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import casadi as ca
 import sympy as sp
 
-from .errors import EhaDesignError
+from ..errors import EhaDesignError
 
 _UNARY = {
     sp.sin: ca.sin,

@@ -35,10 +35,8 @@ from functools import cache
 import numpy as np
 import sympy as sp
 
-from . import laws as L
-from .errors import DesignError
-from .lyapunov import epsilon_bound
-from .observer import (
+from ..controller import laws as L
+from ..controller.observer import (
     LG,
     bandwidth_L,
     error_matrix_numeric,
@@ -47,6 +45,8 @@ from .observer import (
     observer_gains,
     omega0,
 )
+from ..errors import DesignError
+from .lyapunov import epsilon_bound
 from .stability import hurwitz_conditions, is_hurwitz
 
 #: Symbols of the ESO design parameters (for the conditions shown in ``detail``).

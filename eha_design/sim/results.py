@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 from .metrics import StepMetrics, TrackingMetrics, step_metrics, tracking_metrics
 
 __all__ = ["STATE_NAMES", "UNITS", "SimResult"]

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 from .metrics import settling_time_first_entry
 
 if TYPE_CHECKING:

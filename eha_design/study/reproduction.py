@@ -23,16 +23,18 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from . import errata, laws, plots
-from .checks import check_design
-from .derived import derived_quantities, plausibility
-from .design import design_for
-from .params import DEFAULT_MODEL, Model, load_model
-from .plant import reduced_form
+from ..controller import laws
+from ..controller.design import design_for
+from ..model.derived import derived_quantities, plausibility
+from ..model.params import DEFAULT_MODEL, Model, load_model
+from ..model.plant import reduced_form
+from ..sim import plots
+from ..sim.references import Sine
+from ..sim.results import jsonable
+from ..sim.run import simulate
+from ..verify import errata
+from ..verify.checks import check_design
 from .report import Report, fmt
-from .results import jsonable
-from .sim.references import Sine
-from .simulate import simulate
 
 #: Step sizes of the paper [m].
 STEPS = (0.005, 0.015, 0.05)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .errors import DesignError
+from ..errors import DesignError
 
 #: Stand-in for a zero pivot of the Routh array (case (a) of :func:`routh_table`).
 EPSILON = sp.Symbol("epsilon", positive=True)

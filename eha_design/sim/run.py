@@ -59,15 +59,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import laws, observer
-from .design import Design
-from .errors import DesignError, ParameterError, SimulationError
-from .params import Model
-from .plant import STATE_NAMES, equilibrium, parameter_vector
+from ..controller import laws, observer
+from ..controller.design import Design
+from ..errors import DesignError, ParameterError, SimulationError
+from ..model.params import Model
+from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
+from . import engine, graph
+from .graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
+from .references import as_profile
 from .results import SimResult
-from .sim import engine, graph
-from .sim.graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
-from .sim.references import as_profile
 
 __all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
            "initial_state", "prepare", "simulate", "simulate_batch"]
@@ -269,7 +269,7 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
             speed_rate_limit: float | None = None, controller_model: Model | None = None,
             estimates: str = "eso") -> Prepared:
     """The numeric inputs of one run (arguments as :func:`simulate`)."""
-    from .design import design_for
+    from ..controller.design import design_for
 
     graph.check_controller(controller)
     design = design_for(model) if design is None else design
@@ -304,7 +304,7 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     load_profile = as_profile(model.load.force if load is None else load, name="load",
                               initial=model.load.force)
     if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
-        from .sim.references import Constant
+        from .references import Constant
 
         load_profile = Constant(float(load))
     fl = load_profile.value(t)
@@ -446,7 +446,7 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
         raise ParameterError(f"end_stops must be 'warn' or 'raise'; received {end_stops!r}")
     if controller not in CONTROLLERS:
         raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
-    from .design import design_for
+    from ..controller.design import design_for
 
     design = design_for(model) if design is None else design
     prep = prepare(model, controller, duration=duration, design=design, reference=reference,

@@ -53,7 +53,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from .errors import DesignError, IncompleteDesignError
+from ..errors import DesignError, IncompleteDesignError
 
 REACHING_LAWS = ("sign", "sat", "exponential")
 OBSERVER_VARIANTS = ("model", "integrator")
@@ -165,7 +165,7 @@ class ObserverGains(_Block):
         """``l1..l4`` (explicit ones, or the bandwidth parameterisation)."""
         if self.l is not None:
             return self.l
-        from .stability import bandwidth_gains
+        from ..verify.stability import bandwidth_gains
 
         return tuple(float(g) for g in bandwidth_gains(self.omega0))
 
@@ -324,7 +324,7 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
 
 def load_design(path: str | Path, base: Design | None = None) -> Design:
     """Read a design file (its ``[design]`` section); see :func:`design_from_dict`."""
-    from .params import read_toml_section
+    from ..model.params import read_toml_section
 
     path, section = read_toml_section(path, "design", "design file", DesignError)
     try:
@@ -339,7 +339,7 @@ def design_for(model, design_path: str | Path | None = None) -> Design:
 
     Sections given only partly are completed from the computed default.
     """
-    from .tuning import default_design
+    from ..tuning import default_design
 
     if design_path is not None:
         try:  # a complete design file needs no default design (computing one takes seconds)

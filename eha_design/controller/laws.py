@@ -39,8 +39,8 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from .errors import DesignError
-from .symbolic import casadi_function, to_casadi
+from ..errors import DesignError
+from ..model.symbolic import casadi_function, to_casadi
 from .zoh import zoh, zoh_casadi
 
 # Reference and its derivatives [m, m/s, m/s^2, m/s^3].
@@ -335,7 +335,7 @@ def model_coefficients(model) -> np.ndarray:
     >>> np.round(model_coefficients(load_model("wang2021")), 2).tolist()
     [12.74, 0.0, -37008.88, -175.62]
     """
-    from .plant import reduced_form  # plant is heavy; laws stay importable on their own
+    from ..model.plant import reduced_form  # plant is heavy; laws stay importable on their own
 
     num = reduced_form().numeric(model)
     return np.array([float(num[k]) for k in ("g3", "A1", "A2", "A3")])

@@ -39,9 +39,9 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from .errors import DesignError
+from ..errors import DesignError
+from ..model.symbolic import casadi_function, to_casadi
 from .laws import A1, A2, A3, g3, zh1, zh2, zh3, zh4
-from .symbolic import casadi_function, to_casadi
 from .zoh import SQUARINGS, TAYLOR_ORDER, zoh, zoh_casadi
 
 #: Observer state (estimates of position m, velocity m/s, acceleration m/s^2, disturbance m/s^3).

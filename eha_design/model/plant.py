@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from .errors import ParameterError
+from ..errors import ParameterError
 from .params import Model, parameter_keys
 from .symbolic import casadi_function
 

@@ -37,9 +37,9 @@ import numpy as np
 import sympy as sp
 from scipy.linalg import expm
 
-from . import laws as L
-from .errors import DesignError
-from .observer import error_matrix_numeric, observer_gains
+from ..controller import laws as L
+from ..controller.observer import error_matrix_numeric, observer_gains
+from ..errors import DesignError
 
 #: Estimation errors z_i - zh_i [m, m/s, m/s^2] and of the disturbance state [m/s^3].
 EZ = sp.symbols("ez1:5", real=True)
@@ -190,7 +190,7 @@ def default_envelope(model) -> Envelope:
     - velocity / acceleration error: the velocity and acceleration bounds (step references).
     """
     cm = L.model_coefficients(model)
-    from .plant import reduced_form
+    from ..model.plant import reduced_form
 
     fd_val = abs(float(reduced_form().numeric(model)["fd"]))
     x = model.cylinder.stroke
@@ -215,7 +215,7 @@ def disturbance_rate_bound(model, variant: str, envelope: Envelope | None = None
     estimates ``h = A3 z3 + A2 z2 + A1 z1 + fd``, so ``D = |A3| jerk + |A2| acceleration +
     |A1| velocity + |fd'|`` with the envelope (:func:`default_envelope`).
     """
-    from .plant import F_L, F_f, Q_un, dF_f, dF_L, parameter_subs, reduced_form
+    from ..model.plant import F_L, F_f, Q_un, dF_f, dF_L, parameter_subs, reduced_form
 
     rates = {F_L: load_rate, dF_L: load_accel, F_f: friction_rate, dF_f: friction_accel,
              Q_un: flow_rate}

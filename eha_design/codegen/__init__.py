@@ -1,0 +1,6 @@
+"""Code generation: the laws and the observer as Python callables and C99.
+
+- :mod:`~eha_design.codegen.export`: Python callables, C source, manifest and test vectors.
+"""
+
+__all__: list[str] = []

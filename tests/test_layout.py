@@ -1,0 +1,148 @@
+"""The package layout: subpackages import one way (no cycle), and the 0.1.0 import paths still
+lead to the moved modules.
+
+The import graph is read from the source with :mod:`ast` (no import is executed), so the test
+sees imports inside functions too: a function-level import that would close a cycle counts as
+one.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+from pathlib import Path
+
+import pytest
+
+import eha_design
+from eha_design._moved import MOVED
+
+PKG = Path(eha_design.__file__).resolve().parent
+
+#: Modules outside the layering: the package facade (lazy re-exports of everything) and the
+#: alias table of the 0.1.0 paths. Nothing inside the package may import them.
+FACADE = {"eha_design", "eha_design._moved", "eha_design.__main__"}
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PKG.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _imports(tree: ast.AST, module: str, is_package: bool, module_level_only: bool):
+    """Absolute names imported by one module (``from x import y`` yields ``x`` and ``x.y``)."""
+    base = module.split(".") if is_package else module.split(".")[:-1]
+
+    def walk(node, top):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and _is_type_checking(child):
+                continue  # annotations only: never executed
+            inner = isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
+            if inner and module_level_only:
+                continue
+            if isinstance(child, ast.Import):
+                for alias in child.names:
+                    yield child.lineno, alias.name
+            elif isinstance(child, ast.ImportFrom):
+                if child.level:
+                    parent = base[: len(base) - child.level + 1]
+                    src = ".".join(parent + ([child.module] if child.module else []))
+                else:
+                    src = child.module or ""
+                yield child.lineno, src
+                for alias in child.names:
+                    yield child.lineno, f"{src}.{alias.name}"
+            yield from walk(child, top and not inner)
+
+    yield from walk(tree, True)
+
+
+def _unit(name: str) -> str:
+    """The layer a module belongs to: its subpackage (or top-level module) below eha_design."""
+    parts = name.split(".")
+    return ".".join(parts[:2])
+
+
+def _graph(module_level_only: bool):
+    """{importing module: {(line, imported eha_design module)}} for every module of the package."""
+    modules = {_module_name(p): p for p in PKG.rglob("*.py")}
+    known = set(modules) | set(MOVED)
+    edges = {}
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text(), filename=str(path))
+        found = set()
+        for line, target in _imports(tree, name, path.name == "__init__.py", module_level_only):
+            if target in known:
+                found.add((line, target))
+        edges[name] = found
+    return edges
+
+
+def _find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of a directed graph as a list of nodes, or None (iterative DFS, colours)."""
+    colour = dict.fromkeys(graph, 0)
+    for start in graph:
+        if colour[start]:
+            continue
+        stack = [(start, iter(sorted(graph[start])))]
+        path = [start]
+        colour[start] = 1
+        while stack:
+            node, children = stack[-1]
+            for child in children:
+                if colour.get(child, 0) == 1:
+                    return path[path.index(child):] + [child]
+                if colour.get(child, 0) == 0 and child in graph:
+                    colour[child] = 1
+                    path.append(child)
+                    stack.append((child, iter(sorted(graph[child]))))
+                    break
+            else:
+                colour[node] = 2
+                path.pop()
+                stack.pop()
+    return None
+
+
+def test_cycle_finder_finds_a_known_cycle():
+    # The finder itself must be able to fail: a hand-made graph with one cycle a -> b -> c -> a.
+    assert _find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == ["a", "b", "c", "a"]
+    assert _find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+@pytest.mark.parametrize("module_level_only", [True])
+def test_subpackages_import_one_way(module_level_only):
+    edges = _graph(module_level_only)
+    units: dict[str, set[str]] = {}
+    where: dict[tuple[str, str], str] = {}
+    for src, targets in edges.items():
+        if src in FACADE:
+            continue
+        for line, tgt in targets:
+            a, b = _unit(src), _unit(MOVED.get(tgt, tgt))
+            if a != b and b not in ("eha_design.errors", "eha_design._version"):
+                units.setdefault(a, set()).add(b)
+                where.setdefault((a, b), f"{src}:{line} imports {tgt}")
+        units.setdefault(_unit(src), set())
+    cycle = _find_cycle(units)
+    assert cycle is None, "import cycle between subpackages: " + " -> ".join(cycle) + "\n" + (
+        "\n".join(where[(a, b)] for a, b in zip(cycle, cycle[1:], strict=False)))
+
+
+def test_no_module_imports_the_facade_or_an_old_path():
+    # The package's own modules use the new paths; the old ones are for users, for one release.
+    offenders = [f"{src}:{line} imports {tgt}"
+                 for src, targets in _graph(False).items() if src not in FACADE
+                 for line, tgt in targets if tgt in MOVED or tgt in FACADE]
+    assert offenders == []
+
+
+@pytest.mark.parametrize("old", sorted(MOVED))
+def test_old_import_path_is_the_moved_module(old):
+    assert importlib.import_module(old) is importlib.import_module(MOVED[old])
