@@ -56,7 +56,7 @@ from functools import cache
 import sympy as sp
 
 from ..errors import DesignError
-from ..laws import (
+from .laws import (
     E0,
     E1,
     E2,
@@ -317,8 +317,8 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     """
     import casadi as ca
 
-    from ..laws import GAINS, REFERENCE, TS, sigma as sigma_sym
-    from ..symbolic import to_casadi
+    from .laws import GAINS, REFERENCE, TS, sigma as sigma_sym
+    from ..model.symbolic import to_casadi
 
     law = cascade_law(surface_kind, reaching, horizon)
     layout = data_layout(horizon)

@@ -46,8 +46,8 @@ from ..controller.cascade_law import (
     data_size,
 )
 from ..errors import DesignError
-from ..plant import parameter_vector
-from ..zoh import zoh
+from ..model.plant import parameter_vector
+from ..controller.zoh import zoh
 
 __all__ = ["CascadeModel", "KalmanDesign", "cascade_data", "cascade_model", "controller_data",
            "kalman_design", "noise_levels"]
