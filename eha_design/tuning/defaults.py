@@ -20,13 +20,16 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.design import Design, DVSMCGains, ObserverGains, SMCGains
+from ..controller.design import Design, DVSMCGains, KalmanGains, ObserverGains, SMCGains
 from ..errors import DesignError
 from ..model.params import Model
-from .cascade import CascadeTuning, tune_cascade
+from ..model.plant import equilibrium
+from .cascade import CascadeTargets, CascadeTuning, LoopTarget, tune_cascade
 
-__all__ = ["CONTROLLER_MODE_FRACTION", "controller_time_scale", "default_controller_model",
-           "default_design", "default_outer_gains", "design_from_tuning", "fastest_model_mode"]
+__all__ = ["CASCADE_DELAY_PRODUCT", "CASCADE_HYDRAULIC_FRACTION", "CONTROLLER_MODE_FRACTION",
+           "controller_time_scale", "default_cascade_gains", "default_controller_model",
+           "default_design", "default_outer_gains", "default_targets", "design_from_tuning",
+           "fastest_model_mode", "loop_delay", "paper_design"]
 
 #: Fastest mode of the controller's model, as a fraction of the Nyquist frequency pi/Ts.
 CONTROLLER_MODE_FRACTION = 1.0 / 3.0
@@ -106,6 +109,68 @@ def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: f
     e_ref = 0.1 * stroke
     return {"omega0": omega0, "omega_n": omega_n, "epsilon": epsilon, "phi": phi,
             "delta": _round(1.0 / e_ref**2), "xi_min": 0.0, "xi_max": 1.0, "xi": 0.707}
+
+
+def loop_delay(sample_time: float, filter_hz: float, speed_crossover: float) -> float:
+    """The lag [s] between the outer command and the position it moves, at low frequency.
+
+    ``Ts/2`` of the zero-order hold, the group delay ``sqrt(2)/omega_c`` of the 2nd-order
+    Butterworth feedback filter (0 without one) and ``1/omega_c`` of the speed loop that must
+    realise the commanded motor speed. wang2021 at 200 Hz with the 40 Hz filter and its 300 rad/s
+    speed loop: 2.5 + 5.6 + 3.3 = 11.4 ms.
+
+    Examples
+    --------
+    >>> round(1e3 * loop_delay(0.005, 40.0, 300.0), 1)
+    11.5
+    """
+    filt = math.sqrt(2.0) / (2 * math.pi * filter_hz) if filter_hz else 0.0
+    return 0.5 * sample_time + filt + 1.0 / speed_crossover
+
+
+def default_cascade_gains(model: Model, speed_crossover: float, sample_time: float,
+                          filter_hz: float) -> dict[str, Any]:
+    """Defaults of the cascade SMC / DV-SMC and its Kalman filter, from the model's time scales.
+
+    Rules (docs/controllers.md gives the measurements behind each):
+
+    * Surface bandwidth ``omega_n = CASCADE_DELAY_PRODUCT / loop_delay`` (the lag of
+      :func:`loop_delay`; the law models it, but its prediction is only as good as the model,
+      and the product ``omega_n * delay`` sets how much a model error costs), at most
+      ``CASCADE_HYDRAULIC_FRACTION`` of the hydraulic natural frequency (a mode the surface must
+      not try to outrun) and at most the speed-loop crossover divided by 5.
+    * Boundary layer ``phi = omega_n^2 * 0.25 * stroke`` and ``epsilon = 3 omega_n phi`` as for
+      the paper's laws (:func:`default_outer_gains`): steps up to a quarter of the stroke start
+      inside the layer, where the surface decays at ``3 omega_n``.
+    * DV-SMC ``xi_min = 0.7, xi_max = 0.3`` (damping 0.7 far from the target, 1 at e = 0, so the
+      approach is fast and the arrival critically damped), ``delta = 1/(0.1 stroke)^2``; SMC
+      ``xi = 1``.
+    * Kalman: disturbance estimate settling at ``3 omega_n`` (faster chases the law's own
+      transients, slower leaves load changes uncorrected), measurement noise of the sensor
+      classes of :func:`eha_design.sim.cascade.noise_levels`, horizon 3 samples.
+    """
+    from ..model.derived import derived_quantities
+    from ..sim.cascade import noise_levels
+
+    stroke = model.cylinder.stroke
+    wh = derived_quantities(model).hydraulic_natural_frequency_rad_s
+    delay = loop_delay(sample_time, filter_hz, speed_crossover)
+    bounds = [CASCADE_DELAY_PRODUCT / delay, speed_crossover / 5.0]
+    if math.isfinite(wh) and wh > 0:
+        bounds.append(CASCADE_HYDRAULIC_FRACTION * wh)
+    omega_n = _round(min(bounds))
+    phi = _round(omega_n**2 * 0.25 * stroke)
+    nz = noise_levels(model, None)
+    return {"omega_n": omega_n, "phi": phi, "epsilon": _round(3.0 * omega_n * phi),
+            "delta": _round(1.0 / (0.1 * stroke) ** 2), "xi_min": 0.7, "xi_max": 0.3, "xi": 1.0,
+            "disturbance_rate": _round(3.0 * omega_n), "position_noise": nz[0],
+            "speed_noise": nz[1], "current_noise": nz[2], "loop_delay": delay}
+
+
+#: omega_n times the loop delay of :func:`loop_delay` for the cascade law's default.
+CASCADE_DELAY_PRODUCT = 0.5
+#: Largest default omega_n as a fraction of the hydraulic natural frequency.
+CASCADE_HYDRAULIC_FRACTION = 0.25
 
 
 def fastest_model_mode(model: Model) -> float:
@@ -218,17 +283,92 @@ def default_controller_model(model: Model, sample_time: float,
                              name=f"{model.name} (controller model, time scale {k:.4g})")
 
 
+#: Current-loop crossover as a fraction of the largest the bus allows, ``kp_max / L``.
+CURRENT_LOOP_FRACTION = 0.4
+#: Highest current-loop crossover a drive is assumed to give [rad/s]: 1 kHz, a tenth of a
+#: 10 kHz PWM (an assumption about the drive, not about the motor).
+CURRENT_LOOP_MAX = 2 * math.pi * 1000.0
+#: Crossover ratios current/speed and speed/position (PID baseline).
+SPEED_LOOP_RATIO = 8.0
+POSITION_LOOP_RATIO = 15.0
+
+
+def default_targets(model: Model, sample_time: float = 0.005,
+                    filter_hz: float = 40.0) -> CascadeTargets:
+    """Crossover targets of the three loops from the model's own limits and time scales.
+
+    * Current loop: ``CURRENT_LOOP_FRACTION`` of ``kp_max / L``, the crossover at which the
+      proportional gain ``kp_max = (U_bus - U_hold) / (I_max - i_hold)`` would still keep a
+      current step from the holding current to the limit within the bus (the RL plant crosses
+      0 dB at ``kp / L``), at most ``CURRENT_LOOP_MAX``. wang2021: 0.4 * 8.30/1.33e-3 = 2496
+      rad/s (kp a third of what the bus allows).
+    * Speed loop: ``1/SPEED_LOOP_RATIO`` of it; position loop of the PID baseline:
+      ``1/POSITION_LOOP_RATIO`` of the speed loop, at most ``0.5 / delay`` with the delay of
+      the zero-order hold and the feedback filter (the PI's phase budget).
+
+    PM targets as :class:`CascadeTargets` (60, 60, 70 deg). :func:`tune_cascade` with
+    ``adapt=True`` relaxes a target the model cannot meet.
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> t = default_targets(load_model("wang2021"))
+    >>> round(t.current.crossover_rad_s), round(t.speed.crossover_rad_s)
+    (2496, 312)
+    """
+    m = model.motor
+    op = equilibrium(model)
+    headroom_u = m.bus_voltage - abs(float(op.U))
+    headroom_i = m.current_limit - abs(float(op.x[4]))
+    if not (headroom_u > 0 and headroom_i > 0):
+        raise DesignError(f"holding the load needs {float(op.x[4]):.3g} A and {float(op.U):.3g} "
+                          f"V, beyond motor.current_limit {m.current_limit:g} A or "
+                          f"motor.bus_voltage {m.bus_voltage:g} V: no loop can hold position")
+    wc_i = min(CURRENT_LOOP_FRACTION * headroom_u / headroom_i / m.inductance, CURRENT_LOOP_MAX)
+    wc_w = wc_i / SPEED_LOOP_RATIO
+    filt = math.sqrt(2.0) / (2 * math.pi * filter_hz) if filter_hz else 0.0
+    wc_x = min(wc_w / POSITION_LOOP_RATIO, 0.5 / (0.5 * sample_time + filt))
+    base = CascadeTargets()
+    return base.replace(
+        current=LoopTarget(_round(wc_i), base.current.phase_margin_deg),
+        speed=LoopTarget(_round(wc_w), base.speed.phase_margin_deg),
+        position=LoopTarget(_round(wc_x), base.position.phase_margin_deg,
+                            sample_time=sample_time),
+        feedback_filter_hz=filter_hz)
+
+
 def _round(x: float) -> float:
     """``x`` to 6 significant digits (so that 0.3/0.005 is written as 60, not 59.99999...)."""
     return float(f"{x:.6g}")
 
 
-def design_from_tuning(model: Model, tuning: CascadeTuning) -> Design:
-    """The complete :class:`Design` from a tuned cascade and :func:`default_outer_gains`."""
+def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade") -> Design:
+    """The complete :class:`Design` from a tuned cascade.
+
+    ``law="cascade"`` (the default design): SMC / DV-SMC gains and the Kalman filter of
+    :func:`default_cascade_gains`. ``law="continuous"`` (the paper's laws with the ESO, the
+    reproduction study): :func:`default_outer_gains`. Both carry the ESO block (for the paper
+    laws) and the controller-model time scale (used by the paper laws only).
+    """
     t = tuning.targets
     ts = t.position.sample_time
-    outer = default_outer_gains(tuning.loops["speed"].crossover_rad_s, ts, t.feedback_filter_hz,
-                                model.cylinder.stroke, t.min_separation)
+    wc_speed = tuning.loops["speed"].crossover_rad_s
+    outer = default_outer_gains(wc_speed, ts, t.feedback_filter_hz, model.cylinder.stroke,
+                                t.min_separation)
+    kalman = None
+    note = ""
+    if law == "cascade":
+        cg = default_cascade_gains(model, wc_speed, ts, t.feedback_filter_hz)
+        outer = {**outer, **{k: cg[k] for k in ("omega_n", "phi", "epsilon", "delta", "xi_min",
+                                                  "xi_max", "xi")}}
+        kalman = KalmanGains(disturbance_rate=cg["disturbance_rate"],
+                             position_noise=cg["position_noise"], speed_noise=cg["speed_noise"],
+                             current_noise=cg["current_noise"])
+        note = (f"; cascade law, loop delay {1e3 * cg['loop_delay']:.3g} ms, Kalman disturbance "
+                f"rate {cg['disturbance_rate']:g} 1/s")
+    elif law != "continuous":
+        raise DesignError(f"design_from_tuning: law must be 'cascade' or 'continuous'; "
+                          f"received {law!r}")
     summary = "; ".join(
         f"{n} {lp.target.structure.upper()} wc={lp.target.crossover_rad_s:.4g} rad/s "
         f"PM={lp.target.phase_margin_deg:.3g} deg"
@@ -249,8 +389,11 @@ def design_from_tuning(model: Model, tuning: CascadeTuning) -> Design:
         sample_time=ts,
         feedback_filter_hz=t.feedback_filter_hz,
         controller_time_scale=k,
-        source=f"tuning.default_design v2: {summary}; omega0={outer['omega0']:g} rad/s, "
-               f"omega_n={outer['omega_n']:g} rad/s, controller model time scale {k:.3g}",
+        law=law,
+        kalman=kalman,
+        source=f"tuning.default_design v3: {summary}; omega0={outer['omega0']:g} rad/s, "
+               f"omega_n={outer['omega_n']:g} rad/s, controller model time scale {k:.3g}"
+               + note,
     )  # fmt: skip
 
 
@@ -261,22 +404,38 @@ def _model_key(model: Model) -> tuple:
     return tuple((s, tuple(sorted(d.items()))) for s, d in model.to_dict().items())
 
 
+def paper_design(model: Model) -> Design:
+    """The default design of the paper's laws (continuous SMC / DV-SMC with the ESO), cached.
+
+    The same tuned cascade as :func:`default_design` with :func:`default_outer_gains`
+    (``law = "continuous"``): what the reproduction study runs as "the paper's controllers".
+    """
+    key = ("paper",) + _model_key(model)
+    if key not in _DEFAULT_CACHE:
+        _DEFAULT_CACHE[key] = design_from_tuning(model, _tuning(model), law="continuous")
+    return _DEFAULT_CACHE[key]
+
+
+def _tuning(model: Model) -> CascadeTuning:
+    return tune_cascade(model, default_targets(model), adapt=True)
+
+
 def default_design(model: Model) -> Design:
     """The tuned default design of ``model`` (cached per parameter values).
 
-    :func:`tune_cascade` with the default :class:`CascadeTargets`, completed by
-    :func:`default_outer_gains`. Used by :func:`eha_design.design.design_for` when a model has
-    no ``[design]`` section.
+    :func:`tune_cascade` on :func:`default_targets`, completed by
+    :func:`default_cascade_gains`: the cascade SMC / DV-SMC with its Kalman filter. Used by
+    :func:`eha_design.design.design_for` when a model has no ``[design]`` section.
 
     Examples
     --------
     >>> from eha_design.params import load_model
     >>> d = default_design(load_model("wang2021"))
-    >>> d.source.startswith("tuning.default_design v2")
-    True
+    >>> d.source.startswith("tuning.default_design v3"), d.law
+    (True, 'cascade')
     """
     key = _model_key(model)
     if key not in _DEFAULT_CACHE:
-        _DEFAULT_CACHE[key] = design_from_tuning(model, tune_cascade(model, adapt=True))
+        _DEFAULT_CACHE[key] = design_from_tuning(model, _tuning(model))
     return _DEFAULT_CACHE[key]
 
