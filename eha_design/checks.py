@@ -37,7 +37,7 @@ import sympy as sp
 
 from . import laws as L
 from .errors import DesignError
-from .lyapunov import epsilon_bound
+from .lyapunov import epsilon_bound, measured_error_bounds, mismatch_rate_bound
 from .observer import (
     LG,
     bandwidth_L,
@@ -117,11 +117,13 @@ def _surface_checks(design) -> list[CheckResult]:
                              f"omega_n = {gv[L.omega_n]:g} rad/s")
         out += [replace(r, required=required and r.required) for r in rows]
     # W = (e'^2 + K e^2)/2, W' = -gamma(e) e'^2: needs gamma(e) > 0 for every finite e.
+    # inf gamma = 0 (xi_min = 0) leaves W' = 0 possible at large |e|: asymptotic at best, not
+    # uniform, so the uniform condition fails (advisory, like the |e| -> oo Hurwitz row).
     inf_gamma = float(atinf.subs(gv))
-    ok = inf_gamma > 0 or (inf_gamma == 0 and float(at0.subs(gv)) > 0)
-    out.append(CheckResult("dvsmc surface dynamics: gamma(e) > 0 for all e (W' = -gamma e'^2)",
-                           inf_gamma, ok, f"inf gamma = 2 omega_n xi_min = {inf_gamma:.6g} 1/s, "
-                           f"gamma(0) = {float(at0.subs(gv)):.6g} 1/s"))
+    out.append(CheckResult("dvsmc surface dynamics: inf_e gamma(e) > 0 (W' <= -inf gamma e'^2)",
+                           inf_gamma, inf_gamma > 0, f"inf gamma = 2 omega_n xi_min = "
+                           f"{inf_gamma:.6g} 1/s, gamma(0) = {float(at0.subs(gv)):.6g} 1/s",
+                           required=False))
     return out
 
 
@@ -187,25 +189,79 @@ def _sampling_checks(design) -> list[CheckResult]:
     return out
 
 
-def _lyapunov_checks(model, design, **kw) -> list[CheckResult]:
+def _lyapunov_checks(model, design, *, disturbance_rate=None, envelope=None, error_bounds=None,
+                     runs=None) -> list[CheckResult]:
+    """The reaching condition with a real disturbance-rate bound (advisory, see below).
+
+    Two bounds on |G1 + E1|: the analytic one, from the disturbance rate ``D``
+    (``disturbance_rate`` or :func:`eha_design.lyapunov.mismatch_rate_bound`: load, friction,
+    leakage and the controller's model mismatch), and, with ``runs``, the one from the observer
+    errors measured along the verification runs (which see the feedback filter and the
+    sampling). The condition is advisory: ``epsilon > |G1 + E1|`` is sufficient for ideal
+    sliding but not necessary; with a boundary layer the loop works as a linear controller
+    inside it, which the closed-loop check judges.
+    """
     out = []
     for kind in ("smc", "dvsmc"):
-        b = epsilon_bound(model, design, kind, **kw)
+        D = disturbance_rate if disturbance_rate is not None else \
+            mismatch_rate_bound(model, design, design.observer.variant, envelope)
+        b = epsilon_bound(model, design, kind, disturbance_rate=D, envelope=envelope,
+                          error_bounds=error_bounds)
+        required = b.required
+        measured = ""
+        if runs and runs.get(kind) and error_bounds is None:
+            cm = L.controller_coefficients(model, design)
+            eb, rate = measured_error_bounds(model, runs[kind], cm, design.observer.variant)
+            bm = epsilon_bound(model, design, kind, error_bounds=eb, envelope=envelope)
+            required = max(required, bm.required)
+            measured = (f"; along the verification runs: |d'| <= {rate:.4g} m/s^4, observer "
+                        f"errors <= [{', '.join(f'{v:.3g}' for v in eb)}], bound "
+                        f"{bm.required:.6g} m/s^3")
         block = getattr(design, kind)
         ultimate = ""
-        if block.reaching != "sign" and b.passed and b.epsilon > 0:
-            ultimate = f"; inside the layer |sigma| -> <= phi |G1+E1| / epsilon = " \
-                       f"{block.phi * b.required / b.epsilon:.4g} m/s^2"
+        if block.reaching != "sign" and b.epsilon > 0 and np.isfinite(required):
+            ultimate = (f"; inside the layer |sigma| -> <= phi |G1+E1| / epsilon = "
+                        f"{block.phi * required / b.epsilon:.4g} m/s^2")
         out.append(CheckResult(
             f"Lyapunov ({kind}, {b.variant} ESO): epsilon > |G1 + E1| bound", b.epsilon,
-            b.passed, f"bound {b.required:.6g} m/s^3 (|G1| <= {b.G1_bound:.4g}, "
-            f"|E1| <= {b.E1_bound:.4g}); sign correct for |sigma| > {b.sigma_error_bound:.4g} "
-            f"m/s^2; {b.assumptions}{ultimate}"))
+            b.epsilon > required,
+            f"bound {required:.6g} m/s^3; analytic: D = {b.disturbance_rate:.4g} m/s^4, bound "
+            f"{b.required:.6g} m/s^3 (|G1| <= {b.G1_bound:.4g}, |E1| <= {b.E1_bound:.4g}); "
+            f"{b.assumptions}{measured}{ultimate}; advisory: sufficient for ideal sliding, "
+            "not necessary (the closed-loop check decides)", required=False))
     return out
 
 
+def check_all(model, design, *, disturbance_rate: float | None = None, envelope=None,
+              error_bounds=None, closed_loop: bool = True, controllers=None, limits=None,
+              runs: bool = True, **options) -> tuple[list[CheckResult], dict]:
+    """:func:`check_design` and the numbers behind the closed-loop rows.
+
+    Returns
+    -------
+    results : list of CheckResult
+    data : dict
+        Per controller: ``linear`` (eigenvalues, Ms, margins, ...) and ``runs`` (every number
+        of each verification step), see :func:`eha_design.closed_loop.closed_loop_checks`.
+    """
+    from .closed_loop import DEFAULT_CONTROLLERS, closed_loop_checks
+
+    cm = L.controller_coefficients(model, design)
+    loop_rows, data, kept = [], {}, {}
+    if closed_loop:
+        loop_rows, data = closed_loop_checks(
+            model, design, DEFAULT_CONTROLLERS if controllers is None else controllers,
+            limits=limits, runs=runs, keep_runs=kept, **options)
+    rows = [*_surface_checks(design), *_eso_checks(model, design, cm), *_sampling_checks(design),
+            *_lyapunov_checks(model, design, disturbance_rate=disturbance_rate,
+                              envelope=envelope, error_bounds=error_bounds, runs=kept),
+            *loop_rows]
+    return rows, data
+
+
 def check_design(model, design, *, disturbance_rate: float | None = None, envelope=None,
-                 error_bounds=None) -> list[CheckResult]:
+                 error_bounds=None, closed_loop: bool = True, controllers=None, limits=None,
+                 runs: bool = True, **options) -> list[CheckResult]:
     """Every condition of ``design`` for ``model`` (see the module docstring).
 
     Parameters
@@ -214,6 +270,11 @@ def check_design(model, design, *, disturbance_rate: float | None = None, envelo
     design : Design
     disturbance_rate, envelope, error_bounds
         Passed to :func:`eha_design.lyapunov.epsilon_bound`.
+    closed_loop : bool
+        Include the closed-loop check (:mod:`eha_design.closed_loop`: linearised sampled
+        loop and nonlinear verification runs) for ``controllers`` (default pid, smc, dvsmc),
+        with ``limits`` (:class:`eha_design.closed_loop.LoopLimits`); ``runs=False`` keeps
+        the linear part only. ``options`` go to the simulation (e.g. ``law``).
 
     Examples
     --------
@@ -224,13 +285,13 @@ def check_design(model, design, *, disturbance_rate: float | None = None, envelo
     ...                       phi=0.02), SMCGains(omega_n=15, xi=0.707, epsilon=0.5, phi=0.02),
     ...            ObserverGains(omega0=60), PIDGains(kp=1e4), PIDGains(kp=0.05),
     ...            PIDGains(kp=3.0))
-    >>> all(r.passed for r in check_design(load_model(), d) if r.required)
+    >>> rows = check_design(load_model(), d, closed_loop=False)
+    >>> all(r.passed for r in rows if r.required)
     True
     """
-    cm = L.controller_coefficients(model, design)
-    return [*_surface_checks(design), *_eso_checks(model, design, cm), *_sampling_checks(design),
-            *_lyapunov_checks(model, design, disturbance_rate=disturbance_rate,
-                              envelope=envelope, error_bounds=error_bounds)]
+    return check_all(model, design, disturbance_rate=disturbance_rate, envelope=envelope,
+                     error_bounds=error_bounds, closed_loop=closed_loop,
+                     controllers=controllers, limits=limits, runs=runs, **options)[0]
 
 
 def failures(results) -> list[CheckResult]:

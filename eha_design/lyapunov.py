@@ -479,3 +479,79 @@ def surface_lyapunov(kind: str = "dvsmc") -> tuple[sp.Expr, sp.Expr]:
     e2_on_surface = L.E2 - surface.sigma
     Wdot = sp.diff(W, L.E1) * e2_on_surface + sp.diff(W, L.E0) * L.E1
     return W, sp.factor(sp.expand(Wdot))
+
+
+# --------------------------------------------------------------------------- along real runs
+
+
+def true_reduced_states(model, res, cm, variant: str) -> np.ndarray:
+    """``[z1, z2, z3, d]`` of the plant along a run ``res`` (n x 4; m, m/s, m/s^2, m/s^3).
+
+    Position, velocity, acceleration and the disturbance the ESO of ``variant`` estimates with
+    the controller's model ``cm = [g3, A1, A2, A3]``: ``d = z3' - g3 omega - A1 z1 - A2 z2 -
+    A3 z3`` (model) or ``h = z3' - g3 omega`` (integrator). z3 and z3' come from the 5-state
+    plant (:func:`eha_design.plant.plant_function`; the acceleration's rate does not depend on
+    the voltage, so U = 0 is exact here).
+    """
+    from .plant import parameter_vector, plant_function
+
+    X = np.asarray(res.states, dtype=float)
+    n = X.shape[0]
+    fl = np.asarray(res.outputs["F_L"], dtype=float).reshape(1, n)
+    dx, jac, _ = plant_function().map(n)(X.T, 0.0, parameter_vector(model), fl,
+                                         model.load.static_friction, 0.0)
+    dx = np.asarray(dx)                       # 5 x n
+    row = np.asarray(jac)[1].reshape(n, 5)    # d(dv/dt)/dx per sample (blocks of 5 columns)
+    z3 = dx[1]
+    z3dot = np.einsum("kj,jk->k", row, dx)
+    g3, A1, A2, A3 = (float(c) for c in cm)
+    d = z3dot - g3 * X[:, 3]
+    if variant == "model":
+        d = d - A1 * X[:, 0] - A2 * X[:, 1] - A3 * z3
+    return np.column_stack([X[:, 0], X[:, 1], z3, d])
+
+
+def measured_error_bounds(model, runs, cm, variant: str) -> tuple[np.ndarray, float]:
+    """The largest observer errors ``|z_i - zh_i|`` and disturbance rate ``|d'|`` along
+    ``runs`` (SimResults of SMC/DV-SMC) [m, m/s, m/s^2, m/s^3] and [m/s^4].
+
+    These are what the observer actually faced: they include the feedback filter, the
+    sampling and any model mismatch, which the analytic bound (:func:`disturbance_rate_bound`,
+    exact reduced model, unfiltered position) does not see. ``d'`` is the finite difference
+    of ``d`` over one sample.
+    """
+    eb = np.zeros(4)
+    rate = 0.0
+    for r in runs:
+        z = true_reduced_states(model, r, cm, variant)
+        zh = np.asarray(r.outputs["z_hat"], dtype=float)
+        eb = np.maximum(eb, np.max(np.abs(z - zh), axis=0))
+        if len(r.time) > 1:
+            rate = max(rate, float(np.max(np.abs(np.diff(z[:, 3]) / np.diff(r.time)))))
+    return eb, rate
+
+
+def mismatch_rate_bound(model, design, variant: str, envelope: Envelope | None = None
+                        ) -> float:
+    """Bound on the rate of the disturbance the ESO estimates from the model itself [m/s^4].
+
+    ``d = fd + (g3 - g3c) omega + sum (A_i - A_ic) z_i`` with the controller's model
+    ``cm`` (:func:`eha_design.laws.controller_coefficients`, slowed by
+    ``design.controller_time_scale``), so ``|d'| <= |fd'| + |dg3| omega_dot_max + |dA1| v +
+    |dA2| a + |dA3| j``: the envelope's velocity, acceleration and jerk
+    (:func:`default_envelope`, from the ratings), the motor's largest acceleration
+    ``omega_dot_max = Kt i_max / J`` and ``|fd'|`` from :func:`disturbance_rate_bound` (load,
+    friction and leakage flow held constant: 0). For the bare chain the whole drift is
+    estimated (:func:`disturbance_rate_bound`) and this adds the ``g3`` mismatch only.
+    """
+    env = envelope or default_envelope(model)
+    cm = np.asarray(L.model_coefficients(model), dtype=float)
+    cmc = np.asarray(L.controller_coefficients(model, design), dtype=float)
+    d = np.abs(cm - cmc)
+    m = model.motor
+    w_dot = m.torque_constant * m.current_limit / m.inertia
+    base = disturbance_rate_bound(model, variant, env)
+    if variant == "integrator":
+        return float(base + d[0] * w_dot)
+    return float(base + d[0] * w_dot + d[1] * env.velocity + d[2] * env.acceleration
+                 + d[3] * env.jerk)

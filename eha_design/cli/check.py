@@ -1,6 +1,9 @@
 """`eha-design check`: every stability condition of a design, its value and verdict.
 
-Exit status 0 if every required condition holds, 1 if one fails (advisory rule-of-thumb checks
+The algebraic conditions (Routh-Hurwitz, discrete ESO, reaching law, Lyapunov) and the
+closed-loop check (:mod:`eha_design.closed_loop`: the sampled loop linearised, with its
+spectral radius, Ms and margins, and nonlinear stroke-relative verification steps) for each
+controller. Exit status 0 if every required condition holds, 1 if one fails (advisory rule-of-thumb checks
 are shown as ``warn`` and never fail), 2 on bad input.
 
 Examples
@@ -28,7 +31,21 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--disturbance-rate", type=float, default=None, metavar="D",
                    help="bound on the rate of the disturbance the ESO estimates [m/s^4] "
-                   "(default: derived from the model: constant load)")
+                   "(default: derived from the model: load, friction, leakage and the "
+                   "controller's model mismatch)")
+    p.add_argument("--controller", action="append", choices=("pid", "smc", "dvsmc"),
+                   default=None, help="closed-loop check of this controller only (repeatable; "
+                   "default: pid, smc and dvsmc)")
+    p.add_argument("--ms-max", type=float, default=2.0, metavar="MS",
+                   help="largest input sensitivity peak Ms (default 2)")
+    p.add_argument("--delay-margin", type=float, default=1.0, metavar="SAMPLES",
+                   help="smallest delay margin in outer-loop samples (default 1)")
+    p.add_argument("--overshoot", type=float, default=25.0, metavar="PCT",
+                   help="largest overshoot of a verification step [%%] (default 25)")
+    p.add_argument("--no-runs", action="store_true",
+                   help="closed-loop check without the nonlinear verification runs")
+    p.add_argument("--no-closed-loop", action="store_true",
+                   help="algebraic conditions only (no closed-loop check)")
     p.set_defaults(run=run)
 
 
@@ -41,17 +58,26 @@ def resolve_design(model, path):
 
 
 def run(args) -> int:
-    from ..checks import check_design, failures
+    from ..checks import check_all, failures
+    from ..closed_loop import LoopLimits
     from ..params import load_model
 
     model = load_model(args.model)
     design = resolve_design(model, args.design)
-    results = check_design(model, design, disturbance_rate=args.disturbance_rate)
+    limits = LoopLimits(ms_max=args.ms_max, delay_margin_samples=args.delay_margin,
+                        overshoot_pct=args.overshoot)
+    results, data = check_all(model, design, disturbance_rate=args.disturbance_rate,
+                              closed_loop=not args.no_closed_loop, controllers=args.controller,
+                              limits=limits, runs=not args.no_runs)
     bad = failures(results)
     if args.json:
-        print(json.dumps({"model": model.name, "passed": not bad,
-                          "failed": [r.name for r in bad],
-                          "checks": [r.to_dict() for r in results]}, indent=1))
+        from ..results import jsonable
+
+        print(json.dumps(jsonable({"model": model.name, "passed": not bad,
+                                   "failed": [r.name for r in bad],
+                                   "limits": limits.__dict__,
+                                   "checks": [r.to_dict() for r in results],
+                                   "closed_loop": data}), indent=1))
     else:
         width = max(len(r.name) for r in results)
         for r in results:

@@ -360,7 +360,7 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
                variant: str = "model", n_sub: int = 10, filtered: bool = True,
                observer_input: str = "omega", friction: bool = False, estimates: str = "eso",
                sample_time: float = 0.005, eso_input: bool = False, speed_updates: int = 0,
-               current_updates: int = 0) -> ca.Function:
+               current_updates: int = 0, loop_input: bool = False) -> ca.Function:
     """The closed loop over one controller sample, as an SX ``casadi.Function``.
 
     Parameters
@@ -394,6 +394,11 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
         False (default): the ESO's exact ZOH matrices are computed inside the step from the
         gains. True: they are an extra last input ``eso_zoh[24]``
         (:func:`eso_zoh_function`), computed once per run (the fast C backend).
+    loop_input : bool
+        True: an extra last input ``du_star`` [rad/s] is added to the held motor-speed
+        reference after the limits, on the plant side only (the controller's own memory and
+        outputs keep its u*): the loop broken at the plant input, for margins
+        (:mod:`eha_design.closed_loop`). False (default): no such input.
 
     Returns
     -------
@@ -411,7 +416,8 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
     Ts = float(sample_time)
     h = Ts / n_sub
     u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl)
-    held = ca.vertcat(u_hold, y, u_obs, fl, noise)
+    du = ca.SX.sym("du_star")
+    held = ca.vertcat(u_hold + du if loop_input else u_hold, y, u_obs, fl, noise)
     c = xc[:N_PLANT_LOOP]
     v_peak = ca.SX(0)
     i_peak = ca.SX(0)
@@ -474,7 +480,10 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
     if eso_input:
         ins.append(ez)
         names.append("eso_zoh")
-    suffix = "_fast" if eso_input else ""
+    if loop_input:
+        ins.append(du)
+        names.append("du_star")
+    suffix = ("_fast" if eso_input else "") + ("_loop" if loop_input else "")
     return ca.Function(f"eha_step_{controller.replace('-', '_')}{suffix}", ins, [nxt, out],
                        names, ["xc_next", "out"])
 

@@ -1,0 +1,654 @@
+"""The closed-loop check: the whole sampled loop, linearised and simulated (``eha-design check``).
+
+The algebraic checks of :mod:`eha_design.checks` certify the sliding surface and the observer
+in isolation. This module checks the loop that actually runs: one controller sample is the
+step function of :mod:`eha_design.sim.graph` (plant, drive loops, feedback filter, observer,
+law, limits: the graph the simulation rolls), used only through its named inputs
+(``xc``, ``ref``, ``F_L``, ``noise``, the numeric vectors of
+:func:`eha_design.simulate.prepare`, and ``du_star``) and outputs (``xc_next``, ``out``), so it
+holds for any controller the graph builds.
+
+1. :func:`linearise_loop`: the equilibrium holding ``position_fraction`` of the stroke under the
+   model's load (Newton on ``xc_next(xc) = xc``, started from the simulation's initial state;
+   a rollout to rest if Newton stalls), and CasADi's exact Jacobians ``A = dxc_next/dxc``,
+   ``B = dxc_next/d du_star``, ``C = du_star_applied/dxc``. ``du_star`` is an additive input on
+   the held motor-speed reference after the limits, on the plant side (``build_step(...,
+   loop_input=True)``): with it ``S_i(z) = 1 + C (zI - A)^-1 B`` is the input sensitivity and
+   ``L(z) = -C (zI - (A - B C))^-1 B`` the loop transfer broken at the plant input
+   (negative-feedback convention, ``S_i = 1 / (1 + L)``). States that influence no other state
+   and hold themselves (memory the structure does not use, e.g. the PID terms of an SMC loop)
+   are removed first; they are listed in the result.
+2. :func:`loop_margins`: spectral radius of ``A``, the peak ``Ms = max |S_i|`` over
+   ``0 < omega <= pi / Ts``, gain margin(s) at the phase crossings of ``L``, phase margin and
+   delay margin ``min_c PM_c / omega_c`` over every gain crossover (a delay ``tau`` turns
+   ``L`` into ``L e^{-j omega tau}``), and the slowest pole of the controller's own dynamics
+   with the loop broken and the plant held (for an observer-based law: the observer's error
+   poles; the ESO update is ``zh+ = Phi zh + Gamma [y, u]``, so that block is ``Phi``).
+3. :func:`verification_runs`: nonlinear runs of stroke-relative steps (default 5/15/50 % of the
+   stroke from rest at 0) with every limit active, over a horizon from the model's and the
+   loop's time scales (:func:`run_horizon`): each must not diverge, stay within the stroke,
+   settle (last entry into ±1 %) by the settle time, overshoot at most the limit, and be off
+   every limit (current, voltage, speed, rate) over the last third of the run (no limit cycle).
+
+:func:`closed_loop_checks` turns both into :class:`eha_design.checks.CheckResult` rows, each
+naming the quantity, its value and its limit (:class:`LoopLimits`, configurable).
+
+Examples
+--------
+>>> from eha_design.params import load_model
+>>> from eha_design.design import design_for
+>>> m = load_model("wang2021")
+>>> lin = linearise_loop(m, design_for(m), "dvsmc")
+>>> bool(loop_margins(lin).spectral_radius < 1)
+True
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .errors import DesignError, ParameterError
+from .sim import graph
+
+#: Controllers the check runs on by default (every closed-loop controller of the design).
+DEFAULT_CONTROLLERS = ("pid", "smc", "dvsmc")
+#: Default steps of the verification runs, fractions of the stroke.
+STEP_FRACTIONS = (0.05, 0.15, 0.5)
+
+
+@dataclass(frozen=True)
+class LoopLimits:
+    """The limits a closed loop must meet (every one stated with why).
+
+    Attributes
+    ----------
+    ms_max : float
+        Peak input sensitivity ``max |S_i|`` [-]. 2.0: the usual robustness bound (Astrom &
+        Murray, Feedback Systems, 2nd ed., §12.2: Ms in 1.2-2); Ms <= 2 guarantees a gain margin
+        >= 2 and a phase margin >= 29 deg.
+    delay_margin_samples : float
+        Smallest delay margin in outer-loop samples [-]. 1.0: a controller that computes its
+        output within the sample adds up to one sample of delay on a real target; the loop
+        must tolerate it.
+    overshoot_pct : float
+        Largest overshoot of a verification step [% of the step]. 25: the overshoot of a
+        dominant pair with damping ratio 0.4 (``exp(-pi z / sqrt(1 - z^2))`` = 25.4 %), the
+        usual lower bound on acceptable damping of a servo.
+    settle_band : float
+        Settling band, fraction of the step [-] (±1 %).
+    """
+
+    ms_max: float = 2.0
+    delay_margin_samples: float = 1.0
+    overshoot_pct: float = 25.0
+    settle_band: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("ms_max", "delay_margin_samples", "overshoot_pct", "settle_band"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v)
+                                           and v > 0):
+                raise ParameterError(f"LoopLimits.{name} must be a finite number > 0; "
+                                     f"received {v!r}")
+        if self.ms_max <= 1:
+            raise ParameterError(f"LoopLimits.ms_max must be > 1 (|S_i| -> 1 at high "
+                                 f"frequency); received {self.ms_max!r}")
+
+
+@dataclass
+class LoopLinearisation:
+    """The sampled loop linearised at its equilibrium: ``x+ = A x + B du``, ``u* = C x``.
+
+    ``A``, ``B``, ``C`` are reduced to ``kept`` (indices into the graph's state ``xc``);
+    ``removed`` lists the unused memory states taken out (index, label, their eigenvalue).
+    """
+
+    controller: str
+    sample_time: float
+    position: float
+    xc: np.ndarray
+    residual: float
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    kept: list[int]
+    removed: list[tuple[int, str, float]]
+    labels: list[str]
+
+
+@dataclass
+class LoopMargins:
+    """Stability and robustness of one linearised loop [SI; frequencies in rad/s]."""
+
+    spectral_radius: float
+    eigenvalues: np.ndarray
+    ms: float
+    ms_frequency: float
+    gain_margin: float
+    gain_margin_frequency: float
+    phase_margin_deg: float
+    phase_margin_frequency: float
+    delay_margin_s: float
+    delay_margin_frequency: float
+    crossovers: list[float]
+    controller_poles: np.ndarray
+    slowest_controller_pole: float
+    sample_time: float
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.spectral_radius < 1)
+
+    @property
+    def delay_margin_samples(self) -> float:
+        return self.delay_margin_s / self.sample_time
+
+    def to_dict(self) -> dict:
+        """Every number (JSON-ready: inf as the string "inf")."""
+        def num(v):
+            v = float(v)
+            return v if math.isfinite(v) else str(v)
+
+        return {"spectral_radius": num(self.spectral_radius),
+                "eigenvalues_abs_top": [num(abs(z)) for z in
+                                        sorted(self.eigenvalues, key=abs)[::-1][:6]],
+                "ms": num(self.ms), "ms_frequency_rad_s": num(self.ms_frequency),
+                "gain_margin": num(self.gain_margin),
+                "gain_margin_frequency_rad_s": num(self.gain_margin_frequency),
+                "phase_margin_deg": num(self.phase_margin_deg),
+                "phase_margin_frequency_rad_s": num(self.phase_margin_frequency),
+                "delay_margin_s": num(self.delay_margin_s),
+                "delay_margin_samples": num(self.delay_margin_samples),
+                "delay_margin_frequency_rad_s": num(self.delay_margin_frequency),
+                "gain_crossovers_rad_s": [num(w) for w in self.crossovers],
+                "slowest_controller_pole_abs": num(self.slowest_controller_pole),
+                "slowest_controller_pole_time_constant_s": num(
+                    _time_constant(self.slowest_controller_pole, self.sample_time))}
+
+
+def _time_constant(z_abs: float, Ts: float) -> float:
+    """Continuous time constant [s] of a discrete pole of magnitude ``z_abs`` (inf at 1)."""
+    if z_abs <= 0:
+        return 0.0
+    if z_abs >= 1:
+        return math.inf
+    return -Ts / math.log(z_abs)
+
+
+# --------------------------------------------------------------------------- linearisation
+
+
+def _inputs(step: ca.Function, prep, xc, du, position: float) -> dict:
+    """The step's named inputs: ``xc`` and ``du_star`` symbolic, the rest from ``prep``."""
+    ins = {}
+    for name in step.name_in():
+        if name == "xc":
+            ins[name] = xc
+        elif name == "du_star":
+            ins[name] = du
+        elif name == "ref":
+            r = np.zeros(step.size1_in(name))
+            r[0] = position  # holding: position reference, its derivatives 0
+            ins[name] = r
+        elif name == "F_L":
+            ins[name] = float(prep.F_L[0])
+        elif name == "noise":
+            ins[name] = np.zeros(step.sparsity_in(name).shape)
+        elif hasattr(prep, name):
+            ins[name] = getattr(prep, name)
+        else:
+            raise DesignError(f"closed-loop check: the step function has an input {name!r} "
+                              f"that simulate.prepare does not provide")
+    return ins
+
+
+def loop_step(model, design, controller: str, position: float, **options):
+    """``(step, prep)``: the step function with the ``du_star`` input and its numeric inputs,
+    holding ``position`` [m] (options as :func:`eha_design.simulate.simulate`)."""
+    from .simulate import prepare
+
+    prep = prepare(model, controller, position, duration=design.sample_time, design=design,
+                   x0=position, **options)
+    step = graph.build_step(controller, sample_time=prep.sample_time, loop_input=True,
+                            **prep.structure)
+    return step, prep
+
+
+def linearise_loop(model, design, controller: str, *, position_fraction: float = 0.5,
+                   **options) -> LoopLinearisation:
+    """The sampled closed loop of ``controller`` linearised where it holds
+    ``position_fraction`` of the stroke under the model's load (see the module docstring).
+
+    Raises
+    ------
+    DesignError
+        If no equilibrium is found (the residual of ``xc_next = xc`` stays above 1e-6 of each
+        state, or 1e-9 absolute for a state at 0).
+    """
+    graph.check_controller(controller)
+    if controller == "open-loop":
+        raise DesignError("closed-loop check: controller 'open-loop' has no loop")
+    if not (isinstance(position_fraction, int | float) and 0 < position_fraction < 1):
+        raise ParameterError(f"position_fraction must lie in (0, 1); received "
+                             f"{position_fraction!r}")
+    position = float(position_fraction) * model.cylinder.stroke
+    step, prep = loop_step(model, design, controller, position, **options)
+    n = step.size1_in("xc")
+    xs, du = ca.SX.sym("xc", n), ca.SX.sym("du")
+    res = step(**_inputs(step, prep, xs, du, position))
+    nxt = res["xc_next"]
+    u_applied = res["out"][graph.OUT["u_star"]] + du  # what the plant is fed
+    f = ca.Function("loop_lin", [xs, du], [nxt, ca.jacobian(nxt, xs), ca.jacobian(nxt, du),
+                                           ca.jacobian(u_applied, xs)])
+    x, resid = _equilibrium(f, np.asarray(prep.xc0, dtype=float))
+    if not resid <= 1e-6:
+        # Newton stalled (e.g. far from the basin): roll the loop to rest and try again.
+        roll = f.map(1)
+        for _ in range(int(round(5.0 / design.sample_time))):
+            x = np.asarray(roll(x, 0.0)[0], dtype=float).ravel()
+            if not np.isfinite(x).all():
+                break
+        if np.isfinite(x).all():
+            x, resid = _equilibrium(f, x)
+    if not resid <= 1e-6:
+        raise DesignError(f"closed-loop check ({controller}): no equilibrium holding "
+                          f"{position:g} m (relative residual of xc_next = xc: {resid:.3g})")
+    _, A, B, C = (np.asarray(v, dtype=float) for v in f(x, 0.0))
+    labels = list(graph.STATE_LABELS) if len(graph.STATE_LABELS) == n else \
+        [f"xc[{k}]" for k in range(n)]
+    kept, removed = _unused_states(A, B.ravel(), C.ravel(), labels)
+    ix = np.array(kept)
+    return LoopLinearisation(controller, prep.sample_time, position, x, resid,
+                             A[np.ix_(ix, ix)], B[ix, :], C[:, ix], kept, removed, labels)
+
+
+def _equilibrium(f: ca.Function, x: np.ndarray, iters: int = 40) -> tuple[np.ndarray, float]:
+    """Newton (least squares: unused states make ``J - I`` singular) on ``xc_next(x) = x``;
+    returns the point and its residual relative to the state's scale."""
+    scale = np.abs(x) + 1e-9
+    best, best_r = x, math.inf
+    for _ in range(iters):
+        xn, J = (np.asarray(v, dtype=float) for v in f(x, 0.0)[:2])
+        r = xn.ravel() - x
+        rel = float(np.max(np.abs(r) / np.maximum(np.abs(x), scale)))
+        if not math.isfinite(rel):
+            break
+        if rel < best_r:
+            best, best_r = x, rel
+        if rel < 1e-13:
+            break
+        D = np.maximum(np.abs(x), scale)  # column scaling: pressures ~1e7, positions ~1e-2
+        dx = np.linalg.lstsq((J - np.eye(x.size)) * D, -r, rcond=None)[0] * D
+        x = x + dx
+    return best, best_r
+
+
+def _unused_states(A, B, C, labels) -> tuple[list[int], list[tuple[int, str, float]]]:
+    """Indices kept, and the states removed: those no other kept state, nor the plant input,
+    depends on (column of A zero off the diagonal, C zero) with |A_jj| <= 1. Such a state is
+    an eigenvector of A by itself: a mode the loop never sees."""
+    kept = list(range(A.shape[0]))
+    removed = []
+    changed = True
+    while changed:
+        changed = False
+        for j in list(kept):
+            others = [i for i in kept if i != j]
+            if (np.all(A[others, j] == 0) and C[j] == 0 and abs(A[j, j]) <= 1):
+                kept.remove(j)
+                removed.append((j, labels[j], float(A[j, j])))
+                changed = True
+    return kept, removed
+
+
+# --------------------------------------------------------------------------- margins
+
+
+def _freq_response(A, B, C, D, z):
+    """``C (zI - A)^-1 B + D`` at every point of ``z`` (SISO)."""
+    n = A.shape[0]
+    M = z[:, None, None] * np.eye(n)[None] - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B.reshape(n, 1), (z.size, n, 1)))
+    return (C.reshape(1, n) @ X)[:, 0, 0] + D
+
+
+def loop_margins(lin: LoopLinearisation, n_freq: int = 4000) -> LoopMargins:
+    """Eigenvalues, Ms and the margins of ``lin`` (see the module docstring).
+
+    The frequency grid is logarithmic over ``[1e-4, 1] * pi / Ts`` (``n_freq`` points); each
+    crossing (``|L| = 1``, ``Im L = 0``) and the peak of ``|S_i|`` are refined by bisection /
+    golden-section search on the exact response to 1e-10 relative in frequency.
+    """
+    A, B, C, Ts = lin.A, lin.B.ravel(), lin.C.ravel(), lin.sample_time
+    return margins_from_loop(A, B, C, Ts, n_freq=n_freq, controller_block=_controller_block(lin))
+
+
+def _controller_block(lin: LoopLinearisation) -> list[int]:
+    """Reduced indices of the controller's own states: with the loop broken, the states the
+    plant input does not reach in one sample and that the plant side never reads."""
+    BC = np.outer(lin.B.ravel(), lin.C.ravel())
+    A_ol = lin.A - BC
+    # an entry that only cancelled the feedback path (rounding) is no dependency
+    A_ol[np.abs(A_ol) <= 1e-9 * np.abs(BC)] = 0.0
+    n = A_ol.shape[0]
+    plant = set(np.flatnonzero(lin.B.ravel() != 0).tolist())
+    # Everything the plant-side states depend on is plant side (closure).
+    grow = True
+    while grow:
+        grow = False
+        for i in list(plant):
+            for j in np.flatnonzero(A_ol[i] != 0).tolist():
+                if j not in plant:
+                    plant.add(j)
+                    grow = True
+    return [k for k in range(n) if k not in plant]
+
+
+def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
+                      controller_block: list[int] | None = None) -> LoopMargins:
+    """Margins of the closed loop ``x+ = A x + B du``, ``u* = C x`` broken at ``du``.
+
+    ``S_i(z) = 1 + C (zI - A)^-1 B``, ``L(z) = -C (zI - (A - B C))^-1 B``. Gain margin: the
+    smallest ``1 / |L|`` over the phase crossings where ``|L| < 1`` (inf if none); phase margin
+    and delay margin over every gain crossover.
+    """
+    A, B, C = np.asarray(A, float), np.asarray(B, float).ravel(), np.asarray(C, float).ravel()
+    eig = np.linalg.eigvals(A)
+    rho = float(np.max(np.abs(eig))) if eig.size else 0.0
+    A_ol = A - np.outer(B, C)
+    wN = math.pi / Ts
+    w = np.logspace(math.log10(1e-4 * wN), math.log10(wN), n_freq)
+
+    def L(wv):
+        wv = np.atleast_1d(np.asarray(wv, dtype=float))
+        return -_freq_response(A_ol, B, C, 0.0, np.exp(1j * wv * Ts))
+
+    def S(wv):
+        wv = np.atleast_1d(np.asarray(wv, dtype=float))
+        return _freq_response(A, B, C, 1.0, np.exp(1j * wv * Ts))
+
+    with np.errstate(all="ignore"):
+        Lw, Sw = L(w), S(w)
+    # Ms: the grid's peak refined by golden-section search between its neighbours.
+    k = int(np.nanargmax(np.abs(Sw)))
+    lo, hi = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
+    ms_w = _golden_max(lambda x: float(np.abs(S(x))[0]), lo, hi)
+    ms = max(float(np.abs(S(ms_w))[0]), float(np.abs(Sw[k])))
+    if float(np.abs(Sw[k])) > ms - 1e-15:
+        ms_w = float(w[k]) if float(np.abs(Sw[k])) >= float(np.abs(S(ms_w))[0]) else ms_w
+    # Gain crossovers |L| = 1 and phase crossovers Im L = 0 with Re L < 0.
+    mag = np.abs(Lw) - 1.0
+    cross = _roots(lambda x: float(np.abs(L(x))[0]) - 1.0, w, mag)
+    pm_best, pm_w, dm, dm_w = math.inf, math.nan, math.inf, math.nan
+    for wc in cross:
+        ph = float(np.angle(L(wc))[0])           # in (-pi, pi]
+        pm = ph + math.pi                         # distance to -180 deg, in (0, 2 pi]
+        pm = pm - 2 * math.pi if pm > math.pi else pm
+        if abs(pm) < abs(pm_best):
+            pm_best, pm_w = pm, wc
+        tau = (pm % (2 * math.pi)) / wc           # extra delay that puts L(wc) at -1
+        if tau < dm:
+            dm, dm_w = tau, wc
+    im = np.imag(Lw)
+    phase_x = [x for x in _roots(lambda x: float(np.imag(L(x))[0]), w, im)
+               if float(np.real(L(x))[0]) < 0]
+    # the Nyquist frequency is a phase crossing when L(-1) is real and negative
+    LN = complex(L(wN)[0])
+    if abs(LN.imag) <= 1e-9 * max(abs(LN), 1e-300) and LN.real < 0:
+        phase_x.append(wN)
+    gm, gm_w = math.inf, math.nan
+    for wp in phase_x:
+        a = float(np.abs(L(wp))[0])
+        if a < 1 and 1 / a < gm:
+            gm, gm_w = 1 / a, wp
+    ctrl = np.array([], dtype=complex)
+    if controller_block:
+        ix = np.array(controller_block)
+        ctrl = np.linalg.eigvals(A_ol[np.ix_(ix, ix)])
+    # integral action (a pole at exactly 1 in the controller) is closed by the loop: not slow
+    ctrl_dyn = ctrl[np.abs(ctrl - 1) > 1e-12]
+    slow = float(np.max(np.abs(ctrl_dyn))) if ctrl_dyn.size else math.nan
+    return LoopMargins(rho, eig, ms, float(ms_w), gm, gm_w, math.degrees(pm_best)
+                       if math.isfinite(pm_best) else math.inf, pm_w, dm, dm_w,
+                       [float(x) for x in cross], ctrl, slow, float(Ts))
+
+
+def _roots(fun, w, vals) -> list[float]:
+    """Sign changes of ``vals`` on the grid ``w``, refined by bisection of ``fun``."""
+    out = []
+    s = np.sign(vals)
+    for k in np.flatnonzero((s[:-1] * s[1:] < 0) & np.isfinite(vals[:-1]) & np.isfinite(vals[1:])):
+        a, b = float(w[k]), float(w[k + 1])
+        fa = fun(a)
+        for _ in range(80):
+            m = 0.5 * (a + b)
+            fm = fun(m)
+            if (fm < 0) == (fa < 0):
+                a, fa = m, fm
+            else:
+                b = m
+            if b - a <= 1e-12 * b:
+                break
+        out.append(0.5 * (a + b))
+    return out
+
+
+def _golden_max(fun, a: float, b: float) -> float:
+    g = (math.sqrt(5) - 1) / 2
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = fun(c), fun(d)
+    for _ in range(100):
+        if b - a <= 1e-10 * b:
+            break
+        if fc > fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = fun(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = fun(d)
+    return 0.5 * (a + b)
+
+
+# --------------------------------------------------------------------------- nonlinear runs
+
+
+def command_speed(model) -> float:
+    """Piston speed at the speed limit with no leakage [m/s]: ``Dp (U_bus / Ke) / A``."""
+    m = model.motor
+    return model.pump.displacement * (m.bus_voltage / m.back_emf_constant) / model.cylinder.area
+
+
+def run_horizon(model, fraction: float, margins: LoopMargins | None, sample_time: float
+                ) -> tuple[float, float]:
+    """``(settle_by, duration)`` [s] of a verification step of ``fraction`` of the stroke.
+
+    ``settle_by = travel + ln(100) tau_dom``: the travel at the command speed
+    (:func:`command_speed`), then the time for the slowest closed-loop mode (time constant
+    ``tau_dom`` from the spectral radius) to decay to 1 % of the step; ``duration = 1.5
+    settle_by``, so the last third of the run shows whether it stays settled and off the
+    limits. Without a stable linearisation ``tau_dom`` is taken as 200 samples. At least 40
+    samples.
+    """
+    travel = fraction * model.cylinder.stroke / command_speed(model)
+    tau = math.inf
+    if margins is not None and margins.stable:
+        tau = _time_constant(margins.spectral_radius, sample_time)
+    if not math.isfinite(tau):
+        tau = 200 * sample_time
+    settle = max(travel + math.log(100.0) * tau, 40 * sample_time)
+    return settle, 1.5 * settle
+
+
+@dataclass
+class StepRun:
+    """One verification step and what it showed."""
+
+    fraction: float
+    target_m: float
+    duration_s: float
+    settle_by_s: float
+    settling_time_s: float
+    overshoot_pct: float
+    diverged: bool
+    end_stops: list = field(default_factory=list)
+    #: fraction of the last third of the run at each limit (current, voltage, speed, rate)
+    limits_at_end: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    #: the SimResult of the run (not serialised)
+    result: object = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        def num(v):
+            return float(v) if math.isfinite(float(v)) else str(float(v))
+
+        return {"fraction_of_stroke": self.fraction, "target_m": self.target_m,
+                "duration_s": self.duration_s, "settle_by_s": self.settle_by_s,
+                "settling_time_s": num(self.settling_time_s),
+                "overshoot_pct": num(self.overshoot_pct), "diverged": self.diverged,
+                "end_stops": self.end_stops, "limits_at_end": self.limits_at_end,
+                "warnings": self.warnings}
+
+
+LIMIT_FLAGS = ("current_limited", "voltage_saturated", "speed_limited", "rate_limited")
+
+
+def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
+                      margins: LoopMargins | None = None, band: float = 0.01,
+                      **options) -> list[StepRun]:
+    """Nonlinear steps of ``fractions`` of the stroke from rest at 0 (limits active);
+    ``band``: settling band [fraction of the step]; options as :func:`simulate`."""
+    from .metrics import overshoot, settling_time_last_entry
+    from .simulate import EndStopWarning, simulate
+
+    runs = []
+    for fr in fractions:
+        if not (isinstance(fr, int | float) and 0 < fr <= 1):
+            raise ParameterError(f"step fractions must lie in (0, 1]; received {fr!r}")
+        target = float(fr) * model.cylinder.stroke
+        settle_by, T = run_horizon(model, fr, margins, design.sample_time)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", EndStopWarning)
+            res = simulate(model, controller, target, duration=T, design=design,
+                           on_divergence="return", **options)
+        diverged = bool(res.meta.get("diverged"))
+        x = res.x
+        step = target - float(x[0])
+        ts = settling_time_last_entry(res.time, x, target, band=band, step=step)
+        if diverged:
+            ts = math.inf
+        os_pct = overshoot(res.time, x, float(x[0]), target)[1]
+        tail = res.time >= res.time[-1] - T / 3
+        lim = {k: float(np.mean(res.flags[k][tail])) for k in LIMIT_FLAGS}
+        runs.append(StepRun(float(fr), target, float(res.time[-1]), settle_by, float(ts),
+                            float(os_pct), diverged,
+                            [e for e in res.events if e["kind"] == "end_stop"], lim,
+                            [str(w.message) for w in caught
+                             if issubclass(w.category, EndStopWarning)], res))
+    return runs
+
+
+# --------------------------------------------------------------------------- verdicts
+
+
+def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
+                       limits: LoopLimits | None = None, fractions=STEP_FRACTIONS,
+                       position_fraction: float = 0.5, runs: bool = True,
+                       keep_runs: dict | None = None, **options):
+    """One :class:`~eha_design.checks.CheckResult` per closed-loop condition and controller.
+
+    Required: spectral radius < 1, ``Ms <= limits.ms_max``, delay margin >= ``limits.
+    delay_margin_samples`` samples, and for each verification step: no divergence, within the
+    stroke, settled by its settle time, overshoot <= ``limits.overshoot_pct``, off the limits
+    over the last third. Advisory (reported): gain and phase margins, the slowest
+    controller-internal pole. Returns ``(results, data)`` with every number in ``data``;
+    ``keep_runs`` (a dict), if given, receives the verification SimResults per controller.
+    """
+    from .checks import CheckResult
+
+    limits = limits or LoopLimits()
+    out: list = []
+    data: dict = {}
+    for c in controllers:
+        graph.check_controller(c)
+        tag = f"closed loop ({c})"
+        d: dict = {}
+        data[c] = d
+        try:
+            lin = linearise_loop(model, design, c, position_fraction=position_fraction,
+                                 **options)
+        except DesignError as exc:
+            out.append(CheckResult(f"{tag}: equilibrium found", math.nan, False, str(exc)))
+            d["error"] = str(exc)
+            lin = None
+        mg = None
+        if lin is not None:
+            mg = loop_margins(lin)
+            d["linear"] = mg.to_dict()
+            d["linear"]["position_m"] = lin.position
+            d["linear"]["removed_states"] = [r[1] for r in lin.removed]
+            Ts = lin.sample_time
+            where = f"holding {lin.position:.4g} m under {model.load.force:g} N"
+            out.append(CheckResult(f"{tag}: spectral radius < 1", mg.spectral_radius,
+                                   mg.stable, f"max |eig| of the sampled loop ({len(lin.kept)} "
+                                   f"states) {where}; limit 1"))
+            out.append(CheckResult(f"{tag}: input sensitivity peak Ms <= {limits.ms_max:g}",
+                                   mg.ms, mg.stable and mg.ms <= limits.ms_max,
+                                   f"Ms = {mg.ms:.4g} at {mg.ms_frequency:.4g} rad/s, loop "
+                                   f"broken at the plant input; limit {limits.ms_max:g}"))
+            dm_lim = limits.delay_margin_samples * Ts
+            out.append(CheckResult(
+                f"{tag}: delay margin >= {limits.delay_margin_samples:g} sample(s)",
+                mg.delay_margin_s, mg.stable and mg.delay_margin_s >= dm_lim,
+                f"delay margin {mg.delay_margin_s:.4g} s = {mg.delay_margin_samples:.4g} "
+                f"samples at {mg.delay_margin_frequency:.4g} rad/s; limit {dm_lim:.4g} s"))
+            out.append(CheckResult(f"{tag}: gain margin", mg.gain_margin, mg.gain_margin > 1,
+                                   f"at {mg.gain_margin_frequency:.4g} rad/s; phase margin "
+                                   f"{mg.phase_margin_deg:.4g} deg at "
+                                   f"{mg.phase_margin_frequency:.4g} rad/s", required=False))
+            tc = _time_constant(mg.slowest_controller_pole, Ts) \
+                if math.isfinite(mg.slowest_controller_pole) else math.nan
+            out.append(CheckResult(f"{tag}: slowest controller-internal pole |z| "
+                                   "(observer error pole for an observer-based law)",
+                                   mg.slowest_controller_pole,
+                                   not mg.slowest_controller_pole >= 1,
+                                   f"time constant {tc:.4g} s (the loop broken, plant held)",
+                                   required=False))
+        if not runs:
+            continue
+        steps = verification_runs(model, design, c, fractions=fractions, margins=mg,
+                                  band=limits.settle_band, **options)
+        d["runs"] = [s.to_dict() for s in steps]
+        if keep_runs is not None:
+            keep_runs[c] = [s.result for s in steps]
+        for s in steps:
+            st = f"{tag}: {s.fraction * 100:g} % step ({s.target_m * 1e3:.4g} mm)"
+            out.append(CheckResult(f"{st} does not diverge", float(s.diverged), not s.diverged,
+                                   f"{s.duration_s:.4g} s run" if not s.diverged else
+                                   "the state diverged"))
+            out.append(CheckResult(f"{st} stays within the stroke", float(len(s.end_stops)),
+                                   not s.end_stops,
+                                   f"end stops: {s.end_stops}" if s.end_stops else
+                                   f"stroke [0, {model.cylinder.stroke:g}] m"))
+            out.append(CheckResult(f"{st} settles (last entry ±{limits.settle_band * 100:g} %) "
+                                   f"by {s.settle_by_s:.3g} s", s.settling_time_s,
+                                   s.settling_time_s <= s.settle_by_s,
+                                   f"settling time {s.settling_time_s:.4g} s; limit "
+                                   f"{s.settle_by_s:.4g} s (travel + ln(100) tau_dom)"))
+            out.append(CheckResult(f"{st} overshoot <= {limits.overshoot_pct:g} %",
+                                   s.overshoot_pct, s.overshoot_pct <= limits.overshoot_pct,
+                                   f"overshoot {s.overshoot_pct:.4g} %; limit "
+                                   f"{limits.overshoot_pct:g} %"))
+            worst = max(s.limits_at_end, key=s.limits_at_end.get)
+            frac = s.limits_at_end[worst]
+            out.append(CheckResult(f"{st} off the limits over the last third", frac, frac == 0,
+                                   "fraction of samples at a limit: " + ", ".join(
+                                       f"{k} {v:.3g}" for k, v in s.limits_at_end.items())
+                                   + "; limit 0 (a limit cycle otherwise)"))
+    return out, data
