@@ -25,8 +25,8 @@ holds for any controller the graph builds.
    with the loop broken and the plant held (for an observer-based law: the observer's error
    poles; the ESO update is ``zh+ = Phi zh + Gamma [y, u]``, so that block is ``Phi``).
 3. :func:`verification_runs`: nonlinear runs of stroke-relative steps (default 5/15/50 % of the
-   stroke from rest at 0) with every limit active, over a horizon from the model's and the
-   loop's time scales (:func:`run_horizon`): each must not diverge, stay within the stroke,
+   stroke from rest at 0) with every limit active, over a horizon from the model's command
+   speed and rated bandwidth (:func:`run_horizon`): each must not diverge, stay within the stroke,
    settle (last entry into ±1 %) by the settle time, overshoot at most the limit, and be off
    every limit (current, voltage, speed, rate) over the last third of the run (no limit cycle).
 
@@ -81,15 +81,24 @@ class LoopLimits:
         usual lower bound on acceptable damping of a servo.
     settle_band : float
         Settling band, fraction of the step [-] (±1 %).
+    bandwidth_fraction : float
+        Slowest acceptable loop, as a fraction of the model's rated bandwidth
+        ``ratings.bandwidth_hz`` [-]: a step must settle within ``ln(1/settle_band) /
+        (bandwidth_fraction 2 pi f_b)`` after its travel (:func:`run_horizon`). 0.05: a
+        twentieth of the rated small-signal bandwidth leaves room for the large steps, which
+        run into the rate and current limits; a loop slower than that does not do the
+        actuator's job.
     """
 
     ms_max: float = 2.0
     delay_margin_samples: float = 1.0
     overshoot_pct: float = 25.0
     settle_band: float = 0.01
+    bandwidth_fraction: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("ms_max", "delay_margin_samples", "overshoot_pct", "settle_band"):
+        for name in ("ms_max", "delay_margin_samples", "overshoot_pct", "settle_band",
+                     "bandwidth_fraction"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v)
                                            and v > 0):
@@ -227,8 +236,8 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
     Raises
     ------
     DesignError
-        If no equilibrium is found (the residual of ``xc_next = xc`` stays above 1e-6 of each
-        state, or 1e-9 absolute for a state at 0).
+        If no equilibrium is found (a residual of ``xc_next = xc`` above 1e-9 of the terms
+        that compute it).
     """
     graph.check_controller(controller)
     if controller == "open-loop":
@@ -246,7 +255,7 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
     f = ca.Function("loop_lin", [xs, du], [nxt, ca.jacobian(nxt, xs), ca.jacobian(nxt, du),
                                            ca.jacobian(u_applied, xs)])
     x, resid = _equilibrium(f, np.asarray(prep.xc0, dtype=float))
-    if not resid <= 1e-6:
+    if not resid <= 1e-9:
         # Newton stalled (e.g. far from the basin): roll the loop to rest and try again.
         roll = f.map(1)
         for _ in range(int(round(5.0 / design.sample_time))):
@@ -255,7 +264,7 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
                 break
         if np.isfinite(x).all():
             x, resid = _equilibrium(f, x)
-    if not resid <= 1e-6:
+    if not resid <= 1e-9:
         raise DesignError(f"closed-loop check ({controller}): no equilibrium holding "
                           f"{position:g} m (relative residual of xc_next = xc: {resid:.3g})")
     _, A, B, C = (np.asarray(v, dtype=float) for v in f(x, 0.0))
@@ -268,21 +277,24 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
 
 
 def _equilibrium(f: ca.Function, x: np.ndarray, iters: int = 40) -> tuple[np.ndarray, float]:
-    """Newton (least squares: unused states make ``J - I`` singular) on ``xc_next(x) = x``;
-    returns the point and its residual relative to the state's scale."""
-    scale = np.abs(x) + 1e-9
+    """Newton (least squares: unused states make ``J - I`` singular) on ``xc_next(x) = x``.
+
+    Returns the point and its residual, each entry relative to the size of the terms that
+    compute it (``|x_j| + sum_k |J_jk x_k|``): rounding alone leaves about 1e-16 of that.
+    """
     best, best_r = x, math.inf
     for _ in range(iters):
         xn, J = (np.asarray(v, dtype=float) for v in f(x, 0.0)[:2])
         r = xn.ravel() - x
-        rel = float(np.max(np.abs(r) / np.maximum(np.abs(x), scale)))
+        size = np.abs(x) + np.abs(J) @ np.abs(x) + 1e-300
+        rel = float(np.max(np.abs(r) / size))
         if not math.isfinite(rel):
             break
         if rel < best_r:
             best, best_r = x, rel
-        if rel < 1e-13:
+        if rel < 1e-14:
             break
-        D = np.maximum(np.abs(x), scale)  # column scaling: pressures ~1e7, positions ~1e-2
+        D = np.abs(x) + 1e-9 * (np.max(np.abs(x)) + 1)  # column scaling: states span 1e-2..1e7
         dx = np.linalg.lstsq((J - np.eye(x.size)) * D, -r, rcond=None)[0] * D
         x = x + dx
     return best, best_r
@@ -465,24 +477,21 @@ def command_speed(model) -> float:
     return model.pump.displacement * (m.bus_voltage / m.back_emf_constant) / model.cylinder.area
 
 
-def run_horizon(model, fraction: float, margins: LoopMargins | None, sample_time: float
+def run_horizon(model, fraction: float, limits: LoopLimits | None = None
                 ) -> tuple[float, float]:
     """``(settle_by, duration)`` [s] of a verification step of ``fraction`` of the stroke.
 
-    ``settle_by = travel + ln(100) tau_dom``: the travel at the command speed
-    (:func:`command_speed`), then the time for the slowest closed-loop mode (time constant
-    ``tau_dom`` from the spectral radius) to decay to 1 % of the step; ``duration = 1.5
-    settle_by``, so the last third of the run shows whether it stays settled and off the
-    limits. Without a stable linearisation ``tau_dom`` is taken as 200 samples. At least 40
-    samples.
+    ``settle_by = travel + ln(1/band) / (bandwidth_fraction 2 pi f_b)``: the travel at the
+    command speed (:func:`command_speed`), then the time a first-order loop at
+    ``bandwidth_fraction`` of the rated bandwidth ``f_b`` takes to come within the band
+    (:class:`LoopLimits`); ``duration = 1.5 settle_by``, so the last third of the run shows
+    whether it stays settled and off the limits. From the model only: the design under test
+    cannot stretch its own deadline.
     """
+    lim = limits or LoopLimits()
     travel = fraction * model.cylinder.stroke / command_speed(model)
-    tau = math.inf
-    if margins is not None and margins.stable:
-        tau = _time_constant(margins.spectral_radius, sample_time)
-    if not math.isfinite(tau):
-        tau = 200 * sample_time
-    settle = max(travel + math.log(100.0) * tau, 40 * sample_time)
+    wb = lim.bandwidth_fraction * 2 * math.pi * model.ratings.bandwidth_hz
+    settle = travel + math.log(1.0 / lim.settle_band) / wb
     return settle, 1.5 * settle
 
 
@@ -520,10 +529,10 @@ LIMIT_FLAGS = ("current_limited", "voltage_saturated", "speed_limited", "rate_li
 
 
 def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
-                      margins: LoopMargins | None = None, band: float = 0.01,
-                      **options) -> list[StepRun]:
-    """Nonlinear steps of ``fractions`` of the stroke from rest at 0 (limits active);
-    ``band``: settling band [fraction of the step]; options as :func:`simulate`."""
+                      limits: LoopLimits | None = None, **options) -> list[StepRun]:
+    """Nonlinear steps of ``fractions`` of the stroke from rest at 0 (limits active), over
+    :func:`run_horizon`; options as :func:`eha_design.simulate.simulate`."""
+    band = (limits or LoopLimits()).settle_band
     from .metrics import overshoot, settling_time_last_entry
     from .simulate import EndStopWarning, simulate
 
@@ -532,7 +541,7 @@ def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTION
         if not (isinstance(fr, int | float) and 0 < fr <= 1):
             raise ParameterError(f"step fractions must lie in (0, 1]; received {fr!r}")
         target = float(fr) * model.cylinder.stroke
-        settle_by, T = run_horizon(model, fr, margins, design.sample_time)
+        settle_by, T = run_horizon(model, fr, limits)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", EndStopWarning)
             res = simulate(model, controller, target, duration=T, design=design,
@@ -622,8 +631,8 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
                                    required=False))
         if not runs:
             continue
-        steps = verification_runs(model, design, c, fractions=fractions, margins=mg,
-                                  band=limits.settle_band, **options)
+        steps = verification_runs(model, design, c, fractions=fractions, limits=limits,
+                                  **options)
         d["runs"] = [s.to_dict() for s in steps]
         if keep_runs is not None:
             keep_runs[c] = [s.result for s in steps]
@@ -640,7 +649,8 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
                                    f"by {s.settle_by_s:.3g} s", s.settling_time_s,
                                    s.settling_time_s <= s.settle_by_s,
                                    f"settling time {s.settling_time_s:.4g} s; limit "
-                                   f"{s.settle_by_s:.4g} s (travel + ln(100) tau_dom)"))
+                                   f"{s.settle_by_s:.4g} s (travel + settling at "
+                                   f"{limits.bandwidth_fraction:g} of the rated bandwidth)"))
             out.append(CheckResult(f"{st} overshoot <= {limits.overshoot_pct:g} %",
                                    s.overshoot_pct, s.overshoot_pct <= limits.overshoot_pct,
                                    f"overshoot {s.overshoot_pct:.4g} %; limit "

@@ -10,6 +10,7 @@ from eha_design import laws as L
 from eha_design import lyapunov as ly
 from eha_design.design import Design, DVSMCGains, ObserverGains, PIDGains, SMCGains
 from eha_design.errors import DesignError
+from eha_design.params import load_model
 
 
 def _design(variant="model", **obs):
@@ -218,3 +219,38 @@ def test_surface_lyapunov_matches_hand_derivation():
     assert sp.simplify(W - (L.E1**2 + L.omega_n**2 * L.E0**2) / 2) == 0
     with pytest.raises(DesignError, match="law kind must be 'smc' or 'dvsmc'"):
         ly.surface_lyapunov("pid")
+
+
+def test_lyapunov_row_reports_a_real_bound_from_the_model_and_the_runs():
+    from eha_design.checks import check_design
+    from eha_design.design import design_for
+    from eha_design.lyapunov import mismatch_rate_bound
+
+    m = load_model("compact_eha")
+    d = design_for(m)
+    # the controller's model is slowed (k < 1): the ESO must track the mismatch, D > 0
+    D = mismatch_rate_bound(m, d, d.observer.variant)
+    assert d.controller_time_scale < 1 and D > 0
+    rows = {r.name: r for r in check_design(m, d, controllers=("smc",))}
+    r = rows["Lyapunov (smc, model ESO): epsilon > |G1 + E1| bound"]
+    assert f"D = {D:.4g} m/s^4" in r.detail and "along the verification runs" in r.detail
+    assert not r.required
+
+
+def test_true_reduced_states_match_finite_differences_of_a_run():
+    from eha_design.lyapunov import true_reduced_states
+    from eha_design.simulate import simulate
+
+    m = load_model("wang2021")
+    res = simulate(m, "dvsmc", 0.01, duration=0.5, backend="casadi")
+    cm = L.model_coefficients(m)
+    z = true_reduced_states(m, res, cm, "model")
+    # z3 is the plant's acceleration: the central difference of the sampled velocity agrees
+    # to O(Ts^2 v''') on this smooth run (5 % of the peak acceleration)
+    a_fd = np.gradient(res.states[:, 1], res.time)
+    k = slice(5, -5)
+    assert np.max(np.abs(z[k, 2] - a_fd[k])) <= 0.05 * np.max(np.abs(z[:, 2]))
+    # at rest holding the load the model ESO's disturbance is fd (constant load)
+    from eha_design.plant import reduced_form
+
+    assert z[0, 3] == pytest.approx(float(reduced_form().numeric(m)["fd"]), rel=1e-9)

@@ -3,8 +3,8 @@
 The algebraic conditions (Routh-Hurwitz, discrete ESO, reaching law, Lyapunov) and the
 closed-loop check (:mod:`eha_design.closed_loop`: the sampled loop linearised, with its
 spectral radius, Ms and margins, and nonlinear stroke-relative verification steps) for each
-controller. Exit status 0 if every required condition holds, 1 if one fails (advisory rule-of-thumb checks
-are shown as ``warn`` and never fail), 2 on bad input.
+controller. Exit status 0 if every required condition holds, 1 if one fails (advisory
+rule-of-thumb checks are shown as ``warn`` and never fail), 2 on bad input.
 
 Examples
 --------

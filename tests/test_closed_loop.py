@@ -1,0 +1,260 @@
+"""The closed-loop check (eha_design.closed_loop): margins against hand cases and a second
+method, the linear verdicts against the loop's own eigenvalues, and check verdicts against
+nonlinear runs of the designs, good and bad, on several models."""
+
+import dataclasses as dc
+import json
+import math
+from pathlib import Path
+
+import casadi as ca
+import control as ct
+import numpy as np
+import pytest
+
+from eha_design import closed_loop as cl
+from eha_design.checks import check_all, failures
+from eha_design.cli import main
+from eha_design.design import design_for
+from eha_design.metrics import settling_time_last_entry
+from eha_design.params import load_model
+from eha_design.sim import graph
+from eha_design.simulate import prepare
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+
+
+def _integrator_loop(kT: float):
+    """Closed loop of L(z) = kT / (z - 1): x+ = x + u_p, u_c = -kT x (A = 1 - kT)."""
+    return np.array([[1.0 - kT]]), np.array([1.0]), np.array([-kT])
+
+
+def test_margins_of_a_discrete_integrator_loop_match_the_hand_derivation():
+    # L(e^{j th}) = kT / (e^{j th} - 1): |L| = kT / (2 sin(th/2)), arg L = -(pi/2 + th/2);
+    # S = (z - 1) / (z - 1 + kT) peaks at z = -1: Ms = 2 / (2 - kT); GM = 2 / kT at th = pi.
+    kT, Ts = 0.5, 0.01
+    A, B, C = _integrator_loop(kT)
+    mg = cl.margins_from_loop(A, B, C, Ts)
+    th_c = 2 * math.asin(kT / 2)
+    pm = math.pi / 2 - th_c / 2
+    assert mg.spectral_radius == pytest.approx(1 - kT, rel=1e-12)
+    # tolerance: the crossings are bisected to 1e-12 relative, the Ms peak sits at the grid's
+    # end (Nyquist), where the golden-section search converges to 1e-10 relative
+    assert mg.ms == pytest.approx(2 / (2 - kT), rel=1e-9)
+    assert mg.gain_margin == pytest.approx(2 / kT, rel=1e-9)
+    assert mg.phase_margin_deg == pytest.approx(math.degrees(pm), rel=1e-9)
+    assert mg.delay_margin_s == pytest.approx(pm / (th_c / Ts), rel=1e-9)
+    # second method: python-control on the same loop transfer, dt = Ts (its gain margin
+    # misses this phase crossing, which lies exactly at Nyquist: compared on the EHA below)
+    L = ct.tf([kT], [1, -1], Ts)
+    _, pm_deg, _, _, wgc, _ = ct.stability_margins(L)
+    assert mg.phase_margin_deg == pytest.approx(pm_deg, rel=1e-6)
+    assert mg.phase_margin_frequency == pytest.approx(wgc, rel=1e-6)
+
+
+@pytest.fixture(scope="module")
+def wang():
+    return load_model("wang2021")
+
+
+@pytest.fixture(scope="module")
+def pid_lin(wang):
+    return cl.linearise_loop(wang, design_for(wang), "pid")
+
+
+def test_equilibrium_holds_the_position_under_the_load(wang, pid_lin):
+    # plant at rest at mid-stroke; force balance A dp = FL + Ff (Ks = 0 in wang2021)
+    x = pid_lin.xc
+    assert x[0] == pytest.approx(0.5 * wang.cylinder.stroke, rel=1e-9)
+    assert abs(x[1]) < 1e-12
+    assert wang.cylinder.area * x[2] == pytest.approx(
+        wang.load.force + wang.load.static_friction, rel=1e-9)
+    assert pid_lin.residual <= 1e-9
+    # the ESO is no part of the PID loop: its states were taken out as unused
+    assert {"zh1", "zh2", "zh3", "zh4"} <= {r[1] for r in pid_lin.removed}
+
+
+def test_margins_of_the_eha_loop_agree_with_python_control(pid_lin):
+    mg = cl.loop_margins(pid_lin)
+    A, B, C, Ts = pid_lin.A, pid_lin.B, pid_lin.C, pid_lin.sample_time
+    L = ct.ss(A - B @ C, B, -C, 0, Ts)
+    gm, pm, _, _, wgc, _ = ct.stability_margins(L)
+    # python-control finds its crossings on its own grid / polynomial roots: 1e-4 relative
+    assert mg.gain_margin == pytest.approx(gm, rel=1e-4)
+    assert mg.phase_margin_deg == pytest.approx(pm, rel=1e-4)
+    assert mg.phase_margin_frequency == pytest.approx(wgc, rel=1e-4)
+    w = np.logspace(-2, math.log10(math.pi / Ts), 3000)
+    S = ct.ss(A, B, C, 1, Ts)
+    resp = ct.frequency_response(S, w)
+    # the grid maximum is a lower bound of the refined peak, within 1e-3 on this grid
+    assert np.max(np.abs(resp.complex).ravel()) <= mg.ms * (1 + 1e-9)
+    assert np.max(np.abs(resp.complex).ravel()) == pytest.approx(mg.ms, rel=1e-3)
+
+
+def _with_delay(A, B, C, d):
+    """Closed loop with d extra samples of delay at the plant input (shift register)."""
+    n = A.shape[0]
+    A_ol = A - B @ C
+    if d == 0:
+        return A
+    Ad = np.zeros((n + d, n + d))
+    Ad[:n, :n] = A_ol
+    Ad[:n, n + d - 1] = B.ravel()            # plant gets the oldest command
+    Ad[n, :n] = C.ravel()                     # newest command enters the register
+    for k in range(1, d):
+        Ad[n + k, n + k - 1] = 1.0
+    return Ad
+
+
+def test_delay_and_gain_margins_predict_the_eigenvalues_of_the_perturbed_loop(pid_lin):
+    # independent truth: the eigenvalues of the loop with the delay / gain actually inserted
+    mg = cl.loop_margins(pid_lin)
+    A, B, C = pid_lin.A, pid_lin.B, pid_lin.C
+    d = int(math.floor(mg.delay_margin_samples))
+    rho = [np.max(np.abs(np.linalg.eigvals(_with_delay(A, B, C, k)))) for k in (d, d + 1)]
+    assert rho[0] < 1 < rho[1]
+    A_ol = A - B @ C
+    for k, stable in ((0.99 * mg.gain_margin, True), (1.01 * mg.gain_margin, False)):
+        r = np.max(np.abs(np.linalg.eigvals(A_ol + k * B @ C)))
+        assert (r < 1) == stable
+
+
+# --------------------------------------------------------------------------- truth by runs
+
+
+@pytest.fixture(scope="module")
+def fast_model(tmp_path_factory):
+    """compact_eha with a 2.5 kg load: hydraulic mode ~3500 rad/s, far above the 628 rad/s
+    Nyquist frequency of the 200 Hz controller."""
+    src = (MODELS_DIR / "compact_eha.toml").read_text()
+    src = src.replace('name = "compact_eha"', 'name = "fast_eha"').replace(
+        "mass = 50.0 ", "mass = 2.5 ")
+    path = tmp_path_factory.mktemp("models") / "fast_eha.toml"
+    path.write_text(src)
+    return load_model(path)
+
+
+def perturbed_runs_settle(model, design, controller, *, duration=3.0,
+                          fractions=cl.STEP_FRACTIONS):
+    """The truth the check must predict, from nonlinear runs only: every stroke-relative step
+    settles (last entry ±1 % within ``duration``) inside the stroke, nominally and with what
+    the stated limits promise to tolerate at the plant input: a gain of 0.75 or 1.5 (inside
+    (2/3, 2), the range Ms <= 2 guarantees) and one extra sample of delay."""
+    Ts = design.sample_time
+    K = int(round(duration / Ts))
+    t = np.arange(K + 1) * Ts
+    for fr in fractions:
+        target = fr * model.cylinder.stroke
+        step, _ = cl.loop_step(model, design, controller, target)  # the graph with du_star
+        prep = prepare(model, controller, target, duration=duration, design=design)
+        xs, up = ca.SX.sym("xc", step.size1_in("xc")), ca.SX.sym("u_prev")
+        ins = {"xc": xs, "ref": ca.SX.sym("ref", 4), "F_L": ca.SX.sym("fl"), "noise": 0,
+               "p": prep.p, "gains": prep.gains, "cm": prep.cm, "aux": prep.aux}
+        u_c = step(**ins, du_star=0)["out"][graph.OUT["u_star"]]
+        for gain, delay in ((1.0, 0), (0.75, 0), (1.5, 0), (1.0, 1)):
+            u_p = up if delay else gain * u_c
+            nxt = step(**ins, du_star=u_p - u_c)["xc_next"]
+            f = ca.Function("f", [ca.vertcat(xs, up), ins["ref"], ins["F_L"]],
+                            [ca.vertcat(nxt, u_c)])
+            X = np.asarray(f.mapaccum(K)(np.r_[prep.xc0, prep.xc0[graph.IDX["previous_u_star"]]],
+                                         prep.ref[:K].T, prep.F_L[None, :K]))
+            x = np.r_[prep.xc0[0], X[0]]
+            if not np.isfinite(X).all():
+                return False
+            if x.min() < -1e-6 or x.max() > model.cylinder.stroke + 1e-6:
+                return False
+            if not math.isfinite(settling_time_last_entry(t, x, target, band=0.01)):
+                return False
+    return True
+
+
+def _loop_verdict(model, design, controller):
+    rows, data = check_all(model, design, controllers=(controller,), closed_loop=True)
+    loop = [r for r in rows if r.name.startswith(f"closed loop ({controller})")]
+    return not failures(loop), loop, data
+
+
+def _bad_and_good_designs(model):
+    d0 = design_for(model)
+    pl = d0.position_loop
+    return {
+        ("pid", "default"): d0,
+        ("pid", "kp x4: limit cycle at the current limit"): d0.replace(
+            position_loop=dc.replace(pl, kp=4 * pl.kp)),
+        ("pid", "kp x8: unstable"): d0.replace(position_loop=dc.replace(pl, kp=8 * pl.kp)),
+        ("smc", "default"): d0,
+        ("dvsmc", "default"): d0,
+        ("smc", "ESO omega0 = 320 rad/s, omega_n = 10 rad/s"): d0.replace(
+            observer=dc.replace(d0.observer, omega0=320.0),
+            smc=dc.replace(d0.smc, omega_n=10.0)),
+        ("dvsmc", "ESO error placement at 40 rad/s: unstable"): d0.replace(
+            observer=dc.replace(d0.observer, omega0=40.0, placement="error")),
+    }
+
+
+@pytest.mark.parametrize("model_name", ["wang2021", "compact_eha", "fast_eha"])
+def test_check_passes_exactly_the_designs_whose_runs_settle_in_the_stroke(model_name,
+                                                                          fast_model):
+    model = fast_model if model_name == "fast_eha" else load_model(model_name)
+    seen = set()
+    for (controller, label), design in _bad_and_good_designs(model).items():
+        ok, loop, _ = _loop_verdict(model, design, controller)
+        truth = perturbed_runs_settle(model, design, controller)
+        seen.add((ok, truth))
+        assert ok == truth, (model_name, controller, label, [
+            (r.name, r.value, r.detail) for r in failures(loop)])
+    # the set exercises both verdicts on every model
+    assert {v for v, _ in seen} == {True, False}
+
+
+def test_bad_designs_fail_naming_quantity_value_and_limit(wang):
+    d0 = design_for(wang)
+    pl = d0.position_loop
+    ok, loop, _ = _loop_verdict(wang, d0.replace(position_loop=dc.replace(pl, kp=8 * pl.kp)),
+                                "pid")
+    bad = {r.name: r for r in failures(loop)}
+    r = bad["closed loop (pid): spectral radius < 1"]
+    assert r.value > 1 and "limit 1" in r.detail
+    ok, loop, data = _loop_verdict(wang, d0.replace(position_loop=dc.replace(pl, kp=4 * pl.kp)),
+                                   "pid")
+    names = [r.name for r in failures(loop)]
+    assert any("off the limits over the last third" in n for n in names)
+    tail = data["pid"]["runs"][1]["limits_at_end"]["current_limited"]
+    assert tail > 0.5   # at the current limit most of the time: the limit cycle
+
+
+def test_too_little_delay_margin_fails(fast_model):
+    # the default SMC on compact_eha-like plants settles nominally but not with one more
+    # sample of delay; the check names the delay margin
+    d0 = design_for(fast_model)
+    ok, loop, data = _loop_verdict(fast_model, d0, "smc")
+    r = {x.name: x for x in loop}["closed loop (smc): delay margin >= 1 sample(s)"]
+    assert not r.passed and r.value < d0.sample_time
+    assert "limit 0.005 s" in r.detail
+    assert not perturbed_runs_settle(fast_model, d0, "smc", fractions=(0.15,))
+
+
+def test_check_json_carries_every_number(tmp_path, capsys):
+    assert main(["check", "compact_eha", "--controller", "pid", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    lin = out["closed_loop"]["pid"]["linear"]
+    for key in ("spectral_radius", "ms", "gain_margin", "phase_margin_deg", "delay_margin_s",
+                "delay_margin_samples", "slowest_controller_pole_abs"):
+        assert key in lin
+    runs = out["closed_loop"]["pid"]["runs"]
+    assert [r["fraction_of_stroke"] for r in runs] == list(cl.STEP_FRACTIONS)
+    assert all(isinstance(r["settling_time_s"], float) for r in runs)
+    assert out["limits"] == {"ms_max": 2.0, "delay_margin_samples": 1.0, "overshoot_pct": 25.0,
+                             "settle_band": 0.01, "bandwidth_fraction": 0.05}
+    # a stricter Ms limit than the loop has fails it, naming the limit
+    assert main(["check", "compact_eha", "--controller", "pid", "--json", "--no-runs",
+                 "--ms-max", "1.1"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["failed"] == ["closed loop (pid): input sensitivity peak Ms <= 1.1"]
+
+
+def test_bad_limits_are_rejected():
+    with pytest.raises(Exception, match="ms_max must be > 1"):
+        cl.LoopLimits(ms_max=0.5)
+    with pytest.raises(Exception, match="delay_margin_samples must be a finite number > 0"):
+        cl.LoopLimits(delay_margin_samples=-1)
