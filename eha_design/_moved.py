@@ -2,7 +2,8 @@
 
 ``import eha_design.laws`` (or ``from eha_design.laws import dvsmc_law``) gives the module
 :mod:`eha_design.controller.laws` itself: one module object under both names in
-``sys.modules``, so an attribute set through one name is seen through the other. The aliases
+``sys.modules``, so an attribute set through one name is seen through the other (except for
+the modules in :data:`MOVED_NAMES`, which forward to theirs). The aliases
 are resolved by a finder placed last on ``sys.meta_path`` (a real file always wins), which is
 what lets the moved files keep their history: no stub is left at the old place.
 """
@@ -13,8 +14,9 @@ import importlib
 import importlib.abc
 import importlib.util
 import sys
+import types
 
-__all__ = ["MOVED", "install"]
+__all__ = ["MOVED", "MOVED_NAMES", "install"]
 
 #: Old module path -> new module path.
 MOVED = {
@@ -41,6 +43,13 @@ MOVED = {
     }.items()
 }
 
+#: Names that left an old module for a place that module may not import (it would close an
+#: import cycle): old module path -> {name: new module path}. The old path then gets a module
+#: of its own that forwards every other name to the new module.
+MOVED_NAMES = {
+    "eha_design.design": {"design_for": "eha_design.tuning.resolve"},
+}
+
 
 class _AliasLoader(importlib.abc.Loader):
     """Loads an old path as the already-importable module at its new path."""
@@ -49,7 +58,19 @@ class _AliasLoader(importlib.abc.Loader):
         self.target = target
 
     def create_module(self, spec):
-        return importlib.import_module(self.target)
+        new = importlib.import_module(self.target)
+        names = MOVED_NAMES.get(spec.name)
+        if names is None:
+            return new
+        module = types.ModuleType(spec.name, new.__doc__)
+
+        def __getattr__(name: str):
+            source = names.get(name)
+            return getattr(new if source is None else importlib.import_module(source), name)
+
+        module.__getattr__ = __getattr__
+        module.__all__ = [*getattr(new, "__all__", []), *names]
+        return module
 
     def exec_module(self, module) -> None:
         """Nothing to run: the new module has been executed by :meth:`create_module`."""

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import eha_design
-from eha_design._moved import MOVED
+from eha_design._moved import MOVED, MOVED_NAMES
 
 PKG = Path(eha_design.__file__).resolve().parent
 
@@ -116,7 +116,7 @@ def test_cycle_finder_finds_a_known_cycle():
     assert _find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
 
 
-@pytest.mark.parametrize("module_level_only", [True])
+@pytest.mark.parametrize("module_level_only", [True, False])
 def test_subpackages_import_one_way(module_level_only):
     edges = _graph(module_level_only)
     units: dict[str, set[str]] = {}
@@ -145,4 +145,13 @@ def test_no_module_imports_the_facade_or_an_old_path():
 
 @pytest.mark.parametrize("old", sorted(MOVED))
 def test_old_import_path_is_the_moved_module(old):
-    assert importlib.import_module(old) is importlib.import_module(MOVED[old])
+    module, new = importlib.import_module(old), importlib.import_module(MOVED[old])
+    if old not in MOVED_NAMES:
+        assert module is new
+        return
+    # A forwarding module: every name of the new module, and the names that moved elsewhere.
+    assert module is not new
+    for name in [n for n in dir(new) if not n.startswith("__")]:
+        assert getattr(module, name) is getattr(new, name)
+    for name, source in MOVED_NAMES[old].items():
+        assert getattr(module, name) is getattr(importlib.import_module(source), name)

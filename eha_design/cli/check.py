@@ -35,7 +35,7 @@ def add_parser(sub) -> None:
 def resolve_design(model, path):
     """The design for ``model`` (:func:`eha_design.design.design_for`: a complete design file
     as is, a partial one completed by the default design)."""
-    from ..controller.design import design_for
+    from ..tuning.resolve import design_for
 
     return design_for(model, path)
 

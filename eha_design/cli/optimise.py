@@ -194,9 +194,9 @@ def _fmt(v) -> str:
 
 
 def run(args) -> int:
-    from ..controller.design import design_for
     from ..model.params import load_model
     from ..optimise import optimise
+    from ..tuning.resolve import design_for
 
     model = load_model(args.model)
     cfg = build_config(args, model)

@@ -59,9 +59,9 @@ def _num(v):
 
 
 def run(args) -> int:
-    from ..controller.design import design_for
     from ..model.params import load_model
     from ..sim.run import EndStopWarning, simulate
+    from ..tuning.resolve import design_for
 
     model = load_model(args.model)
     design = design_for(model, args.design)

@@ -51,9 +51,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import DesignError, IncompleteDesignError
+from ..model.params import read_toml_section
+from ..validate import expression as _expr
+
+if TYPE_CHECKING:
+    import sympy as sp
 
 REACHING_LAWS = ("sign", "sat", "exponential")
 OBSERVER_VARIANTS = ("model", "integrator")
@@ -165,8 +170,6 @@ class ObserverGains(_Block):
         """``l1..l4`` (explicit ones, or the bandwidth parameterisation)."""
         if self.l is not None:
             return self.l
-        from ..verify.stability import bandwidth_gains
-
         return tuple(float(g) for g in bandwidth_gains(self.omega0))
 
     def scaled_gains(self) -> tuple[float, float, float, float]:
@@ -324,8 +327,6 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
 
 def load_design(path: str | Path, base: Design | None = None) -> Design:
     """Read a design file (its ``[design]`` section); see :func:`design_from_dict`."""
-    from ..model.params import read_toml_section
-
     path, section = read_toml_section(path, "design", "design file", DesignError)
     try:
         return design_from_dict(section, base=base)
@@ -333,19 +334,13 @@ def load_design(path: str | Path, base: Design | None = None) -> Design:
         raise type(exc)(f"{path}: {exc}") from None
 
 
-def design_for(model, design_path: str | Path | None = None) -> Design:
-    """The design to use for ``model``: a design file, else the model's ``[design]`` section,
-    else the default design computed from the model by :func:`eha_design.tuning.default_design`.
+def bandwidth_gains(omega0: Any) -> list[sp.Expr]:
+    """ESO gains ``[4 w0, 6 w0^2, 4 w0^3, w0^4]``: all roots at ``-w0`` [rad/s] for tau = 1.
 
-    Sections given only partly are completed from the computed default.
+    Examples
+    --------
+    >>> bandwidth_gains(2)
+    [8, 24, 32, 16]
     """
-    from ..tuning import default_design
-
-    if design_path is not None:
-        try:  # a complete design file needs no default design (computing one takes seconds)
-            return load_design(design_path)
-        except IncompleteDesignError:
-            return load_design(design_path, base=default_design(model))
-    if "design" in model.extra:
-        return design_from_dict(model.extra["design"], base=default_design(model))
-    return default_design(model)
+    w0 = _expr("omega0", omega0, True)
+    return [4 * w0, 6 * w0**2, 4 * w0**3, w0**4]

@@ -40,6 +40,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import DesignError
+from ..model.plant import reduced_form
 from ..model.symbolic import casadi_function, to_casadi
 from .zoh import zoh, zoh_casadi
 
@@ -335,8 +336,6 @@ def model_coefficients(model) -> np.ndarray:
     >>> np.round(model_coefficients(load_model("wang2021")), 2).tolist()
     [12.74, 0.0, -37008.88, -175.62]
     """
-    from ..model.plant import reduced_form  # plant is heavy; laws stay importable on their own
-
     num = reduced_form().numeric(model)
     return np.array([float(num[k]) for k in ("g3", "A1", "A2", "A3")])
 

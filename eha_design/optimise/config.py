@@ -94,7 +94,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ParameterError
-from ..model.params import read_toml_section
+from ..model.params import parameter_keys, read_toml_section
 
 CONTROLLERS = ("dvsmc", "smc")
 #: Decision variables of each controller (order of the NLP's x).
@@ -255,8 +255,6 @@ class Robust:
         _choice("optimise.robust.mode", self.mode, ("worst", "mean"))
         _choice("optimise.robust.set", self.set, ("axes", "corners"))
         object.__setattr__(self, "starts", _integer("optimise.robust.starts", self.starts, 1))
-        from ..model.params import parameter_keys
-
         keys = set(parameter_keys())
         clean = {}
         for key, r in dict(self.ranges).items():
@@ -398,8 +396,6 @@ def _robust(raw) -> Robust:
     raw = dict(raw)
     kw = {k: raw.pop(k) for k in ("enabled", "mode", "set", "starts") if k in raw}
     if raw:
-        from ..model.params import parameter_keys
-
         known = set(ROBUST_KEYS) | set(parameter_keys())
         _unknown("optimise.robust", raw, known | {"enabled", "mode", "set", "starts"})
         kw["ranges"] = {ROBUST_KEYS.get(k, k): v for k, v in raw.items()}

@@ -68,13 +68,15 @@ import numpy as np
 import sympy as sp
 
 from ..controller import laws, observer
-from ..controller.design import Design, DVSMCGains, ObserverGains, SMCGains
+from ..controller.design import Design, DVSMCGains, ObserverGains, SMCGains, bandwidth_gains
+from ..controller.laws import controller_coefficients
 from ..errors import DesignError, ParameterError
 from ..model.params import Model
 from ..model.symbolic import to_casadi
 from ..sim import engine
 from ..sim.graph import IDX, OUT, gain_names
-from ..verify.stability import bandwidth_gains, hurwitz_conditions
+from ..sim.run import gain_vector, prepare
+from ..verify.stability import hurwitz_conditions
 from .config import SCALE, UNITS, OptimiseConfig
 
 N_TERMS = 4
@@ -276,8 +278,6 @@ class Problem:
     """
 
     def __init__(self, model: Model, config: OptimiseConfig, design: Design):
-        from ..sim.run import gain_vector
-
         self.model, self.config, self.design = model, config, design
         c = config
         self.controller = c.controller
@@ -321,8 +321,6 @@ class Problem:
 
     # ------------------------------------------------------------------ scenarios
     def _runs(self) -> list[Run]:
-        from ..sim.run import prepare
-
         c = self.config
         runs = []
         scen = [("step", s) for s in c.steps] + ([("sine", c.sine)] if c.sine else [])
@@ -573,8 +571,6 @@ def _violation(g, lb, ub):
 
 def _nominal_cm(model: Model, design: Design) -> np.ndarray:
     """The controller's model: the nominal plant, time-scaled as the design says."""
-    from ..controller.laws import controller_coefficients
-
     return controller_coefficients(model, design)
 
 

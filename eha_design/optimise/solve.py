@@ -25,7 +25,12 @@ import numpy as np
 from ..controller.design import Design
 from ..errors import DesignError
 from ..model.params import Model
+from ..sim import engine
+from ..sim.graph import OUT
 from ..sim.results import jsonable
+from ..sim.run import DEFAULT_SUBSTEPS, EndStopWarning, simulate
+from ..tuning.resolve import design_for
+from ..verify.checks import check_design
 from .compile import Compiled, build
 from .config import OptimiseConfig, config_for
 from .problem import TERM_NAMES, ExactOps, Problem, run_terms
@@ -168,8 +173,6 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     limited the current reference at any substep, ``|i| <= current_limit``, ``|dp| <=
     pressure limit``, no end stop, no divergence.
     """
-    from ..sim.run import EndStopWarning, simulate
-
     c = problem.config
     runs, violations, positions = [], [], []
     costs = [[] for _ in problem.variations]
@@ -302,8 +305,6 @@ def prepare_problem(model: Model, config: OptimiseConfig | None = None,
                     design: Design | None = None, *, compile: bool | None = None,
                     progress=None) -> tuple[Problem, Compiled, _Progress]:
     """Build and compile the problem (see :func:`optimise`)."""
-    from ..controller.design import design_for
-
     config = config_for(model) if config is None else config
     design = design_for(model) if design is None else design
     t0 = time.perf_counter()
@@ -427,8 +428,6 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     True
     """
     t_all = time.perf_counter()
-    from ..controller.design import design_for
-
     config = config_for(model) if config is None else config
     design = design_for(model) if design is None else design
     nominal = None
@@ -482,8 +481,6 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
                                                        ("robust optimum", after))}
     verify_s = time.perf_counter() - t_ver
     notes = problem.notes + notes
-    from ..verify.checks import check_design
-
     checks = check_design(problem.variations[0].model, design_after)
     cost_before = {"nlp": float(built.eval_gains(problem.base_gains, problem.P)[0]),
                    "true": before.objective}
@@ -536,10 +533,6 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
     the true re-simulation (10 substeps; the difference isolates the integration), plus the
     largest position difference between the NLP rollout and the true loop over every run [m].
     """
-    from ..sim import engine
-    from ..sim.graph import OUT
-    from ..sim.run import DEFAULT_SUBSTEPS
-
     g = problem.full_gains(u)
     c = problem.config
     w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])

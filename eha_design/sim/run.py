@@ -66,7 +66,7 @@ from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
 from .graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
-from .references import as_profile
+from .references import Constant, as_profile
 from .results import SimResult
 
 __all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
@@ -269,10 +269,11 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
             speed_rate_limit: float | None = None, controller_model: Model | None = None,
             estimates: str = "eso") -> Prepared:
     """The numeric inputs of one run (arguments as :func:`simulate`)."""
-    from ..controller.design import design_for
-
     graph.check_controller(controller)
-    design = design_for(model) if design is None else design
+    if design is None:  # python-control (0.9 s of import) is loaded only for a default design
+        from ..tuning.resolve import design_for
+
+        design = design_for(model)
     if not isinstance(design, Design):
         raise DesignError(f"design must be an eha_design.design.Design; received "
                           f"{type(design).__name__}")
@@ -304,8 +305,6 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     load_profile = as_profile(model.load.force if load is None else load, name="load",
                               initial=model.load.force)
     if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
-        from .references import Constant
-
         load_profile = Constant(float(load))
     fl = load_profile.value(t)
     if noise is not None:
@@ -446,9 +445,10 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
         raise ParameterError(f"end_stops must be 'warn' or 'raise'; received {end_stops!r}")
     if controller not in CONTROLLERS:
         raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
-    from ..controller.design import design_for
+    if design is None:  # python-control (0.9 s of import) is loaded only for a default design
+        from ..tuning.resolve import design_for
 
-    design = design_for(model) if design is None else design
+        design = design_for(model)
     prep = prepare(model, controller, duration=duration, design=design, reference=reference,
                    **options)
     t0 = _time.perf_counter()

@@ -24,7 +24,6 @@ import numpy as np
 import sympy as sp
 
 from ..controller import laws
-from ..controller.design import design_for
 from ..model.derived import derived_quantities, plausibility
 from ..model.params import DEFAULT_MODEL, Model, load_model
 from ..model.plant import reduced_form
@@ -32,6 +31,7 @@ from ..sim import plots
 from ..sim.references import Sine
 from ..sim.results import jsonable
 from ..sim.run import simulate
+from ..tuning.resolve import design_for
 from ..verify import errata
 from ..verify.checks import check_design
 from .report import Report, fmt

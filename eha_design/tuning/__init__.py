@@ -43,6 +43,7 @@ from .plants import (
     position_loop_plant,
     speed_loop_plant,
 )
+from .resolve import design_for
 
 __all__ = [
     "CROSSOVER_RTOL",
@@ -61,6 +62,7 @@ __all__ = [
     "current_loop_plant",
     "default_design",
     "default_outer_gains",
+    "design_for",
     "design_from_tuning",
     "feedback_filter",
     "loop_margins",

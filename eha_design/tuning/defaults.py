@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..controller.design import Design, DVSMCGains, ObserverGains, SMCGains
+from ..controller.laws import model_coefficients
 from ..errors import DesignError
 from ..model.params import Model
 from .cascade import CascadeTuning, tune_cascade
@@ -122,8 +123,6 @@ def fastest_model_mode(model: Model) -> float:
     >>> round(fastest_model_mode(load_model("wang2021")), 1)
     192.4
     """
-    from ..controller.laws import model_coefficients
-
     _, a1, a2, a3 = model_coefficients(model)
     return float(np.max(np.abs(np.roots([1.0, -a3, -a2, -a1]))))
 

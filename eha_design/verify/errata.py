@@ -31,10 +31,11 @@ import numpy as np
 import sympy as sp
 
 from ..controller import laws
+from ..controller.design import bandwidth_gains
+from ..controller.observer import LG, error_matrix
 from ..errors import DesignError
 from ..model import plant
 from ..model.params import Model, parameter_keys, parameter_unit
-from . import stability
 
 __all__ = [
     "ILLUSTRATIVE_GAINS",
@@ -500,8 +501,6 @@ def eso_characteristic(first_gain: str = "derived") -> sp.Poly:
 
     Computed as det(sI - F) of :func:`eha_design.observer.error_matrix` ("integrator").
     """
-    from ..controller.observer import LG, error_matrix
-
     s = sp.Symbol("s")
     F = error_matrix("integrator")
     l1 = _TAU * _L[0] if first_gain == "printed" else _L[0] / _TAU
@@ -511,7 +510,7 @@ def eso_characteristic(first_gain: str = "derived") -> sp.Poly:
 
 def _rhp_counter(poly: sp.Poly, omega0: float):
     """tau -> number of roots with Re > 0 (numpy roots), bandwidth gains for ``omega0``."""
-    gains = dict(zip(_L, stability.bandwidth_gains(omega0), strict=True))
+    gains = dict(zip(_L, bandwidth_gains(omega0), strict=True))
     coeffs = sp.lambdify([_TAU], [c.subs(gains) for c in poly.all_coeffs()], "math")
     return lambda tau: int(np.sum(np.roots(np.array(coeffs(tau), dtype=float)).real > 0))
 

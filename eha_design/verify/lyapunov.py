@@ -40,6 +40,7 @@ from scipy.linalg import expm
 from ..controller import laws as L
 from ..controller.observer import error_matrix_numeric, observer_gains
 from ..errors import DesignError
+from ..model.plant import F_L, F_f, Q_un, dF_f, dF_L, parameter_subs, reduced_form
 
 #: Estimation errors z_i - zh_i [m, m/s, m/s^2] and of the disturbance state [m/s^3].
 EZ = sp.symbols("ez1:5", real=True)
@@ -190,8 +191,6 @@ def default_envelope(model) -> Envelope:
     - velocity / acceleration error: the velocity and acceleration bounds (step references).
     """
     cm = L.model_coefficients(model)
-    from ..model.plant import reduced_form
-
     fd_val = abs(float(reduced_form().numeric(model)["fd"]))
     x = model.cylinder.stroke
     v = model.ratings.speed
@@ -215,8 +214,6 @@ def disturbance_rate_bound(model, variant: str, envelope: Envelope | None = None
     estimates ``h = A3 z3 + A2 z2 + A1 z1 + fd``, so ``D = |A3| jerk + |A2| acceleration +
     |A1| velocity + |fd'|`` with the envelope (:func:`default_envelope`).
     """
-    from ..model.plant import F_L, F_f, Q_un, dF_f, dF_L, parameter_subs, reduced_form
-
     rates = {F_L: load_rate, dF_L: load_accel, F_f: friction_rate, dF_f: friction_accel,
              Q_un: flow_rate}
     for name, v in (("load_rate", load_rate), ("load_accel", load_accel),

@@ -24,7 +24,24 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from ..controller.design import bandwidth_gains
 from ..errors import DesignError
+from ..validate import expression as _expr
+
+__all__ = [
+    "EPSILON",
+    "bandwidth_gains",
+    "eso_polynomial",
+    "eso_polynomial_as_printed",
+    "hurwitz_conditions",
+    "HurwitzCondition",
+    "HurwitzVerdict",
+    "is_hurwitz",
+    "require_hurwitz",
+    "rhp_root_count",
+    "routh_table",
+    "sliding_surface_polynomial",
+]
 
 #: Stand-in for a zero pivot of the Routh array (case (a) of :func:`routh_table`).
 EPSILON = sp.Symbol("epsilon", positive=True)
@@ -48,22 +65,6 @@ class HurwitzVerdict:
     conditions: tuple[tuple[str, float, bool], ...]
     rhp_roots: int
     roots: tuple[complex, ...] | None = None
-
-
-def _expr(name: str, value: Any, positive: bool = False) -> sp.Expr:
-    """``value`` as an expression, finite, real if a number, > 0 if asked, else DesignError."""
-    try:
-        e = sp.sympify(value)
-    except (sp.SympifyError, TypeError, ValueError) as exc:
-        raise DesignError(f"{name} must be a number or expression; received {value!r}") from exc
-    if not isinstance(e, sp.Expr) or e.has(sp.nan, sp.oo, -sp.oo, sp.zoo):
-        raise DesignError(f"{name} must be finite; received {value!r}")
-    if e.is_number and e.is_real is False:
-        raise DesignError(f"{name} must be real; received {value!r}")
-    # A symbolic value passes unless known to be <= 0.
-    if positive and (e.is_positive is False or (e.is_number and not e > 0)):
-        raise DesignError(f"{name} must be > 0; received {value!r}")
-    return e
 
 
 def _simplify(e: sp.Expr) -> sp.Expr:
@@ -385,15 +386,3 @@ def eso_polynomial_as_printed(l: Any, tau: Any) -> list[sp.Expr]:
     """
     (l1, l2, l3, l4), tau = _gains(l, tau)
     return [sp.Integer(1), tau * l1, l2 / tau**2, l3 / tau**3, l4 / tau**4]
-
-
-def bandwidth_gains(omega0: Any) -> list[sp.Expr]:
-    """ESO gains ``[4 w0, 6 w0^2, 4 w0^3, w0^4]``: all roots at ``-w0`` [rad/s] for tau = 1.
-
-    Examples
-    --------
-    >>> bandwidth_gains(2)
-    [8, 24, 32, 16]
-    """
-    w0 = _expr("omega0", omega0, True)
-    return [4 * w0, 6 * w0**2, 4 * w0**3, w0**4]
