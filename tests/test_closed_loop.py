@@ -1,4 +1,4 @@
-"""The closed-loop check (eha_design.closed_loop): margins against hand cases and a second
+"""The closed-loop check (eha_design.verify.closed_loop): margins against hand cases and a second
 method, the linear verdicts against the loop's own eigenvalues, and check verdicts against
 nonlinear runs of the designs, good and bad, on several models."""
 
@@ -12,14 +12,14 @@ import control as ct
 import numpy as np
 import pytest
 
-from eha_design import closed_loop as cl
-from eha_design.checks import check_all, failures
 from eha_design.cli import main
-from eha_design.design import design_for
-from eha_design.metrics import settling_time_last_entry
-from eha_design.params import load_model
+from eha_design.model.params import load_model
 from eha_design.sim import graph
-from eha_design.simulate import prepare
+from eha_design.sim.metrics import settling_time_last_entry
+from eha_design.sim.run import prepare
+from eha_design.tuning.resolve import design_for
+from eha_design.verify import closed_loop as cl
+from eha_design.verify.checks import check_all, failures
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 

@@ -222,9 +222,9 @@ def test_surface_lyapunov_matches_hand_derivation():
 
 
 def test_lyapunov_row_reports_a_real_bound_from_the_model_and_the_runs():
-    from eha_design.checks import check_design
-    from eha_design.design import design_for
-    from eha_design.lyapunov import mismatch_rate_bound
+    from eha_design.tuning.resolve import design_for
+    from eha_design.verify.checks import check_design
+    from eha_design.verify.lyapunov import mismatch_rate_bound
 
     m = load_model("compact_eha")
     d = design_for(m)
@@ -238,8 +238,8 @@ def test_lyapunov_row_reports_a_real_bound_from_the_model_and_the_runs():
 
 
 def test_true_reduced_states_match_finite_differences_of_a_run():
-    from eha_design.lyapunov import true_reduced_states
-    from eha_design.simulate import simulate
+    from eha_design.sim.run import simulate
+    from eha_design.verify.lyapunov import true_reduced_states
 
     m = load_model("wang2021")
     res = simulate(m, "dvsmc", 0.01, duration=0.5, backend="casadi")

@@ -1,7 +1,7 @@
 """`eha-design check`: every stability condition of a design, its value and verdict.
 
 The algebraic conditions (Routh-Hurwitz, discrete ESO, reaching law, Lyapunov) and the
-closed-loop check (:mod:`eha_design.closed_loop`: the sampled loop linearised, with its
+closed-loop check (:mod:`eha_design.verify.closed_loop`: the sampled loop linearised, with its
 spectral radius, Ms and margins, and nonlinear stroke-relative verification steps) for each
 controller. Exit status 0 if every required condition holds, 1 if one fails (advisory
 rule-of-thumb checks are shown as ``warn`` and never fail), 2 on bad input.
@@ -52,15 +52,15 @@ def add_parser(sub) -> None:
 def resolve_design(model, path):
     """The design for ``model`` (:func:`eha_design.design.design_for`: a complete design file
     as is, a partial one completed by the default design)."""
-    from ..design import design_for
+    from ..tuning.resolve import design_for
 
     return design_for(model, path)
 
 
 def run(args) -> int:
-    from ..checks import check_all, failures
-    from ..closed_loop import LoopLimits
-    from ..params import load_model
+    from ..model.params import load_model
+    from ..verify.checks import check_all, failures
+    from ..verify.closed_loop import LoopLimits
 
     model = load_model(args.model)
     design = resolve_design(model, args.design)
@@ -71,7 +71,7 @@ def run(args) -> int:
                               limits=limits, runs=not args.no_runs)
     bad = failures(results)
     if args.json:
-        from ..results import jsonable
+        from ..sim.results import jsonable
 
         print(json.dumps(jsonable({"model": model.name, "passed": not bad,
                                    "failed": [r.name for r in bad],

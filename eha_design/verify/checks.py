@@ -35,10 +35,8 @@ from functools import cache
 import numpy as np
 import sympy as sp
 
-from . import laws as L
-from .errors import DesignError
-from .lyapunov import epsilon_bound, measured_error_bounds, mismatch_rate_bound
-from .observer import (
+from ..controller import laws as L
+from ..controller.observer import (
     LG,
     bandwidth_L,
     error_matrix_numeric,
@@ -47,6 +45,8 @@ from .observer import (
     observer_gains,
     omega0,
 )
+from ..errors import DesignError
+from .lyapunov import epsilon_bound, measured_error_bounds, mismatch_rate_bound
 from .stability import hurwitz_conditions, is_hurwitz
 
 #: Symbols of the ESO design parameters (for the conditions shown in ``detail``).
@@ -242,7 +242,7 @@ def check_all(model, design, *, disturbance_rate: float | None = None, envelope=
     results : list of CheckResult
     data : dict
         Per controller: ``linear`` (eigenvalues, Ms, margins, ...) and ``runs`` (every number
-        of each verification step), see :func:`eha_design.closed_loop.closed_loop_checks`.
+        of each verification step), see :func:`eha_design.verify.closed_loop.closed_loop_checks`.
     """
     from .closed_loop import DEFAULT_CONTROLLERS, closed_loop_checks
 
@@ -271,9 +271,9 @@ def check_design(model, design, *, disturbance_rate: float | None = None, envelo
     disturbance_rate, envelope, error_bounds
         Passed to :func:`eha_design.lyapunov.epsilon_bound`.
     closed_loop : bool
-        Include the closed-loop check (:mod:`eha_design.closed_loop`: linearised sampled
+        Include the closed-loop check (:mod:`eha_design.verify.closed_loop`: linearised sampled
         loop and nonlinear verification runs) for ``controllers`` (default pid, smc, dvsmc),
-        with ``limits`` (:class:`eha_design.closed_loop.LoopLimits`); ``runs=False`` keeps
+        with ``limits`` (:class:`eha_design.verify.closed_loop.LoopLimits`); ``runs=False`` keeps
         the linear part only. ``options`` go to the simulation (e.g. ``law``).
 
     Examples

@@ -37,9 +37,10 @@ import numpy as np
 import sympy as sp
 from scipy.linalg import expm
 
-from . import laws as L
-from .errors import DesignError
-from .observer import error_matrix_numeric, observer_gains
+from ..controller import laws as L
+from ..controller.observer import error_matrix_numeric, observer_gains
+from ..errors import DesignError
+from ..model.plant import F_L, F_f, Q_un, dF_f, dF_L, parameter_subs, reduced_form
 
 #: Estimation errors z_i - zh_i [m, m/s, m/s^2] and of the disturbance state [m/s^3].
 EZ = sp.symbols("ez1:5", real=True)
@@ -190,8 +191,6 @@ def default_envelope(model) -> Envelope:
     - velocity / acceleration error: the velocity and acceleration bounds (step references).
     """
     cm = L.model_coefficients(model)
-    from .plant import reduced_form
-
     fd_val = abs(float(reduced_form().numeric(model)["fd"]))
     x = model.cylinder.stroke
     v = model.ratings.speed
@@ -215,8 +214,6 @@ def disturbance_rate_bound(model, variant: str, envelope: Envelope | None = None
     estimates ``h = A3 z3 + A2 z2 + A1 z1 + fd``, so ``D = |A3| jerk + |A2| acceleration +
     |A1| velocity + |fd'|`` with the envelope (:func:`default_envelope`).
     """
-    from .plant import F_L, F_f, Q_un, dF_f, dF_L, parameter_subs, reduced_form
-
     rates = {F_L: load_rate, dF_L: load_accel, F_f: friction_rate, dF_f: friction_accel,
              Q_un: flow_rate}
     for name, v in (("load_rate", load_rate), ("load_accel", load_accel),
@@ -493,7 +490,7 @@ def true_reduced_states(model, res, cm, variant: str) -> np.ndarray:
     plant (:func:`eha_design.plant.plant_function`; the acceleration's rate does not depend on
     the voltage, so U = 0 is exact here).
     """
-    from .plant import parameter_vector, plant_function
+    from ..model.plant import parameter_vector, plant_function
 
     X = np.asarray(res.states, dtype=float)
     n = X.shape[0]

@@ -52,8 +52,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .errors import DesignError, ParameterError
-from .sim import graph
+from ..errors import DesignError, ParameterError
+from ..sim import graph
 
 #: Controllers the check runs on by default (every closed-loop controller of the design).
 DEFAULT_CONTROLLERS = ("pid", "smc", "dvsmc")
@@ -219,7 +219,7 @@ def _inputs(step: ca.Function, prep, xc, du, position: float) -> dict:
 def loop_step(model, design, controller: str, position: float, **options):
     """``(step, prep)``: the step function with the ``du_star`` input and its numeric inputs,
     holding ``position`` [m] (options as :func:`eha_design.simulate.simulate`)."""
-    from .simulate import prepare
+    from ..sim.run import prepare
 
     prep = prepare(model, controller, position, duration=design.sample_time, design=design,
                    x0=position, **options)
@@ -533,8 +533,8 @@ def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTION
     """Nonlinear steps of ``fractions`` of the stroke from rest at 0 (limits active), over
     :func:`run_horizon`; options as :func:`eha_design.simulate.simulate`."""
     band = (limits or LoopLimits()).settle_band
-    from .metrics import overshoot, settling_time_last_entry
-    from .simulate import EndStopWarning, simulate
+    from ..sim.metrics import overshoot, settling_time_last_entry
+    from ..sim.run import EndStopWarning, simulate
 
     runs = []
     for fr in fractions:
