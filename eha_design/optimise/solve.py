@@ -481,7 +481,9 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
                                                        ("robust optimum", after))}
     verify_s = time.perf_counter() - t_ver
     notes = problem.notes + notes
-    checks = check_design(problem.variations[0].model, design_after)
+    # algebraic checks only, as before the closed-loop check existed; re-checking the result
+    # on the closed loop (verify.closed_loop) is issue 11 item 4 (optimiser scope)
+    checks = check_design(problem.variations[0].model, design_after, closed_loop=False)
     cost_before = {"nlp": float(built.eval_gains(problem.base_gains, problem.P)[0]),
                    "true": before.objective}
     cost_after = {"nlp": chosen.objective, "true": after.objective}
