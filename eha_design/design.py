@@ -47,6 +47,7 @@ Every value is validated when the design is built; an error names the key and th
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -207,6 +208,8 @@ class Design:
     controller_time_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.source, str):
+            raise DesignError(f"design.source must be a string; received {self.source!r:.60}")
         k = self.controller_time_scale
         if isinstance(k, bool) or not isinstance(k, int | float) or not 0 < k <= 1:
             raise DesignError("design.controller_time_scale must be in (0, 1]; "
@@ -260,7 +263,8 @@ class Design:
 
 def _toml_value(v: Any) -> str:
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        # JSON string escapes are TOML basic-string escapes; TOML also wants DEL escaped
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, list | tuple):
@@ -286,6 +290,9 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
     DesignError
         On an unknown block or key, a missing block (without ``base``) or an invalid value.
     """
+    if not isinstance(data, Mapping):
+        raise DesignError(f"design must be a table ([design]); received {type(data).__name__} "
+                          f"{repr(data)[:60]}")
     data = dict(data)
     blocks: dict[str, Any] = {}
     for name, cls in _BLOCKS.items():
@@ -295,11 +302,20 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
                 raise IncompleteDesignError(f"design.{name} is missing")
             blocks[name] = getattr(base, name)
             continue
+        if not isinstance(raw, Mapping):
+            raise DesignError(f"design.{name} must be a table ([design.{name}]); received "
+                              f"{type(raw).__name__} {repr(raw)[:60]}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - known)
         if unknown:
-            raise DesignError(f"unknown key design.{name}.{unknown[0]}; known: "
+            raise DesignError(f"unknown key design.{name}.{str(unknown[0])[:60]!r}; known: "
                               f"{', '.join(sorted(known))}")
+        required = {f.name for f in fields(cls) if f.default is dataclasses.MISSING
+                    and f.default_factory is dataclasses.MISSING}
+        if base is None and required - set(raw):
+            # a partial block is completed from the default design, as inside a model file
+            lacking = ", ".join(sorted(required - set(raw)))
+            raise IncompleteDesignError(f"design.{name} lacks {lacking}")
         try:
             kwargs = dict(raw)
             if base is not None:
@@ -312,7 +328,7 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
     top = {"sample_time", "feedback_filter_hz", "source", "controller_time_scale"}
     unknown = sorted(set(data) - top)
     if unknown:
-        raise DesignError(f"unknown key design.{unknown[0]}; known top-level keys: "
+        raise DesignError(f"unknown key design.{str(unknown[0])[:60]!r}; known top-level keys: "
                           f"{', '.join(sorted(top))} and blocks {', '.join(_BLOCKS)}")
     kwargs = {k: data[k] for k in top if k in data}
     if base is not None:

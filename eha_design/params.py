@@ -26,12 +26,22 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ParameterError
+from .sanitize import one_line, shorten
 
 #: Folder of the model files shipped with the package's source tree.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 #: Name of the default model (``models/wang2021.toml``).
 DEFAULT_MODEL = "wang2021"
+
+#: Magnitudes a value may have in SI units (0 allowed where the parameter allows it). No
+#: physical EHA value comes near; beyond, the derivations' products of up to ~8 values leave
+#: double precision (1e18^8 = 1e144 is still finite, 1e300^2 is not).
+MAGNITUDE_RANGE = (1e-18, 1e18)
+#: Longest ``[meta] name`` [characters]: a short label for reports, plots and file headers.
+MAX_NAME_CHARS = 200
+#: Longest ``[meta] source`` or ``sources`` text [characters].
+MAX_SOURCE_CHARS = 10_000
 
 
 def _field(unit: str, doc: str, *, positive: bool = True, default: float | None = None):
@@ -58,6 +68,11 @@ class _Section:
             value = float(value)
             if not math.isfinite(value):
                 raise ParameterError(f"{where} must be finite; received {value!r}")
+            lo, hi = MAGNITUDE_RANGE
+            if value != 0 and not lo <= abs(value) <= hi:
+                raise ParameterError(
+                    f"{where} must be 0 or of magnitude {lo:g} to {hi:g} "
+                    f"{f.metadata['unit']} (SI); received {value!r}")
             if f.metadata["positive"] and not value > 0:
                 raise ParameterError(
                     f"{where} must be > 0 {f.metadata['unit']}; received {value!r}"
@@ -208,20 +223,38 @@ def parameter_unit(key: str) -> str:
     return _SECTIONS[section].__dataclass_fields__[name].metadata["unit"]
 
 
-def read_toml_section(path: str | Path, section: str, what: str,
-                      error: type[Exception] = ParameterError) -> tuple[Path, Any]:
-    """``(path, data[section])`` of a TOML file; ``error`` names a missing file, malformed TOML
-    or a missing section (``what`` names the file's role, e.g. "design file")."""
+def read_toml(path: str | Path, what: str, error: type[Exception] = ParameterError) -> dict:
+    """The parsed contents of a TOML file; ``error`` (one line naming the file and ``what`` it
+    is, e.g. "model file") if it is missing, unreadable, not UTF-8 or malformed TOML."""
     path = Path(path)
     if not path.is_file():
-        raise error(f"{what} {str(path)!r} not found")
+        kind = "is a directory" if path.is_dir() else "not found"
+        raise error(f"{what} {one_line(repr(str(path)), 300)} {kind}")
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: the {what} is not UTF-8 text (byte {exc.start}: "
+                    f"{exc.object[exc.start:exc.start + 1]!r}); TOML files are UTF-8") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: malformed TOML: {exc}") from None
+
+
+def read_toml_section(path: str | Path, section: str, what: str,
+                      error: type[Exception] = ParameterError) -> tuple[Path, Any]:
+    """``(path, data[section])`` of a TOML file; ``error`` names a missing, unreadable or
+    non-UTF-8 file, malformed TOML, or a missing section (``what`` names the file's role, e.g.
+    "design file"); the section must be a table."""
+    data = read_toml(path, what, error)
     if section not in data:
         raise error(f"{path}: no [{section}] section")
-    return path, data[section]
+    if not isinstance(data[section], Mapping):
+        raise error(f"{path}: {section} must be a table ([{section}]); received "
+                    f"{type(data[section]).__name__} {shorten(repr(data[section]), 60)}")
+    return Path(path), data[section]
 
 
 def resolve_model_path(model: str | Path) -> Path:
@@ -254,10 +287,7 @@ def load_model(model: str | Path = DEFAULT_MODEL) -> Model:
         non-finite or out of range. The message names the file and the key.
     """
     path = resolve_model_path(model)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: malformed TOML: {exc}") from None
+    data = read_toml(path, "model file")
     try:
         return model_from_dict(data, path=path)
     except ParameterError as exc:
@@ -267,8 +297,23 @@ def load_model(model: str | Path = DEFAULT_MODEL) -> Model:
 def model_from_dict(data: Mapping[str, Any], path: Path | None = None) -> Model:
     """Build a :class:`Model` from the parsed contents of a model file."""
     meta = data.get("meta", {})
-    if not isinstance(meta, Mapping) or not isinstance(meta.get("name"), str):
+    if not isinstance(meta, Mapping):
+        raise ParameterError(f"meta must be a table ([meta]); received {type(meta).__name__}")
+    name = meta.get("name")
+    if not isinstance(name, str):
         raise ParameterError("meta.name is missing; it must be a string")
+    _check_text("meta.name", name, MAX_NAME_CHARS, allow_newlines=False)
+    if not name.strip():
+        raise ParameterError("meta.name must not be empty")
+    source = meta.get("source", "")
+    if not isinstance(source, str):
+        raise ParameterError(f"meta.source must be a string; received "
+                             f"{type(source).__name__} {shorten(repr(source), 60)}")
+    _check_text("meta.source", source, MAX_SOURCE_CHARS, allow_newlines=True)
+    unknown_meta = sorted(set(meta) - {"name", "source"})
+    if unknown_meta:
+        raise ParameterError(f"unknown key meta.{one_line(unknown_meta[0], 60)}; known keys of "
+                             "[meta]: name, source")
     sources: dict[str, str] = {}
     built = {}
     for section, cls in _SECTIONS.items():
@@ -282,22 +327,49 @@ def model_from_dict(data: Mapping[str, Any], path: Path | None = None) -> Model:
         unknown = sorted(set(raw) - known)
         if unknown:
             raise ParameterError(
-                f"unknown key {section}.{unknown[0]}; known keys of [{section}]: "
+                f"unknown key {section}.{one_line(unknown[0], 60)}; known keys of [{section}]: "
                 f"{', '.join(sorted(known))}"
             )
         missing = sorted(required - set(raw))
         if missing:
             unit = cls.__dataclass_fields__[missing[0]].metadata["unit"]
             raise ParameterError(f"missing key {section}.{missing[0]} [{unit}]")
-        for key, text in dict(section_sources).items():
-            sources[f"{section}.{key}"] = str(text)
+        if not isinstance(section_sources, Mapping):
+            raise ParameterError(f"{section}.sources must be a table ([{section}.sources]) of "
+                                 f"texts; received {type(section_sources).__name__} "
+                                 f"{shorten(repr(section_sources), 60)}")
+        for key, text in section_sources.items():
+            where = f"{section}.sources.{one_line(key, 60)}"
+            if key not in known:
+                raise ParameterError(f"unknown key {where} (a source for no value); known keys "
+                                     f"of [{section}]: {', '.join(sorted(known))}")
+            if not isinstance(text, str):
+                raise ParameterError(f"{where} must be a string; received "
+                                     f"{type(text).__name__} {shorten(repr(text), 60)}")
+            _check_text(where, text, MAX_SOURCE_CHARS, allow_newlines=True)
+            sources[f"{section}.{key}"] = text
         built[section] = cls(**raw)
     extra = {k: v for k, v in data.items() if k not in _SECTIONS and k != "meta"}
     return Model(
-        name=meta["name"],
-        source=str(meta.get("source", "")),
+        name=name,
+        source=source,
         sources=sources,
         extra=extra,
         path=path,
         **built,
     )
+
+
+def _check_text(where: str, text: str, max_chars: int, allow_newlines: bool) -> None:
+    """A free text of a model file: bounded length, no control characters (tab and, where
+    ``allow_newlines``, newlines excepted): they would garble terminals, reports and files."""
+    if len(text) > max_chars:
+        raise ParameterError(f"{where} must have at most {max_chars} characters; received "
+                             f"{len(text)} ({one_line(shorten(text, 40))!r})")
+    allowed = "\t\n\r" if allow_newlines else "\t"
+    bad = next((ch for ch in text if (ch < " " or "\x7f" <= ch < "\xa0") and ch not in allowed),
+               None)
+    if bad is not None:
+        raise ParameterError(f"{where} must not contain control characters; received "
+                             f"{bad!r} at index {text.index(bad)} in "
+                             f"{one_line(shorten(text, 60))!r}")

@@ -36,6 +36,7 @@ import sympy as sp
 
 from .errors import ParameterError
 from .params import Model, parameter_keys
+from .sanitize import system_name
 from .symbolic import casadi_function
 
 #: SymPy symbol of every physical parameter, keyed ``"section.key"`` (all positive except
@@ -290,5 +291,5 @@ def linearize(model: Model, op: OperatingPoint | None = None):
     return control.ss(
         np.asarray(jx, dtype=float), B, np.eye(5), np.zeros((5, 2)),
         inputs=["U", "F_L"], outputs=list(STATE_NAMES), states=list(STATE_NAMES),
-        name=f"eha_{model.name}",
+        name=system_name(model.name, prefix="eha_"),  # free text folded to [A-Za-z0-9_]
     )  # fmt: skip

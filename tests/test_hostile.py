@@ -1,0 +1,292 @@
+"""Hostile inputs: model and design files as an attacker or a careless colleague writes them.
+
+Every case must end with exit 0 or a one-line error (exit 2) naming the file or option, never a
+traceback, a signal or a silently wrong result; code exported from a hostile name must compile
+(``gcc -std=c99 -Wall -Wextra -Werror``) or import, and do nothing but compute. Most cases run
+the command line in-process (``eha_design.cli.main``); a few run ``python -m eha_design`` in a
+subprocess to see the real exit status and stderr.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib.util
+import json
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from eha_design import export as ex
+from eha_design.cli import main
+from eha_design.design import _toml_value, design_for
+from eha_design.errors import ParameterError
+from eha_design.params import MODELS_DIR, load_model
+from eha_design.sanitize import c_comment_text, docstring_text, identifier, system_name
+
+REPO = Path(__file__).resolve().parent.parent
+BASE = tomllib.loads((MODELS_DIR / "wang2021.toml").read_text())
+GCC = shutil.which("gcc") or shutil.which("cc")
+
+#: Names that must load and then travel safely into every output.
+HOSTILE_NAMES = {
+    "dots": "Li et al. 2018 EHA v1.2",
+    "py_docstring_injection": 'x"""\nimport sys; sys.stderr.write("INJECTED\\n")\n"""'
+                              .replace("\n", " "),
+    "py_single_quote": "x'''; import os; os.system('echo INJECTED'); '''",
+    "c_comment_terminator": "x */ #error injected_via_name /*",
+    "c_line_splice_trigraph": "x ??/ \\ */ int injected = 1; /*",
+    "backslash_N": "Tank \\N{BULLET} model \\x41 \\u0041 \\",
+    "unicode": "Ünïcødé ⚙ 液压 🚀 \u202eevil\u202c",
+    "mathtext": "cost $5 and $\\frac{a}{",
+    "html_markdown": "<script>alert(1)</script> | **bold** `code` [x](javascript:1)",
+    "shell": "$(touch /tmp/eha_injected) `id`; rm -rf ~",
+    "long_200": "L" * 200,
+}
+
+#: Names that must be refused with a one-line error naming meta.name.
+REFUSED_NAMES = {
+    "nul": "a\x00b",
+    "newline": "first\nsecond",
+    "escape_sequence": "\x1b[2J\x1b[31mred",
+    "ten_kilobytes": "N" * 10_000,
+    "empty": "  ",
+}
+
+
+def dump_toml(data: dict) -> str:
+    """A minimal TOML writer for model files (tables, numbers, strings, bools, lists)."""
+    lines: list[str] = []
+
+    def value(v):
+        if isinstance(v, str):
+            return _toml_value(v)
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    def table(prefix: str, d: dict):
+        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
+        if prefix:
+            lines.append(f"[{prefix}]")
+        lines.extend(f"{json.dumps(k)} = {value(v)}" for k, v in scalars.items())
+        lines.append("")
+        for k, v in d.items():
+            if isinstance(v, dict):
+                table(f"{prefix}.{json.dumps(k)}" if prefix else json.dumps(k), v)
+
+    table("", data)
+    return "\n".join(lines)
+
+
+def write_model(tmp_path: Path, file: str = "m.toml", **changes) -> Path:
+    """The default model with ``changes`` ({"meta.name": ..., "motor": {...}, "design": 5}); a
+    value of None removes the key."""
+    data = json.loads(json.dumps(BASE))
+    for key, v in changes.items():
+        section, _, attr = key.partition("__")
+        target = data
+        if attr:
+            target = data.setdefault(section, {})
+            key = attr
+        if v is None:
+            target.pop(key, None)
+        else:
+            target[key] = v
+    path = tmp_path / file
+    path.write_text(dump_toml(data))
+    return path
+
+
+def run_cli(argv, capsys) -> tuple[int, str, str]:
+    """``eha-design ARGV`` in-process: (exit status, stdout, stderr)."""
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse errors
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def assert_one_line_error(code, err, *names):
+    """Exit 2 and one stderr line naming each of ``names``; no traceback."""
+    assert code == 2, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for n in names:
+        assert n in lines[0], (n, lines[0])
+
+
+@pytest.fixture(scope="module")
+def design(model):
+    """One design for every hostile model: the default design depends on the values only."""
+    return design_for(model)
+
+
+@pytest.fixture(scope="module")
+def design_file(tmp_path_factory, design):
+    path = tmp_path_factory.mktemp("design") / "design.toml"
+    design.write(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def functions(model, design):
+    return ex.build_functions(model, design)
+
+
+# --------------------------------------------------------------------------- sanitisers
+
+
+@pytest.mark.parametrize("text", [*HOSTILE_NAMES.values(), *REFUSED_NAMES.values(), "*/*/",
+                                  "/*/", "*//**/", "???/", "\\\n*/"])
+def test_sanitised_texts_cannot_end_their_construct(text):
+    c = c_comment_text(text)
+    assert "*/" not in c and "/*" not in c and "??" not in c and "\\" not in c
+    assert c.isascii() and c.isprintable()
+    d = docstring_text(text)
+    assert '"' not in d and "\\" not in d and d.isascii() and d.isprintable()
+    # a docstring made of it is one string literal whose value is that text
+    tree = ast.parse(f'"""{d}"""')
+    assert len(tree.body) == 1 and tree.body[0].value.value == d
+    s = system_name(text)
+    assert s and all(ch.isascii() and (ch.isalnum() or ch == "_") for ch in s)
+
+
+@pytest.mark.parametrize("bad", ["", "1abc", "_reserved", "a-b", "a.b", "int", "é", "a b",
+                                 "x" * 32, 5, None])
+def test_identifier_refuses(bad):
+    with pytest.raises(ParameterError, match="basename"):
+        identifier(bad, "export basename")
+
+
+def test_export_basename_validated(model, design, tmp_path):
+    with pytest.raises(ParameterError, match="export basename"):
+        ex.export(model, design, "c", tmp_path, basename="x */ evil")
+    assert not any(tmp_path.iterdir())  # refused before writing anything
+
+
+# --------------------------------------------------------------------------- model text
+
+
+@pytest.mark.parametrize("key", REFUSED_NAMES)
+def test_refused_names(key, tmp_path, capsys):
+    path = write_model(tmp_path, meta__name=REFUSED_NAMES[key])
+    code, out, err = run_cli(["info", path], capsys)
+    assert_one_line_error(code, err, str(path), "meta.name")
+    assert len(err) < 500  # a 10 kB name is not echoed back whole
+
+
+@pytest.mark.parametrize("key", HOSTILE_NAMES)
+def test_hostile_name_loads_exactly(key, tmp_path):
+    name = HOSTILE_NAMES[key]
+    m = load_model(write_model(tmp_path, meta__name=name, meta__source=name + " (source)"))
+    assert m.name == name and m.source == name + " (source)"
+
+
+#: Every text the export must survive, including those the loader refuses (an API user can
+#: build a Model without the loader).
+EXPORT_NAMES = {**HOSTILE_NAMES, **REFUSED_NAMES,
+                "py_docstring_injection_newlines":
+                    'x"""\nimport sys; sys.stderr.write("INJECTED\\n")\n"""'}
+
+
+def _hostile(model, key):
+    name = EXPORT_NAMES[key]
+    return dataclasses.replace(model, name=name, source=f"{name} | source: {name}")
+
+
+@pytest.mark.skipif(GCC is None, reason="no C compiler")
+@pytest.mark.parametrize("key", EXPORT_NAMES)
+def test_c_export_of_hostile_name_compiles(key, model, design, functions, tmp_path):
+    hm = _hostile(model, key)
+    c_text, h_text = ex.c_source(functions, hm, design)
+    (tmp_path / "eha_controller.c").write_text(c_text)
+    (tmp_path / "eha_controller.h").write_text(h_text)
+    r = subprocess.run([GCC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c",
+                        "eha_controller.c", "-o", "o.o"], cwd=tmp_path, capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    # the model's text only ever appears inside the one header comment of each file
+    for text in (c_text, h_text):
+        head, _, rest = text.partition("*/")
+        assert "Model:" in head and "Model:" not in rest
+
+
+@pytest.mark.skipif(GCC is None, reason="no C compiler")
+def test_header_refuses_fast_math(model, design, functions, tmp_path):
+    c_text, h_text = ex.c_source(functions, model, design)
+    (tmp_path / "eha_controller.c").write_text(c_text)
+    (tmp_path / "eha_controller.h").write_text(h_text)
+    r = subprocess.run([GCC, "-std=c99", "-O2", "-ffast-math", "-c", "eha_controller.c"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode != 0 and "fast-math" in r.stderr
+    # -ffinite-math-only alone also removes isfinite(): refused too
+    r = subprocess.run([GCC, "-std=c99", "-O2", "-ffinite-math-only", "-c",
+                        "eha_controller.c"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode != 0 and "fast-math" in r.stderr
+
+
+_ALLOWED_TOP = (ast.Import, ast.Assign, ast.FunctionDef)
+
+
+@pytest.mark.parametrize("key", EXPORT_NAMES)
+def test_python_export_of_hostile_name_only_computes(key, model, design, functions, tmp_path,
+                                                     capfd):
+    hm = _hostile(model, key)
+    text = ex.python_source(functions, hm, design)
+    tree = ast.parse(text)
+    # module = docstring, `import math`, constant assignments, function definitions
+    assert isinstance(tree.body[0], ast.Expr) and isinstance(tree.body[0].value, ast.Constant)
+    for node in tree.body[1:]:
+        assert isinstance(node, _ALLOWED_TOP), ast.dump(node)[:200]
+        if isinstance(node, ast.Import):
+            assert [a.name for a in node.names] == ["math"]
+        if isinstance(node, ast.Assign):
+            ast.literal_eval(node.value)  # a literal (number or string), nothing evaluated
+    path = tmp_path / "eha_controller.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location(f"hostile_{key}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cap = capfd.readouterr()
+    assert cap.out == "" and cap.err == ""  # importing printed nothing (no injected code ran)
+    assert mod.MODEL_NAME == hm.name and mod.MODEL_SOURCE == hm.source  # exact text kept
+    x = [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -3529.0]
+    # same function, same floats: the exported module equals the in-process callable exactly
+    assert mod.eha_dvsmc_law(x) == functions[0].python(x)
+
+
+def test_manifest_keeps_the_exact_text(model, design, tmp_path):
+    hm = _hostile(model, "py_docstring_injection")
+    paths = ex.export(hm, design, "python", tmp_path, n_vectors=1)
+    man = json.loads(paths["manifest"].read_text())
+    assert man["model"]["name"] == hm.name and man["model"]["source"] == hm.source
+
+
+def test_cli_export_injection_end_to_end(tmp_path, design_file):
+    """The reported exploit, through the real command: refused with newlines (no control
+    characters in a name); without them exported, and nothing runs on import."""
+    path = write_model(tmp_path, meta__name=EXPORT_NAMES["py_docstring_injection_newlines"])
+    r = subprocess.run([sys.executable, "-m", "eha_design", "export", str(path), "--lang",
+                        "python", "--out", str(tmp_path / "o1"), "--design", str(design_file)],
+                       capture_output=True, text=True, cwd=REPO)
+    assert_one_line_error(r.returncode, r.stderr, str(path), "meta.name")
+    name = HOSTILE_NAMES["py_docstring_injection"]
+    path = write_model(tmp_path, meta__name=name)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "eha_design", "export", str(path), "--lang",
+                        "python", "--out", str(out), "--design", str(design_file),
+                        "--vectors", "1"], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-E", "-s", "-c", "import eha_controller as m; "
+                        "print(len(m.MODEL_NAME))"], capture_output=True, text=True, cwd=out)
+    assert r.returncode == 0 and "INJECTED" not in r.stderr + r.stdout, r.stderr
+    assert r.stdout.strip() == str(len(name))
