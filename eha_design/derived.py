@@ -68,6 +68,22 @@ REFLECTED_INERTIA_RATIO_INFO = 3.0
 KT_KE_TOLERANCE = 0.01
 #: Hydraulic damping ratio below this: info (a lightly damped mode the loops must respect).
 LOW_DAMPING_INFO = 0.05
+#: Ranges outside which a value describes no electro-hydrostatic actuator built (SI units;
+#: warning "outside_typical_range"). Wide on purpose: they catch unit slips (mm for m, kV for
+#: V, bar for Pa) and nonsense, not unusual designs.
+TYPICAL_RANGES = {
+    # from a 12 V hand-held actuator to the ~1 kV DC link of large industrial drives
+    "motor.bus_voltage": (5.0, 1500.0, "V"),
+    "motor.current_limit": (0.1, 2000.0, "A"),
+    # from a 1 mm valve actuator to a 20 m press or lock-gate cylinder
+    "cylinder.stroke": (1e-3, 20.0, "m"),
+    "cylinder.area": (1e-6, 1.0, "m^2"),
+    # air-laden oil (~1e8 Pa) up to stiff water glycol or steel-dominated lines (~3e9 Pa)
+    "cylinder.bulk_modulus": (1e7, 5e9, "Pa"),
+    "load.mass": (1e-3, 1e6, "kg"),
+    # from low-pressure pneumatic-like systems (1 bar) to 1000 bar high-pressure hydraulics
+    "ratings.pressure": (1e5, 1e8, "Pa"),
+}
 
 
 class EhaPlausibilityWarning(UserWarning):
@@ -421,7 +437,8 @@ class Finding:
 def plausibility(model: Model, steps: tuple[float, ...] = PAPER_STEPS_M) -> list[Finding]:
     """Check a parameter set for physical plausibility; every finding is quantified.
 
-    Rules (thresholds are the module constants): Ks far above the hydraulic stiffness; stroke
+    Rules (thresholds are the module constants): a value outside :data:`TYPICAL_RANGES`; Ks
+    far above the hydraulic stiffness; stroke
     or ``steps`` [m] unreachable at rated pressure under the load; the load above the force at
     rated pressure; rated force above p_rated * A; speed for the rated piston speed above the
     no-load speed (warning) or its voltage under the load above the bus (info); holding voltage
@@ -454,6 +471,13 @@ def plausibility(model: Model, steps: tuple[float, ...] = PAPER_STEPS_M) -> list
 
     def add(code, severity, message, **values):
         out.append(Finding(code, severity, message, {k: float(v) for k, v in values.items()}))
+
+    for key, (lo, hi, unit) in TYPICAL_RANGES.items():
+        v = model.value(key)
+        if not lo <= v <= hi:
+            add("outside_typical_range", "warning",
+                f"{key} = {v:.4g} {unit} is outside {lo:g} to {hi:g} {unit}, the range of EHAs "
+                "built: a unit slip (mm for m, kV for V, bar for Pa)?", value=v, low=lo, high=hi)
 
     if q.stiffness_ratio > STIFFNESS_RATIO_WARNING:
         add("stiffness_above_hydraulic", "warning",

@@ -38,6 +38,8 @@ DEFAULT_MODEL = "wang2021"
 #: physical EHA value comes near; beyond, the derivations' products of up to ~8 values leave
 #: double precision (1e18^8 = 1e144 is still finite, 1e300^2 is not).
 MAGNITUDE_RANGE = (1e-18, 1e18)
+#: Top-level keys of ``[design]`` that are values, not blocks (see eha_design.design).
+_DESIGN_SCALARS = ("sample_time", "feedback_filter_hz", "source", "controller_time_scale")
 #: Longest ``[meta] name`` [characters]: a short label for reports, plots and file headers.
 MAX_NAME_CHARS = 200
 #: Longest ``[meta] source`` or ``sources`` text [characters].
@@ -262,9 +264,12 @@ def resolve_model_path(model: str | Path) -> Path:
     path = Path(model)
     if path.suffix != ".toml" and not path.exists():
         path = MODELS_DIR / f"{model}.toml"
+    if path.is_dir():
+        raise ParameterError(f"model file {one_line(repr(str(model)), 300)} is a directory")
     if not path.is_file():
         shipped = ", ".join(sorted(p.stem for p in MODELS_DIR.glob("*.toml")))
-        raise ParameterError(f"model file {str(model)!r} not found (shipped models: {shipped})")
+        raise ParameterError(f"model file {one_line(repr(str(model)), 300)} not found "
+                             f"(shipped models: {shipped})")
     return path
 
 
@@ -350,6 +355,15 @@ def model_from_dict(data: Mapping[str, Any], path: Path | None = None) -> Model:
             sources[f"{section}.{key}"] = text
         built[section] = cls(**raw)
     extra = {k: v for k, v in data.items() if k not in _SECTIONS and k != "meta"}
+    for key, value in extra.items():  # [design], [optimise]: read later, but tables now
+        if key in ("design", "optimise") and not isinstance(value, Mapping):
+            raise ParameterError(f"{key} must be a table ([{key}]); received "
+                                 f"{type(value).__name__} {shorten(repr(value), 60)}")
+        for block, sub in (value.items() if key == "design" else ()):
+            if not isinstance(sub, Mapping) and block not in _DESIGN_SCALARS:
+                raise ParameterError(f"design.{one_line(block, 60)} must be a table "
+                                     f"([design.{one_line(block, 60)}]); received "
+                                     f"{type(sub).__name__} {shorten(repr(sub), 60)}")
     return Model(
         name=name,
         source=source,

@@ -13,6 +13,7 @@ import ast
 import dataclasses
 import importlib.util
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -290,3 +291,168 @@ def test_cli_export_injection_end_to_end(tmp_path, design_file):
                         "print(len(m.MODEL_NAME))"], capture_output=True, text=True, cwd=out)
     assert r.returncode == 0 and "INJECTED" not in r.stderr + r.stdout, r.stderr
     assert r.stdout.strip() == str(len(name))
+
+
+# --------------------------------------------------------------------------- wrong types, files
+
+#: (changes to the default model, text every error line must contain)
+WRONG = {
+    "sources_string": ({"motor__sources": "Table 1"}, "motor.sources"),
+    "sources_list": ({"pump__sources": [1, 2]}, "pump.sources"),
+    "source_value_number": ({"motor__sources": {"resistance": 5}}, "motor.sources.resistance"),
+    "source_for_unknown_key": ({"motor__sources": {"resistanse": "x"}}, "resistanse"),
+    "design_number": ({"design": 5}, "design"),
+    "design_block_string": ({"design": {"dvsmc": "fast"}}, "design.dvsmc"),
+    "name_number": ({"meta__name": 5}, "meta.name"),
+    "source_number": ({"meta__source": 1.5}, "meta.source"),
+    "meta_string": ({"meta": "wang"}, "meta"),
+    "value_string": ({"motor__resistance": "0.2"}, "motor.resistance"),
+    "value_bool": ({"motor__resistance": True}, "motor.resistance"),
+    "value_list": ({"motor__resistance": [0.2]}, "motor.resistance"),
+    "value_table": ({"motor__resistance": {"x": 1}}, "motor.resistance"),
+    "section_number": ({"motor": 5}, "motor"),
+    "missing_section": ({"pump": None}, "pump"),
+    "tiny": ({"motor__resistance": 1e-300}, "motor.resistance"),
+    "huge": ({"cylinder__bulk_modulus": 1e300}, "cylinder.bulk_modulus"),
+    "huge_bus": ({"motor__bus_voltage": 1e300}, "motor.bus_voltage"),
+    "huge_stroke": ({"cylinder__stroke": 1e300}, "cylinder.stroke"),
+    "negative": ({"load__mass": -1.0}, "load.mass"),
+    "unknown_key_long": ({"motor__" + "k" * 5000: 1.0}, "unknown key motor."),
+}
+
+
+@pytest.mark.parametrize("case", WRONG)
+def test_wrong_types_one_line(case, tmp_path, capsys):
+    changes, needle = WRONG[case]
+    path = write_model(tmp_path, **changes)
+    for command in (["info"], ["derive"], ["check"]):
+        code, out, err = run_cli([*command, path], capsys)
+        assert_one_line_error(code, err, str(path), needle)
+        assert len(err) < 600
+
+
+def _bad_files(tmp_path):
+    """File-level failures: (path, text the error must contain)."""
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes(dump_toml({**BASE, "meta": {"name": "x"}}).encode() + b"\n# \xe9\xff\n")
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    folder = tmp_path / "folder.toml"
+    folder.mkdir()
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    bad_toml = tmp_path / "bad.toml"
+    bad_toml.write_text("[meta\nname = 'x'")
+    cases = [(latin1, "not UTF-8"), (binary, "not UTF-8"), (folder, "directory"),
+             (empty, "meta.name"), (bad_toml, "malformed TOML"),
+             (tmp_path / "missing.toml", "not found")]
+    if os.geteuid() != 0:  # root reads a mode-000 file anyway
+        locked = tmp_path / "locked.toml"
+        locked.write_text(dump_toml(BASE))
+        locked.chmod(0)
+        cases.append((locked, "cannot read"))
+    return cases
+
+
+def test_bad_model_and_design_files(tmp_path, capsys):
+    for path, needle in _bad_files(tmp_path):
+        code, out, err = run_cli(["info", path], capsys)
+        assert_one_line_error(code, err, needle)
+        code, out, err = run_cli(["check", "wang2021", "--design", path], capsys)
+        assert_one_line_error(code, err, str(path))  # the design file is named
+
+
+def test_unreadable_file_as_root_via_proc(tmp_path, capsys):
+    """Reading /proc/self/mem at offset 0 fails with EIO for anyone (root included)."""
+    code, out, err = run_cli(["info", "/proc/self/mem"], capsys)
+    assert_one_line_error(code, err, "/proc/self/mem")
+
+
+def test_design_file_wrong_types(tmp_path, capsys):
+    for text, needle in (("design = 5", "design must be a table"),
+                         ("[design]\ndvsmc = 'fast'", "design.dvsmc"),
+                         ("[design.dvsmc]\nomega_n = 'x'", "design.dvsmc.omega_n"),
+                         ("[other]\nx = 1", "no [design] section")):
+        path = tmp_path / "d.toml"
+        path.write_text(text)
+        code, out, err = run_cli(["check", "wang2021", "--design", path, "--json"], capsys)
+        assert_one_line_error(code, err, str(path), needle)
+
+
+def test_partial_design_block_completed_from_default(tmp_path, capsys, design):
+    """A partial [design.dvsmc] in a --design file is completed from the default design, as
+    inside a model file."""
+    path = tmp_path / "partial.toml"
+    path.write_text("[design.dvsmc]\nomega_n = 17.5\n")
+    got = design_for(load_model("wang2021"), path)
+    assert got.dvsmc.omega_n == 17.5
+    assert got.dvsmc.xi_max == design.dvsmc.xi_max and got.observer == design.observer
+    model_file = write_model(tmp_path, file="with_design.toml",
+                             design={"dvsmc": {"omega_n": 17.5}})
+    assert design_for(load_model(model_file)) == got
+
+
+@pytest.mark.parametrize("command", ["info", "derive", "check", "export", "simulate",
+                                     "tune-pid", "optimise"])
+def test_every_command_one_line_for_bad_model(command, tmp_path):
+    """Through the real interpreter: exit 2, one stderr line, no traceback, for every command."""
+    path = write_model(tmp_path, meta__name="v1.2", motor__sources="oops")
+    extra = {"export": ["--lang", "c", "--out", str(tmp_path / "o")]}.get(command, [])
+    r = subprocess.run([sys.executable, "-m", "eha_design", command, str(path), *extra],
+                       capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert_one_line_error(r.returncode, r.stderr, str(path), "motor.sources")
+
+
+def test_reproduce_one_line_for_bad_model(tmp_path):
+    path = tmp_path / "x.toml"
+    path.write_bytes(b"\xff\xfe")
+    r = subprocess.run([sys.executable, "-m", "eha_design", "reproduce", "--model", str(path),
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                       cwd=REPO, timeout=120)
+    assert_one_line_error(r.returncode, r.stderr, str(path), "UTF-8")
+
+
+# --------------------------------------------------------------------------- extreme values
+
+
+@pytest.mark.parametrize("value", [1e-18, 1e18])
+def test_extreme_accepted_values_never_print_nan(value, model):
+    """At the edges of params.MAGNITUDE_RANGE every parameter either gives finite derived
+    coefficients (strict JSON: no NaN/Infinity) or a one-line error, never -inf/nan."""
+    from eha_design.cli.derive import derive_dict
+    from eha_design.errors import EhaDesignError
+    from eha_design.params import parameter_keys
+
+    for key in parameter_keys():
+        try:
+            m = model.with_values({key: value})
+            data = derive_dict(m)
+        except EhaDesignError:
+            continue
+        json.dumps({k: data[k] for k in ("g3", "A1", "A2", "A3", "fd")}, allow_nan=False)
+
+
+def test_derive_beyond_range_one_line(tmp_path, capsys):
+    for key, v in (("cylinder__bulk_modulus", 1e300), ("motor__inertia", 1e-300)):
+        path = write_model(tmp_path, **{key: v})
+        code, out, err = run_cli(["derive", path], capsys)
+        assert_one_line_error(code, err, key.replace("__", "."), "1e-18")
+        assert out == ""
+
+
+@pytest.mark.parametrize("key,value", [("motor.bus_voltage", 1e12), ("cylinder.stroke", 1e15),
+                                       ("motor.bus_voltage", 1.0), ("ratings.pressure", 11.0)])
+def test_absurd_values_get_plausibility_warnings(key, value, model):
+    from eha_design.derived import plausibility
+
+    found = [f for f in plausibility(model.with_values({key: value}))
+             if f.code == "outside_typical_range"]
+    assert found and key in found[0].message and found[0].severity == "warning"
+
+
+def test_shipped_models_within_typical_ranges():
+    from eha_design.derived import plausibility
+
+    for name in ("wang2021", "compact_eha", "wang2021_as_printed"):
+        assert not [f for f in plausibility(load_model(name))
+                    if f.code == "outside_typical_range"], name

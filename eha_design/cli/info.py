@@ -81,13 +81,16 @@ def info_dict(model) -> dict:
 
 def format_info(data: dict) -> str:
     """The human-readable report of :func:`info_dict`."""
-    lines = [f"Model {data['model']}: {data['source']}"]
+    from ..sanitize import one_line
+
+    # model text is untrusted: newlines and terminal escape sequences are shown, not obeyed
+    lines = [f"Model {one_line(data['model'])}: {one_line(data['source'])}"]
     if data["path"]:
         lines.append(f"File: {data['path']}")
     lines += ["", "Parameters (SI)"]
     width = max(len(k) for k in data["parameters"])
     for key, p in data["parameters"].items():
-        src = f"  {p['source']}" if p["source"] else ""
+        src = f"  {one_line(p['source'])}" if p["source"] else ""
         lines.append(f"  {key:<{width}}  {_number(p['value']):>12}  {p['unit']:<11}{src}")
     lines += ["", "Derived quantities (SI)"]
     derived, units = data["derived"], data["units"]

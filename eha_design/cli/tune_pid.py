@@ -127,12 +127,14 @@ def run(args) -> int:
 
         matplotlib.use("Agg")
         from .. import plots
+        from ..sanitize import mathtext_safe
 
         folder = Path(args.plot)
         figures.append(str(plots.save(plots.plot_bode_margins(
-            tuning, title=f"{model.name}: open loops C·G"), folder / "bode.png")))
+            tuning, title=f"{mathtext_safe(model.name)}: open loops C·G"),
+            folder / "bode.png")))
         figures.append(str(plots.save(plots.plot_closed_loop_steps(
-            tuning, title=f"{model.name}: closed-loop unit steps (linear)"),
+            tuning, title=f"{mathtext_safe(model.name)}: closed-loop unit steps (linear)"),
             folder / "steps.png")))
     outer = {"dvsmc": design.dvsmc.to_dict(), "smc": design.smc.to_dict(),
              "observer": {k: v for k, v in design.observer.to_dict().items() if v is not None}}
