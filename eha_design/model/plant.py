@@ -34,9 +34,9 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from .errors import ParameterError
+from ..errors import ParameterError
+from ..sanitize import system_name
 from .params import Model, parameter_keys
-from .sanitize import system_name
 from .symbolic import casadi_function
 
 #: SymPy symbol of every physical parameter, keyed ``"section.key"`` (all positive except
