@@ -102,9 +102,9 @@ def test_optional_friction_torque_defaults_to_zero(tmp_path, raw):
 
 
 def test_extra_sections_are_kept_verbatim(tmp_path, raw):
-    raw["design"] = {"omega_n": 12.5, "reaching": "sat"}
+    raw["design"] = {"dvsmc": {"omega_n": 12.5, "reaching": "sat"}}
     model = load_model(write(tmp_path, raw))
-    assert model.extra["design"] == {"omega_n": 12.5, "reaching": "sat"}
+    assert model.extra["design"] == {"dvsmc": {"omega_n": 12.5, "reaching": "sat"}}
 
 
 def test_with_values_replaces_and_revalidates(model):
