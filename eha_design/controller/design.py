@@ -47,13 +47,19 @@ Every value is validated when the design is built; an error names the key and th
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import DesignError, IncompleteDesignError
+from ..model.params import read_toml_section
+from ..validate import expression as _expr
+
+if TYPE_CHECKING:
+    import sympy as sp
 
 REACHING_LAWS = ("sign", "sat", "exponential")
 OBSERVER_VARIANTS = ("model", "integrator")
@@ -165,8 +171,6 @@ class ObserverGains(_Block):
         """``l1..l4`` (explicit ones, or the bandwidth parameterisation)."""
         if self.l is not None:
             return self.l
-        from ..verify.stability import bandwidth_gains
-
         return tuple(float(g) for g in bandwidth_gains(self.omega0))
 
     def scaled_gains(self) -> tuple[float, float, float, float]:
@@ -248,6 +252,8 @@ class Design:
         if self.law == "cascade" and self.kalman is None:
             raise DesignError("design.law = 'cascade' needs a [design.kalman] block "
                               "(disturbance_rate, position_noise, speed_noise, current_noise)")
+        if not isinstance(self.source, str):
+            raise DesignError(f"design.source must be a string; received {self.source!r:.60}")
         k = self.controller_time_scale
         if isinstance(k, bool) or not isinstance(k, int | float) or not 0 < k <= 1:
             raise DesignError("design.controller_time_scale must be in (0, 1]; "
@@ -304,7 +310,8 @@ class Design:
 
 def _toml_value(v: Any) -> str:
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        # JSON string escapes are TOML basic-string escapes; TOML also wants DEL escaped
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, list | tuple):
@@ -330,6 +337,9 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
     DesignError
         On an unknown block or key, a missing block (without ``base``) or an invalid value.
     """
+    if not isinstance(data, Mapping):
+        raise DesignError(f"design must be a table ([design]); received {type(data).__name__} "
+                          f"{repr(data)[:60]}")
     data = dict(data)
     blocks: dict[str, Any] = {}
     for name, cls in _BLOCKS.items():
@@ -339,11 +349,20 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
                 raise IncompleteDesignError(f"design.{name} is missing")
             blocks[name] = getattr(base, name)
             continue
+        if not isinstance(raw, Mapping):
+            raise DesignError(f"design.{name} must be a table ([design.{name}]); received "
+                              f"{type(raw).__name__} {repr(raw)[:60]}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - known)
         if unknown:
-            raise DesignError(f"unknown key design.{name}.{unknown[0]}; known: "
+            raise DesignError(f"unknown key design.{name}.{str(unknown[0])[:60]!r}; known: "
                               f"{', '.join(sorted(known))}")
+        required = {f.name for f in fields(cls) if f.default is dataclasses.MISSING
+                    and f.default_factory is dataclasses.MISSING}
+        if base is None and required - set(raw):
+            # a partial block is completed from the default design, as inside a model file
+            lacking = ", ".join(sorted(required - set(raw)))
+            raise IncompleteDesignError(f"design.{name} lacks {lacking}")
         try:
             kwargs = dict(raw)
             if base is not None:
@@ -374,7 +393,7 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
     top = {"sample_time", "feedback_filter_hz", "source", "controller_time_scale", "law"}
     unknown = sorted(set(data) - top)
     if unknown:
-        raise DesignError(f"unknown key design.{unknown[0]}; known top-level keys: "
+        raise DesignError(f"unknown key design.{str(unknown[0])[:60]!r}; known top-level keys: "
                           f"{', '.join(sorted(top))} and blocks {', '.join(_BLOCKS)}")
     kwargs = {k: data[k] for k in top if k in data}
     if base is not None:
@@ -386,8 +405,6 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
 
 def load_design(path: str | Path, base: Design | None = None) -> Design:
     """Read a design file (its ``[design]`` section); see :func:`design_from_dict`."""
-    from ..model.params import read_toml_section
-
     path, section = read_toml_section(path, "design", "design file", DesignError)
     try:
         return design_from_dict(section, base=base)
@@ -395,19 +412,13 @@ def load_design(path: str | Path, base: Design | None = None) -> Design:
         raise type(exc)(f"{path}: {exc}") from None
 
 
-def design_for(model, design_path: str | Path | None = None) -> Design:
-    """The design to use for ``model``: a design file, else the model's ``[design]`` section,
-    else the default design computed from the model by :func:`eha_design.tuning.default_design`.
+def bandwidth_gains(omega0: Any) -> list[sp.Expr]:
+    """ESO gains ``[4 w0, 6 w0^2, 4 w0^3, w0^4]``: all roots at ``-w0`` [rad/s] for tau = 1.
 
-    Sections given only partly are completed from the computed default.
+    Examples
+    --------
+    >>> bandwidth_gains(2)
+    [8, 24, 32, 16]
     """
-    from ..tuning import default_design
-
-    if design_path is not None:
-        try:  # a complete design file needs no default design (computing one takes seconds)
-            return load_design(design_path)
-        except IncompleteDesignError:
-            return load_design(design_path, base=default_design(model))
-    if "design" in model.extra:
-        return design_from_dict(model.extra["design"], base=default_design(model))
-    return default_design(model)
+    w0 = _expr("omega0", omega0, True)
+    return [4 * w0, 6 * w0**2, 4 * w0**3, w0**4]
