@@ -24,8 +24,13 @@ inside it, so the discrete targets approach 0 monotonically for every ``Ts`` (Ga
 law ``sigma + Ts rate`` overshoots 0 once ``epsilon Ts / phi > 1``).
 
 **The law.** ``u`` makes the predicted surface follow the targets over ``N`` samples in the
-least-squares sense, ``min_u sum_j (sigma_j(u) - sigma*_j)^2``; ``sigma_j`` is affine in ``u``, so
-the minimiser is one closed formula, derived here by SymPy (:func:`cascade_law`).
+least-squares sense, with a move penalty,
+``min_u sum_j (sigma_j(u) - sigma*_j)^2 + lambda S (u - u_prev)^2`` (``S = sum_j (d sigma_j/du)^2``,
+so ``lambda`` is dimensionless); ``sigma_j`` is affine in ``u``, so the minimiser is one closed
+formula, derived here by SymPy (:func:`cascade_law`). The law cancels the modelled dynamics
+over the horizon; the penalty is what keeps its input sensitivity bounded when the model is
+wrong (the default design picks ``lambda`` and the Kalman weight from the loop's sensitivity
+peak, :func:`eha_design.tuning.defaults.default_cascade_gains`).
 
 **Limits inside the law.** The drive limits enter as bounds on ``u`` (:mod:`eha_design.sim.graph`
 builds them): ``|u| <= speed limit`` and, because the speed-loop current reference
@@ -88,8 +93,11 @@ MAX_HORIZON = 10
 
 #: Estimates at the sample k: position [m], velocity [m/s], acceleration [m/s^2].
 x0, v0, a0 = sp.symbols("x0 v0 a0", real=True)
-#: The command being chosen [rad/s].
+#: The command being chosen and the one applied over the last sample [rad/s].
 U = sp.Symbol("u", real=True)
+U_PREV = sp.Symbol("u_prev", real=True)
+#: Move-suppression weight lambda [-] (0: the plain least-squares fit).
+MOVE_WEIGHT = sp.Symbol("lambda_u", nonnegative=True)
 
 
 def prediction_symbols(horizon: int) -> tuple[tuple[sp.Symbol, ...], tuple[sp.Symbol, ...]]:
@@ -219,14 +227,17 @@ def cascade_law(surface_kind: str = "dvsmc", reaching: str = "sat",
         r = reference_prediction((j + 1) * TS)
         e = [f[3 * j + q] + h[3 * j + q] * U - r[q] for q in range(3)]
         preds.append(e[2] + D_frozen * e[1] + K * e[0])
-    cost = sum((p - tj) ** 2 for p, tj in zip(preds, t, strict=True))
-    grad = sp.diff(cost, U)
-    # every predicted surface is affine in u, so the cost is quadratic: its gradient is
-    # curvature * u + grad(0), with curvature = 2 sum_j (d sigma_j / du)^2 > 0
-    curvature = sp.expand(sp.diff(grad, U))
-    if curvature == 0 or curvature.has(U):
+    fit = sum((p - tj) ** 2 for p, tj in zip(preds, t, strict=True))
+    # every predicted surface is affine in u, so the fit is quadratic in u with curvature
+    # 2 S, S = sum_j (d sigma_j / du)^2 > 0; the move penalty is scaled by S, so that the
+    # weight lambda is dimensionless: lambda = 1 halves the step towards the fit's optimum
+    S = sp.expand(sp.diff(fit, U, 2) / 2)
+    if S == 0 or S.has(U):
         raise DesignError(f"cascade law ({surface_kind}): the predicted surface does not depend "
                           "on u affinely")
+    cost = fit + MOVE_WEIGHT * S * (U - U_PREV) ** 2
+    grad = sp.diff(cost, U)
+    curvature = sp.diff(grad, U)
     u_star = -grad.subs(U, 0) / curvature
     targets = []
     target = sigma
@@ -299,7 +310,7 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
                         filtered: bool = True):
     """One sample of the cascade controller as a ``casadi.Function`` (SX).
 
-    ``ctrl(ref[4], y[3], x_prev[NK], u_prev, data, gains, limits[2], kp_speed)
+    ``ctrl(ref[4], y[3], x_prev[NK], u_prev, data, gains, move_weight, limits[2], kp_speed)
     -> (u, sigma, x_hat[NK])``
 
     1. Kalman update (current-estimator form): ``X_bar = Phi [x_prev; 1] + Gamma u_prev``,
@@ -327,6 +338,7 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     data = ca.SX.sym("data", data_size(horizon))
     gains = ca.SX.sym("gains", len(GAINS[surface_kind]))
     lim, kps = ca.SX.sym("limits", 2), ca.SX.sym("kp_speed")
+    lam = ca.SX.sym("move_weight")
     # 1. Kalman update
     xbar = ca.mtimes(_block(data, layout, "Phi"), ca.vertcat(xp, 1)) + \
         _block(data, layout, "Gamma") * up
@@ -337,7 +349,8 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     # 2. prediction and the unconstrained least-squares command
     z0 = ca.mtimes(_block(data, layout, "P0"), xe)
     f_sym, h_sym = prediction_symbols(horizon)
-    values = {x0: z0[0], v0: z0[1], a0: z0[2], TS: float(sample_time)}
+    values = {x0: z0[0], v0: z0[1], a0: z0[2], TS: float(sample_time), U_PREV: up,
+              MOVE_WEIGHT: lam}
     values.update({s: ref[i] for i, s in enumerate(REFERENCE)})
     values.update({s: gains[i] for i, s in enumerate(GAINS[surface_kind])})
     fj, hj = [], []
@@ -377,6 +390,7 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
         lo, hi = ca.if_else(keep, nlo, lo), ca.if_else(keep, nhi, hi)
     u_cmd = ca.fmin(ca.fmax(u_ls, lo), hi)
     name = f"cascade_{surface_kind}_{reaching}_N{horizon}" + ("" if filtered else "_nofilter")
-    return ca.Function(name, [ref, y, xp, up, data, gains, lim, kps], [u_cmd, sigma_now, xh],
-                       ["ref", "y", "x_prev", "u_prev", "data", "gains", "limits", "kp_speed"],
-                       ["u", "sigma", "x_hat"])
+    return ca.Function(name, [ref, y, xp, up, data, gains, lam, lim, kps],
+                       [u_cmd, sigma_now, xh],
+                       ["ref", "y", "x_prev", "u_prev", "data", "gains", "move_weight", "limits",
+                        "kp_speed"], ["u", "sigma", "x_hat"])

@@ -193,26 +193,29 @@ class PIDGains(_Block):
 
 
 @dataclass(frozen=True)
-class KalmanGains(_Block):
-    """The cascade law's Kalman filter and horizon (``law = "cascade"``, docs/controllers.md).
+class CascadeGains(_Block):
+    """The cascade law's horizon, move penalty and Kalman filter (``law = "cascade"``,
+    :mod:`eha_design.controller.cascade_law`, docs/controllers.md).
 
-    ``disturbance_rate`` [1/s]: the decay rate of the slowest estimation-error mode, reached by
-    weighting the disturbance random walks (:func:`eha_design.sim.cascade.kalman_design`).
-    The noise levels are standard deviations of the measurements: position [m], motor speed
-    [rad/s], current [A]. ``horizon``: samples over which the predicted surface is fitted.
+    ``horizon``: samples over which the predicted surface is fitted; ``move_weight`` [-]: the
+    dimensionless move penalty lambda. ``disturbance_rate`` [1/s]: the decay rate of the
+    slowest estimation-error mode, reached by weighting the disturbance random walks
+    (:func:`eha_design.sim.cascade.kalman_design`). The noise levels are standard deviations of
+    the measurements: position [m], motor speed [rad/s], current [A].
     """
 
-    _section = "kalman"
+    _section = "cascade"
     disturbance_rate: float = _num("1/s")
     position_noise: float = _num("m")
     speed_noise: float = _num("rad/s")
     current_noise: float = _num("A")
     horizon: float = _num("samples", default=3.0)
+    move_weight: float = _num("-", positive=False, default=0.0)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.horizon != int(self.horizon) or not 1 <= self.horizon <= 10:
-            raise DesignError("design.kalman.horizon must be an integer in [1, 10] samples; "
+            raise DesignError("design.cascade.horizon must be an integer in [1, 10] samples; "
                               f"received {self.horizon!r}")
         object.__setattr__(self, "horizon", int(self.horizon))
 
@@ -220,7 +223,7 @@ class KalmanGains(_Block):
 #: What the SMC / DV-SMC of a design run: the paper's continuous law with the ESO
 #: ("continuous"), its printed Eq. 14/21 ("printed"), the sampled-data law on the reduced model
 #: with the ESO ("sampled"), or the cascade law with its Kalman filter ("cascade", needs a
-#: ``[design.kalman]`` block).
+#: ``[design.cascade]`` block).
 DESIGN_LAWS = ("continuous", "printed", "sampled", "cascade")
 
 
@@ -244,13 +247,13 @@ class Design:
     #: The SMC / DV-SMC law this design runs (:data:`DESIGN_LAWS`).
     law: str = "continuous"
     #: The cascade law's Kalman filter and horizon (required by ``law = "cascade"``).
-    kalman: KalmanGains | None = None
+    cascade: CascadeGains | None = None
 
     def __post_init__(self) -> None:
         if self.law not in DESIGN_LAWS:
             raise DesignError(f"design.law must be one of {DESIGN_LAWS}; received {self.law!r}")
-        if self.law == "cascade" and self.kalman is None:
-            raise DesignError("design.law = 'cascade' needs a [design.kalman] block "
+        if self.law == "cascade" and self.cascade is None:
+            raise DesignError("design.law = 'cascade' needs a [design.cascade] block "
                               "(disturbance_rate, position_noise, speed_noise, current_noise)")
         if not isinstance(self.source, str):
             raise DesignError(f"design.source must be a string; received {self.source!r:.60}")
@@ -284,8 +287,8 @@ class Design:
             if "l" in block:
                 block["l"] = list(block["l"])
             out[name] = block
-        if self.kalman is not None:
-            out["kalman"] = self.kalman.to_dict()
+        if self.cascade is not None:
+            out["cascade"] = self.cascade.to_dict()
         return out
 
     def to_toml(self) -> str:
@@ -372,24 +375,24 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
             raise DesignError(f"design.{name}: {exc}") from None
         except DesignError as exc:
             raise DesignError(str(exc).replace("design.loop.", f"design.{name}.")) from None
-    raw = data.pop("kalman", None)
+    raw = data.pop("cascade", None)
     if raw is None:
-        kalman = None if base is None else base.kalman
+        cascade_block = None if base is None else base.cascade
     else:
         if not isinstance(raw, Mapping):
-            raise DesignError(f"design.kalman must be a table; received {raw!r}")
-        known = {f.name for f in fields(KalmanGains)}
+            raise DesignError(f"design.cascade must be a table; received {raw!r}")
+        known = {f.name for f in fields(CascadeGains)}
         unknown = sorted(set(raw) - known)
         if unknown:
-            raise DesignError(f"unknown key design.kalman.{unknown[0]}; known: "
+            raise DesignError(f"unknown key design.cascade.{unknown[0]}; known: "
                               f"{', '.join(sorted(known))}")
         kw = dict(raw)
-        if base is not None and base.kalman is not None:
-            kw = {**base.kalman.to_dict(), **kw}
+        if base is not None and base.cascade is not None:
+            kw = {**base.cascade.to_dict(), **kw}
         try:
-            kalman = KalmanGains(**kw)
+            cascade_block = CascadeGains(**kw)
         except TypeError as exc:
-            raise DesignError(f"design.kalman: {exc}") from None
+            raise DesignError(f"design.cascade: {exc}") from None
     top = {"sample_time", "feedback_filter_hz", "source", "controller_time_scale", "law"}
     unknown = sorted(set(data) - top)
     if unknown:
@@ -400,7 +403,7 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
         kwargs = {"sample_time": base.sample_time, "feedback_filter_hz": base.feedback_filter_hz,
                   "source": base.source, "controller_time_scale": base.controller_time_scale,
                   "law": base.law, **kwargs}
-    return Design(**blocks, **kwargs, kalman=kalman)
+    return Design(**blocks, **kwargs, cascade=cascade_block)
 
 
 def load_design(path: str | Path, base: Design | None = None) -> Design:

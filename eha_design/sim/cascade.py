@@ -49,7 +49,8 @@ from ..errors import DesignError
 from ..model.plant import parameter_vector
 from ..controller.zoh import zoh
 
-__all__ = ["CascadeModel", "KalmanDesign", "cascade_data", "cascade_model", "controller_data",
+__all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "cascade_data", "cascade_model",
+           "controller_data", "loop_analysis",
            "kalman_design", "noise_levels"]
 
 
@@ -175,7 +176,7 @@ def noise_levels(model, design) -> tuple[float, float, float]:
     current measurement over the current limit, each quantisation step ``q`` giving a
     standard deviation ``q / sqrt(12)``.
     """
-    kb = getattr(design, "kalman", None)
+    kb = getattr(design, "cascade", None)
     if kb is not None and kb.position_noise:
         return kb.position_noise, kb.speed_noise, kb.current_noise
     m = model.motor
@@ -248,7 +249,7 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
     noise = noise_levels(model, None) if noise is None else noise
     for name, v in zip(MEASUREMENTS, noise, strict=True):
         if not (math.isfinite(v) and v > 0):
-            raise DesignError(f"design.kalman {name} noise must be > 0; received {v!r}")
+            raise DesignError(f"design.cascade {name} noise must be > 0; received {v!r}")
     R = np.diag(np.square(noise))
     s = _scales(model)
     used = [k for k in range(NK) if cmod.filtered or KALMAN_LABELS[k] not in ("filter_y",
@@ -270,7 +271,7 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
         E_used = rates if cmod.filtered else _rates_used(cmod, z, rates, used)
         return float(np.min(E_used))
 
-    lo, hi = -12.0, 2.0
+    lo, hi = -12.0, 0.0
     best = None
     for _ in range(40):
         mid = 0.5 * (lo + hi)
@@ -322,13 +323,13 @@ def cascade_data(model, design, controller: str = "dvsmc", *, filtered: bool | N
     """The data vector of the cascade controller for ``model`` under ``design`` (cached).
 
     :func:`cascade_model` of the model, :func:`kalman_design` with the design's
-    ``[design.kalman]`` noise levels and disturbance rate, :func:`controller_data` over its
+    ``[design.cascade]`` noise levels and disturbance rate, :func:`controller_data` over its
     horizon. ``controller`` is accepted for symmetry with the graph (the data do not depend on
     the surface).
     """
-    kb = design.kalman
+    kb = design.cascade
     if kb is None:
-        raise DesignError("the cascade law needs a [design.kalman] block")
+        raise DesignError("the cascade law needs a [design.cascade] block")
     cmod = cascade_model(model, design, filtered=filtered)
     key = (cmod.Phi.tobytes(), cmod.C.tobytes(), tuple(_scales(model)), kb.disturbance_rate,
            kb.position_noise, kb.speed_noise, kb.current_noise, kb.horizon)
@@ -346,3 +347,85 @@ def _data_cached(key, cmod, model, kb):
                             (kb.position_noise, kb.speed_noise, kb.current_noise))
         _DATA[key] = controller_data(cmod, kal, kb.horizon)
     return _DATA[key]
+
+
+@dataclass(frozen=True)
+class LoopAnalysis:
+    """The linear sampled loop of the cascade law on a plant (inside the boundary layer, limits
+    inactive): ``spectral_radius`` of the closed loop [-] (constant-disturbance modes left out),
+    ``ms`` the peak input sensitivity at the held command over ``0 < omega <= pi/Ts`` [-],
+    ``omega_ms`` where it peaks [rad/s], ``observer_slowest_rate`` [1/s]."""
+
+    spectral_radius: float
+    ms: float
+    omega_ms: float
+    observer_slowest_rate: float
+    #: Overshoot of the linear loop's response to a small reference step [fraction of the step].
+    step_overshoot: float
+
+
+def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
+                  n_freq: int = 400) -> LoopAnalysis:
+    """Linearise the cascade law (its CasADi function, by exact Jacobians) on ``plant``'s ZOH
+    cascade model while it believes ``model``; the design's gains and ``[design.cascade]``.
+
+    A second route to the closed loop beside the whole-graph linearisation of
+    :mod:`eha_design.verify.closed_loop`: here the plant is the exact ZOH of the linear cascade
+    (no RK4, no limits), which is what the default design is tuned on.
+    """
+    import casadi as ca
+
+    from ..controller import laws
+    from ..controller.cascade_law import controller_function
+
+    kb = design.cascade
+    cm_ctrl = cascade_model(model, design)
+    cm_plant = cascade_model(plant, design)
+    data = cascade_data(model, design, controller)
+    block = getattr(design, controller)
+    gains = [getattr(block, str(s)) for s in laws.GAINS[controller]]
+    f = controller_function(controller, block.reaching, kb.horizon, design.sample_time,
+                            cm_ctrl.filtered)
+    y, xp, up, r = ca.SX.sym("y", 3), ca.SX.sym("xp", NK), ca.SX.sym("up"), ca.SX.sym("r")
+    u, _, xh = f(ca.vertcat(r, 0, 0, 0), y, xp, up, data, gains, kb.move_weight,
+                 [1e300, 1e300], design.speed_loop.kp)
+    v = ca.vertcat(y, xp, up)
+    J = ca.Function("J", [y, xp, up, r], [ca.jacobian(u, v), ca.jacobian(xh, v),
+                                         ca.jacobian(u, r)])
+    # a reference a hair off the state keeps sigma inside the layer but away from sign(0)
+    Ju, Jx, ur = (np.asarray(v, dtype=float)
+                  for v in J(np.zeros(3), np.zeros(NK), 0.0, 1e-9 * model.cylinder.stroke))
+    uy, ux, uu = Ju[0, :3], Ju[0, 3:3 + NK], Ju[0, -1]
+    xy, xx, xu = Jx[:, :3], Jx[:, 3:3 + NK], Jx[:, -1]
+    # state (X_k, xhat_{k-1}, u_{k-1}) -> (X_{k+1}, xhat_k, u_k), y_k = C X_k; input d_k adds to
+    # the held command on the plant side, output u_k + d_k
+    Cp = cm_plant.C
+    n = 2 * NK + 1
+    A = np.zeros((n, n))
+    u_X, x_X = uy @ Cp, xy @ Cp
+    A[:NK, :NK] = cm_plant.Phi + np.outer(cm_plant.Gamma, u_X)
+    A[:NK, NK:2 * NK] = np.outer(cm_plant.Gamma, ux)
+    A[:NK, -1] = cm_plant.Gamma * uu
+    A[NK:2 * NK, :NK], A[NK:2 * NK, NK:2 * NK], A[NK:2 * NK, -1] = x_X, xx, xu
+    A[-1, :NK], A[-1, NK:2 * NK], A[-1, -1] = u_X, ux, uu
+    B = np.zeros(n)
+    B[:NK] = cm_plant.Gamma
+    Cu = np.concatenate([u_X, ux, [uu]])
+    ev = np.linalg.eigvals(A)
+    ev = ev[np.abs(ev - 1.0) > 1e-9]  # the plant's constant disturbances (not controllable)
+    Ts = design.sample_time
+    w = np.linspace(1e-3, math.pi, n_freq)
+    S = np.array([1.0 + Cu @ np.linalg.solve(np.exp(1j * wi) * np.eye(n) - A, B) for wi in w])
+    k = int(np.argmax(np.abs(S)))
+    kal = kalman_design(model, cm_ctrl, kb.disturbance_rate,
+                        (kb.position_noise, kb.speed_noise, kb.current_noise))
+    # unit reference step from rest, over 10 time constants of the surface
+    Br = np.zeros(n)
+    Br[:NK] = cm_plant.Gamma * float(ur[0, 0])
+    Br[-1] = float(ur[0, 0])
+    z, peak = np.zeros(n), 0.0
+    for _ in range(int(10.0 / (block.omega_n * Ts)) + 1):
+        z = A @ z + Br
+        peak = max(peak, z[KALMAN_IDX["x"]])
+    return LoopAnalysis(float(np.max(np.abs(ev))), float(np.abs(S[k])), float(w[k] / Ts),
+                        kal.slowest_rate, max(peak - 1.0, 0.0))

@@ -132,7 +132,8 @@ def gain_names(controller: str, law: str = "continuous",
     names = GAIN_NAMES[controller]
     if law == "cascade" and controller in ("smc", "dvsmc"):
         data = tuple(f"data{k}" for k in range(cascade_law.data_size(horizon)))
-        return tuple(n for n in names if n not in _OBS and n not in _LOOPS) + data + _LOOPS
+        return (tuple(n for n in names if n not in _OBS and n not in _LOOPS) + ("move_weight",)
+                + data + _LOOPS)
     return names
 
 
@@ -369,8 +370,8 @@ class _Parts:
                                                    s.filtered)
             meas = ca.vertcat(y, x[3], x[4])
             u_raw, sigma, xh = ctrl(ref, meas, xc[KF], xc[IDX["previous_u_star"]],
-                                    self.data(g), self.law_gains(g), ca.vertcat(aux[2], aux[1]),
-                                    kg["speed_kp"])
+                                    self.data(g), self.law_gains(g), kg["move_weight"],
+                                    ca.vertcat(aux[2], aux[1]), kg["speed_kp"])
             disc["kalman"] = xh
         else:
             law = law_function(s, Ts)

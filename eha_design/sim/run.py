@@ -134,7 +134,8 @@ def gain_vector(design: Design, controller: str, model_coeffs=None, *,
         if cascade_data is None:
             raise DesignError("gain_vector: law='cascade' needs cascade_data "
                               "(eha_design.sim.cascade.cascade_data)")
-        return np.array([*law_gains, *cascade_data, *inner], dtype=float)
+        return np.array([*law_gains, design.cascade.move_weight, *cascade_data, *inner],
+                        dtype=float)
     obs = design.observer
     if (obs.variant == "model" and obs.l is None and obs.placement == "error"
             and model_coeffs is None):
@@ -354,9 +355,9 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     if law == "cascade":
         from .cascade import cascade_data as _cascade_data
 
-        if design.kalman is None:
-            raise DesignError("law='cascade' needs a design with a [design.kalman] block")
-        structure["horizon"] = design.kalman.horizon
+        if design.cascade is None:
+            raise DesignError("law='cascade' needs a design with a [design.cascade] block")
+        structure["horizon"] = design.cascade.horizon
         cascade_data = _cascade_data(model if controller_model is None else controller_model,
                                      design, controller, filtered=structure["filtered"])
     graph.Structure(controller, **structure)  # validates

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.design import Design, DVSMCGains, KalmanGains, ObserverGains, SMCGains
+from ..controller.design import Design, DVSMCGains, CascadeGains, ObserverGains, SMCGains
 from ..controller.laws import model_coefficients
 from ..errors import DesignError
 from ..model.params import Model
@@ -130,7 +130,7 @@ def loop_delay(sample_time: float, filter_hz: float, speed_crossover: float) -> 
 
 
 def default_cascade_gains(model: Model, speed_crossover: float, sample_time: float,
-                          filter_hz: float) -> dict[str, Any]:
+                          filter_hz: float, base: Design | None = None) -> dict[str, Any]:
     """Defaults of the cascade SMC / DV-SMC and its Kalman filter, from the model's time scales.
 
     Rules (docs/controllers.md gives the measurements behind each):
@@ -138,20 +138,27 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     * Surface bandwidth ``omega_n = CASCADE_DELAY_PRODUCT / loop_delay`` (the lag of
       :func:`loop_delay`; the law models it, but its prediction is only as good as the model,
       and the product ``omega_n * delay`` sets how much a model error costs), at most
-      ``CASCADE_HYDRAULIC_FRACTION`` of the hydraulic natural frequency (a mode the surface must
-      not try to outrun) and at most the speed-loop crossover divided by 5.
+      ``CASCADE_HYDRAULIC_FRACTION`` of the hydraulic natural frequency and at most the
+      speed-loop crossover divided by 5.
     * Boundary layer ``phi = omega_n^2 * 0.25 * stroke`` and ``epsilon = 3 omega_n phi`` as for
       the paper's laws (:func:`default_outer_gains`): steps up to a quarter of the stroke start
       inside the layer, where the surface decays at ``3 omega_n``.
-    * DV-SMC ``xi_min = 0.7, xi_max = 0.3`` (damping 0.7 far from the target, 1 at e = 0, so the
-      approach is fast and the arrival critically damped), ``delta = 1/(0.1 stroke)^2``; SMC
-      ``xi = 1``.
-    * Kalman: disturbance estimate settling at ``3 omega_n`` (faster chases the law's own
-      transients, slower leaves load changes uncorrected), measurement noise of the sensor
-      classes of :func:`eha_design.sim.cascade.noise_levels`, horizon 3 samples.
+    * DV-SMC ``xi_min = 0.7, xi_max = 0.3`` (damping 0.7 far from the target, 1 at e = 0),
+      ``delta = 1/(0.1 stroke)^2``; SMC ``xi = 1``.
+    * Kalman measurement noise of the sensor classes of
+      :func:`eha_design.sim.cascade.noise_levels`; horizon 3 samples.
+    * The move penalty ``lambda`` and the disturbance rate (``kd * omega_n``) are chosen, with
+      ``base`` given (a design carrying the tuned inner loops), from the grid
+      :data:`CASCADE_MOVE_WEIGHTS` x :data:`CASCADE_DISTURBANCE_FACTORS` as the pair with the
+      smallest input-sensitivity peak Ms of the linear sampled loop on the model
+      (:func:`eha_design.sim.cascade.loop_analysis`: plant, inner loops, filter, ZOH, Kalman,
+      law), among those whose loop is stable and whose linear step response overshoots at
+      most :data:`CASCADE_LINEAR_OVERSHOOT` (the penalty slows the command: on wang2021
+      lambda = 3 gives Ms 1.67 but 10.7 % overshoot, lambda = 1 Ms 2.06 and 0.45 %, lambda =
+      0.3 Ms 2.80 and none). No pole of the observer is then slower than ``min(kd) * omega_n``.
     """
     from ..model.derived import derived_quantities
-    from ..sim.cascade import noise_levels
+    from ..sim.cascade import loop_analysis, noise_levels
 
     stroke = model.cylinder.stroke
     wh = derived_quantities(model).hydraulic_natural_frequency_rad_s
@@ -162,12 +169,51 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     omega_n = _round(min(bounds))
     phi = _round(omega_n**2 * 0.25 * stroke)
     nz = noise_levels(model, None)
-    return {"omega_n": omega_n, "phi": phi, "epsilon": _round(3.0 * omega_n * phi),
-            "delta": _round(1.0 / (0.1 * stroke) ** 2), "xi_min": 0.7, "xi_max": 0.3, "xi": 1.0,
-            "disturbance_rate": _round(3.0 * omega_n), "position_noise": nz[0],
-            "speed_noise": nz[1], "current_noise": nz[2], "loop_delay": delay}
+    out = {"omega_n": omega_n, "phi": phi, "epsilon": _round(3.0 * omega_n * phi),
+           "delta": _round(1.0 / (0.1 * stroke) ** 2), "xi_min": 0.7, "xi_max": 0.3, "xi": 1.0,
+           "disturbance_rate": _round(CASCADE_DISTURBANCE_FACTORS[0] * omega_n),
+           "move_weight": CASCADE_MOVE_WEIGHTS[0], "position_noise": nz[0],
+           "speed_noise": nz[1], "current_noise": nz[2], "loop_delay": delay, "ms": math.nan}
+    if base is None:
+        return out
+    best = None
+    for lam in CASCADE_MOVE_WEIGHTS:
+        for kd in CASCADE_DISTURBANCE_FACTORS:
+            trial = {**out, "move_weight": lam, "disturbance_rate": _round(kd * omega_n)}
+            d = _with_cascade(base, trial)
+            try:
+                la = loop_analysis(model, model, d, "dvsmc")
+            except DesignError:
+                continue
+            ok = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
+            if ok and (best is None or la.ms < best[0]):
+                best = (la.ms, trial)
+    if best is None:
+        raise DesignError(f"default cascade design: no stable loop on the grid of move weights "
+                          f"{CASCADE_MOVE_WEIGHTS} and disturbance rates "
+                          f"{CASCADE_DISTURBANCE_FACTORS} x omega_n = {omega_n:g} rad/s")
+    best[1]["ms"] = best[0]
+    return best[1]
 
 
+def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
+    """``design`` running the cascade law with the gains ``g`` (:func:`default_cascade_gains`)."""
+    return design.replace(
+        law="cascade",
+        dvsmc=DVSMCGains(omega_n=g["omega_n"], xi_min=g["xi_min"], xi_max=g["xi_max"],
+                         delta=g["delta"], epsilon=g["epsilon"], phi=g["phi"], reaching="sat"),
+        smc=SMCGains(omega_n=g["omega_n"], xi=g["xi"], epsilon=g["epsilon"], phi=g["phi"],
+                     reaching="sat"),
+        cascade=CascadeGains(disturbance_rate=g["disturbance_rate"],
+                             position_noise=g["position_noise"], speed_noise=g["speed_noise"],
+                             current_noise=g["current_noise"], move_weight=g["move_weight"]))
+
+
+#: The grid of the default design's move penalty lambda [-] and disturbance-rate factor kd.
+CASCADE_MOVE_WEIGHTS = (0.0, 0.3, 0.6, 1.0)
+CASCADE_DISTURBANCE_FACTORS = (1.0, 1.5, 2.0)
+#: Largest overshoot of the linear loop's step response the default design accepts [-].
+CASCADE_LINEAR_OVERSHOOT = 1e-3
 #: omega_n times the loop delay of :func:`loop_delay` for the cascade law's default.
 CASCADE_DELAY_PRODUCT = 0.5
 #: Largest default omega_n as a fraction of the hydraulic natural frequency.
@@ -354,18 +400,7 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
     wc_speed = tuning.loops["speed"].crossover_rad_s
     outer = default_outer_gains(wc_speed, ts, t.feedback_filter_hz, model.cylinder.stroke,
                                 t.min_separation)
-    kalman = None
-    note = ""
-    if law == "cascade":
-        cg = default_cascade_gains(model, wc_speed, ts, t.feedback_filter_hz)
-        outer = {**outer, **{k: cg[k] for k in ("omega_n", "phi", "epsilon", "delta", "xi_min",
-                                                  "xi_max", "xi")}}
-        kalman = KalmanGains(disturbance_rate=cg["disturbance_rate"],
-                             position_noise=cg["position_noise"], speed_noise=cg["speed_noise"],
-                             current_noise=cg["current_noise"])
-        note = (f"; cascade law, loop delay {1e3 * cg['loop_delay']:.3g} ms, Kalman disturbance "
-                f"rate {cg['disturbance_rate']:g} 1/s")
-    elif law != "continuous":
+    if law not in ("cascade", "continuous"):
         raise DesignError(f"design_from_tuning: law must be 'cascade' or 'continuous'; "
                           f"received {law!r}")
     summary = "; ".join(
@@ -375,7 +410,7 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
         for n, lp in tuning.loops.items()
     )
     k = controller_time_scale(model, ts)
-    return Design(
+    paper = Design(
         dvsmc=DVSMCGains(omega_n=outer["omega_n"], xi_min=outer["xi_min"],
                          xi_max=outer["xi_max"], delta=outer["delta"],
                          epsilon=outer["epsilon"], phi=outer["phi"], reaching="sat"),
@@ -388,12 +423,18 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
         sample_time=ts,
         feedback_filter_hz=t.feedback_filter_hz,
         controller_time_scale=k,
-        law=law,
-        kalman=kalman,
-        source=f"tuning.default_design v3: {summary}; omega0={outer['omega0']:g} rad/s, "
-               f"omega_n={outer['omega_n']:g} rad/s, controller model time scale {k:.3g}"
-               + note,
+        source=f"tuning.default_design v3 (paper laws): {summary}; "
+               f"omega0={outer['omega0']:g} rad/s, omega_n={outer['omega_n']:g} rad/s, "
+               f"controller model time scale {k:.3g}",
     )  # fmt: skip
+    if law == "continuous":
+        return paper
+    cg = default_cascade_gains(model, wc_speed, ts, t.feedback_filter_hz, base=paper)
+    return _with_cascade(paper, cg).replace(
+        source=f"tuning.default_design v3 (cascade law): {summary}; "
+               f"omega_n={cg['omega_n']:g} rad/s (loop delay {1e3 * cg['loop_delay']:.3g} ms), "
+               f"move weight {cg['move_weight']:g}, Kalman disturbance rate "
+               f"{cg['disturbance_rate']:g} 1/s, linear-loop Ms {cg['ms']:.3g}")
 
 
 _DEFAULT_CACHE: dict[tuple, Design] = {}

@@ -1,0 +1,212 @@
+"""The cascade law: its symbolic derivation, its reaching flow, its model of the cascade and its
+Kalman filter, each against an independent truth (hand derivation, an ODE solver, a second
+linearisation, python-control's estimator design)."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from eha_design.controller import laws
+from eha_design.controller.cascade_law import (
+    MOVE_WEIGHT,
+    NK,
+    U,
+    U_PREV,
+    cascade_law,
+    controller_function,
+    data_layout,
+    data_size,
+    prediction_symbols,
+    reaching_flow,
+    target_symbols,
+)
+from eha_design.errors import DesignError
+from eha_design.sim import graph
+from eha_design.sim.cascade import cascade_data, cascade_model, kalman_design, noise_levels
+from eha_design.tuning.defaults import default_design
+
+
+@pytest.fixture(scope="module")
+def design(model):
+    return default_design(model)
+
+
+# --------------------------------------------------------------------------- symbolic law
+
+
+def test_one_sample_law_is_the_hand_solution():
+    """Horizon 1, no move penalty: sigma_1(u) = F + H u must equal the target t1, so
+    u = (t1 - F) / H with H = ha1 + D hv1 + K hx1 (hand derivation)."""
+    law = cascade_law("smc", "sat", horizon=1)
+    f, h = prediction_symbols(1)
+    (t1,) = target_symbols(1)
+    pred = law.sigma_pred[0]
+    H = sp.diff(pred, U)
+    F = pred.subs(U, 0)
+    hand = (t1 - F) / H
+    expr = law.u.subs(MOVE_WEIGHT, 0)
+    rng = np.random.default_rng(1)
+    syms = sorted(expr.free_symbols | hand.free_symbols, key=str)
+    for _ in range(5):
+        vals = {s: float(rng.uniform(0.5, 2.0)) for s in syms}
+        # a relative 1e-12: two rational expressions of O(1) numbers
+        assert float(expr.subs(vals)) == pytest.approx(float(hand.subs(vals)), rel=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["smc", "dvsmc"])
+def test_law_minimises_the_cost(kind):
+    """At random numbers, the derived u makes the cost stationary and is a minimum (the cost
+    is rebuilt here from the predicted surfaces and targets, not taken from the law)."""
+    law = cascade_law(kind, "sat", horizon=3)
+    t = target_symbols(3)
+    fit = sum((p - tj) ** 2 for p, tj in zip(law.sigma_pred, t, strict=True))
+    S = sum(sp.diff(p, U) ** 2 for p in law.sigma_pred)
+    cost = fit + MOVE_WEIGHT * S * (U - U_PREV) ** 2
+    rng = np.random.default_rng(2)
+    syms = sorted((cost.free_symbols | law.u.free_symbols) - {U}, key=str)
+    for _ in range(3):
+        vals = {s: float(rng.uniform(0.2, 1.5)) for s in syms}
+        u_star = float(law.u.subs(vals))
+        c = sp.lambdify(U, cost.subs(vals))
+        # the cost is a quadratic of O(1) coefficients: a step 1e-4 raises it on both sides
+        assert c(u_star) < c(u_star + 1e-4) and c(u_star) < c(u_star - 1e-4)
+        assert float(sp.diff(cost, U).subs(vals).subs(U, u_star)) == pytest.approx(0, abs=1e-9)
+
+
+def test_bad_horizon_and_surface():
+    with pytest.raises(DesignError, match="horizon must be an integer"):
+        cascade_law("smc", "sat", horizon=0)
+    with pytest.raises(DesignError, match="surface_kind"):
+        cascade_law("pid", "sat")
+
+
+# --------------------------------------------------------------------------- reaching flow
+
+
+@settings(max_examples=25, deadline=None)
+@given(s0=st.floats(-50.0, 50.0), eps=st.floats(1.0, 500.0), phi=st.floats(0.5, 20.0),
+       Ts=st.floats(1e-3, 0.05))
+def test_reaching_flow_is_the_ode_solution(s0, eps, phi, Ts):
+    """reaching_flow equals the solution of sigma' = -eps sat(sigma/phi) over Ts (LSODA at
+    rtol 1e-10), and never crosses zero nor grows."""
+    sig = laws.sigma
+    expr = reaching_flow("sat", sig).subs({laws.epsilon: eps, laws.phi: phi, laws.TS: Ts})
+    val = float(expr.subs(sig, s0))
+    sol = solve_ivp(lambda _t, y: [-eps * max(-1.0, min(1.0, y[0] / phi))], (0, Ts), [s0],
+                    rtol=1e-10, atol=1e-12, method="LSODA")
+    # the ODE has a kink at |sigma| = phi: the solver's error there sets the tolerance
+    assert val == pytest.approx(sol.y[0, -1], rel=1e-6, abs=1e-9)
+    assert abs(val) <= abs(s0) + 1e-12 and val * s0 >= 0
+
+
+def test_sign_flow_stops_at_zero():
+    sig = laws.sigma
+    e = reaching_flow("sign", sig).subs({laws.epsilon: 10.0, laws.TS: 0.1})
+    assert float(e.subs(sig, 0.5)) == 0.0
+    assert float(e.subs(sig, -3.0)) == pytest.approx(-2.0)
+
+
+# --------------------------------------------------------------------------- cascade model
+
+
+def test_cascade_model_is_the_graph_rhs(model, design):
+    """The continuous model A X + B u + c0 equals the graph's own right-hand side at random
+    states (the unsaturated cascade is linear: agreement to rounding)."""
+    cm = cascade_model(model, design)
+    f = graph.drive_rhs_function(True)
+    rng = np.random.default_rng(3)
+    scale = np.array([0.05, 0.1, 1e6, 100, 5, 5, 50, 0.05, 0.1])
+    p = np.array([model.value(k) for k in graph.DYNAMIC_KEYS])
+    wc = 2 * math.pi * design.feedback_filter_hz
+    kg = [design.speed_loop.kp, design.speed_loop.ki, design.current_loop.kp,
+          design.current_loop.ki]
+    for _ in range(5):
+        c = rng.normal(size=9) * scale
+        u, F, Q = rng.normal() * 100, 5000 * rng.uniform(), 1e-6 * rng.normal()
+        dc = np.asarray(f(c=c, u=u, force=F, flow=Q, p=p, loop_gains=kg, omega_c=wc)["dc"],
+                        dtype=float).ravel()
+        X = np.concatenate([c, [F, Q]])
+        lin = (cm.A @ X + cm.B * u + cm.c0)[:9]
+        np.testing.assert_allclose(lin, dc, rtol=1e-9, atol=1e-9 * np.abs(dc).max())
+
+
+def test_zoh_matches_integration(model, design):
+    """Phi, Gamma equal an accurate integration of the continuous model over one sample."""
+    cm = cascade_model(model, design)
+    rng = np.random.default_rng(4)
+    X0 = rng.normal(size=NK) * np.array([0.05, 0.1, 1e6, 100, 5, 5, 50, 0.05, 0.1, 5e3, 1e-6])
+    u = 250.0
+    sol = solve_ivp(lambda _t, x: cm.A @ x + cm.B * u + cm.c0, (0, cm.Ts), X0, rtol=1e-11,
+                    atol=1e-14, method="Radau")
+    np.testing.assert_allclose(cm.Phi @ X0 + cm.Gamma * u + cm.gamma0, sol.y[:, -1],
+                               rtol=1e-7, atol=1e-9 * np.abs(sol.y[:, -1]).max())
+
+
+def test_kalman_gain_against_python_control(model, design):
+    """The Riccati solution behind M equals python-control's dlqe, and the filtered error
+    dynamics (I - M C) Phi are stable."""
+    control = pytest.importorskip("control")
+    cm = cascade_model(model, design)
+    kb = design.cascade
+    kal = kalman_design(model, cm, kb.disturbance_rate,
+                        (kb.position_noise, kb.speed_noise, kb.current_noise))
+    _, P, _ = control.dlqe(cm.Phi, np.eye(NK), cm.C, kal.Q, kal.R)
+    M = P @ cm.C.T @ np.linalg.inv(cm.C @ P @ cm.C.T + kal.R)
+    np.testing.assert_allclose(kal.M, M, rtol=1e-6, atol=1e-9 * np.abs(M).max())
+    assert np.max(np.abs(kal.error_poles)) < 1
+
+
+def test_noise_levels_follow_the_model(model):
+    pos, speed, cur = noise_levels(model, None)
+    assert pos == pytest.approx(model.cylinder.stroke / 2**16 / math.sqrt(12))
+    assert cur == pytest.approx(2 * model.motor.current_limit / 2**10 / math.sqrt(12))
+    assert speed > 0
+
+
+# --------------------------------------------------------------------------- the controller step
+
+
+def test_limits_inside_the_law(model, design):
+    """Whatever the estimate, the command respects the speed limit, and when the current
+    interval at the sample is feasible the current reference it implies is within the limit."""
+    cm = cascade_model(model, design)
+    data = cascade_data(model, design, "dvsmc")
+    kb = design.cascade
+    g = design.dvsmc
+    f = controller_function("dvsmc", "sat", kb.horizon, design.sample_time, True)
+    kps = design.speed_loop.kp
+    w_lim, i_lim = 800.0, 10.0
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        xp = rng.normal(size=NK) * np.array([0.02, 0.1, 2e6, 200, 5, 5, 50, 0.02, 0.1, 3e3,
+                                              1e-7])
+        ref = [rng.uniform(0, 0.1), 0, 0, 0]
+        u, _, xh = f(ref, np.asarray(cm.C @ xp), xp, rng.normal() * 200, data,
+                     [g.omega_n, g.xi_min, g.xi_max, g.delta, g.epsilon, g.phi, g.k_exp],
+                     kb.move_weight, [w_lim, i_lim], kps)
+        u, xh = float(u), np.asarray(xh).ravel()
+        assert abs(u) <= w_lim * (1 + 1e-12)
+        i_ref = kps * (u - xh[3]) + xh[5]
+        centre = xh[3] - xh[5] / kps
+        if abs(centre) <= w_lim + i_lim / kps:  # the interval at j = 0 meets the speed limit
+            assert abs(i_ref) <= i_lim * (1 + 1e-9)
+
+
+def test_data_layout_is_contiguous():
+    lay = data_layout(3)
+    ends = sorted((off, off + r * c) for off, (r, c) in lay.values())
+    assert ends[0][0] == 0 and all(a[1] == b[0] for a, b in zip(ends, ends[1:], strict=False))
+    assert ends[-1][1] == data_size(3)
+
+
+def test_controller_function_is_casadi(model, design):
+    f = controller_function("smc", "sat", 3, design.sample_time, True)
+    assert isinstance(f, ca.Function)
+    assert f.name_in() == ["ref", "y", "x_prev", "u_prev", "data", "gains", "move_weight",
+                           "limits", "kp_speed"]
