@@ -10,13 +10,13 @@ import math
 
 import pytest
 
-from eha_design.derived import (
+from eha_design.model.derived import (
     LOW_DAMPING_INFO,
     derived_quantities,
     max_reachable_position,
     plausibility,
 )
-from eha_design.params import MODELS_DIR, load_model
+from eha_design.model.params import MODELS_DIR, load_model
 from eha_design.tuning.cascade import CascadeTargets
 
 SHIPPED = sorted(p.stem for p in MODELS_DIR.glob("*.toml"))

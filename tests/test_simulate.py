@@ -268,7 +268,12 @@ def test_gain_vector_order(design):
         ({"law": "printed", "controller": "pid"}, DesignError, "applies to smc/dvsmc only"),
         ({"law": "magic"}, DesignError, "law must be one of"),
         ({"observer_input": "x"}, DesignError, "observer_input must be one of"),
-        ({"n_sub": 0}, DesignError, "n_sub must be an integer >= 1"),
+        ({"n_sub": 0}, ParameterError, r"n_sub must be an integer in \[1, 200\]"),
+        ({"n_sub": 201}, ParameterError, r"n_sub must be an integer in \[1, 200\]"),
+        ({"n_sub": 2.5}, ParameterError, "received 2.5"),
+        ({"n_sub": True}, ParameterError, "received True"),
+        # wang2021's fastest continuous mode, 1878 rad/s: |lambda| 5 ms / 3 = 3.1 > 2.6.
+        ({"n_sub": 3}, ParameterError, "n_sub = 3 is unstable for RK4.*must be >= 4"),
         ({"friction": {"coulomb": 10.0, "static": 5.0}}, ParameterError, "coulomb <= static"),
         ({"friction": {"viscous": 1.0}}, ParameterError, "friction has unknown key"),
         ({"friction": {"coulomb": 500.0, "regularisation_velocity": 1e-7}}, ParameterError,

@@ -56,7 +56,9 @@ import math
 import time as _time
 import warnings
 from dataclasses import dataclass
+from functools import cache
 
+import casadi as ca
 import numpy as np
 
 from ..controller import laws, observer
@@ -69,12 +71,24 @@ from .graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
 from .references import as_profile
 from .results import SimResult
 
-__all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
-           "initial_state", "prepare", "simulate", "simulate_batch"]
+__all__ = ["BACKENDS", "MAX_SUBSTEPS", "RK4_STABILITY_RADIUS", "RK4_STEP_BOUND",
+           "EndStopWarning", "Prepared", "check_substeps", "continuous_eigenvalues",
+           "divergence_limits", "gain_vector", "initial_state", "prepare", "simulate",
+           "simulate_batch", "substeps_for"]
 
 BACKENDS = ("c", "casadi", "reference")
-#: RK4 substeps per 5 ms sample by default (accuracy measured in tests/test_simulate.py).
+#: The fixed RK4 substep count of 0.1.0 (kept for callers that report it; the default of
+#: :func:`simulate` is now :func:`substeps_for`).
 DEFAULT_SUBSTEPS = 10
+#: Default bound on |lambda_max| h of the RK4 substep (see :func:`substeps_for`).
+RK4_STEP_BOUND = 1.0
+#: |z| below which z = lambda h is inside RK4's stability region for every direction of the
+#: left half-plane (the boundary |R(z)| = 1 comes closest to the origin, 2.62, near 120 deg;
+#: 2.785 on the real axis, 2.828 on the imaginary axis).
+RK4_STABILITY_RADIUS = 2.6
+#: Largest substep count accepted: the step function unrolls every substep into its graph, so
+#: its build and C-compile time grow linearly with n_sub.
+MAX_SUBSTEPS = 200
 
 
 class EndStopWarning(UserWarning):
@@ -200,6 +214,163 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
     return xc
 
 
+@cache
+def _continuous_jacobian() -> ca.Function:
+    """``J(c, held, p, gains, cm, aux)``: d(rhs)/dc of the continuous part within a sample.
+
+    The rhs is the graph's own (:func:`eha_design.sim.graph.build_parts`, PID structure: the
+    plant, speed and current PI loops and the filter do not depend on the outer controller,
+    whose output u* is held over the sample).
+    """
+    _, rhs = graph.build_parts("pid")
+    c, held = ca.SX.sym("c", rhs.size1_in(0)), ca.SX.sym("held", rhs.size1_in(1))
+    p, g = ca.SX.sym("p", rhs.size1_in(2)), ca.SX.sym("g", rhs.size1_in(3))
+    cm, aux = ca.SX.sym("cm", rhs.size1_in(4)), ca.SX.sym("aux", rhs.size1_in(5))
+    return ca.Function("eha_cont_jac", [c, held, p, g, cm, aux],
+                       [ca.jacobian(rhs(c, held, p, g, cm, aux), c)])
+
+
+def continuous_eigenvalues(model: Model, design: Design) -> np.ndarray:
+    """Eigenvalues [rad/s] of the continuous part RK4 integrates within one sample, linearised.
+
+    The continuous part is the 5-state plant, the speed and current PI loops (as continuous
+    loops) and the feedback filter (``N_PLANT_LOOP`` states; the ESO is advanced exactly and
+    the outer controller's output is held). Its Jacobian is taken from the graph's own rhs at
+    the holding point (:func:`initial_state`) with each combination of the two drive limits
+    active (none, current reference limited, voltage saturated, both): the plant is affine in
+    its states, so these four cover every linearisation the limits can produce.
+
+    Parameters
+    ----------
+    model : Model
+    design : Design
+        Its speed/current loop gains and feedback filter are used.
+
+    Returns
+    -------
+    ndarray of complex, shape (4 * N_PLANT_LOOP,)
+        The eigenvalues of the four linearisations [rad/s].
+    """
+    from .graph import N_CONT, N_PLANT_LOOP
+
+    p = parameter_vector(model)
+    cm = model_coefficients(model, p)
+    gains = gain_vector(design, "pid")
+    aux = _aux(model, design, None, None, None)
+    xc = initial_state(model, "pid", design, cm=cm)[:N_CONT]
+    held = np.array([xc[3], xc[0], xc[3], model.load.force, 0.0])
+    m = model.motor
+    kp_c = design.current_loop.kp
+    i_s, c_s = IDX["speed_integral"], IDX["current_integral"]
+    # Integral states that put the limits in force: far beyond a limit, or at the holding value.
+    u_hold = xc[c_s]
+    cases = [(xc[i_s], u_hold),
+             (10 * m.current_limit, u_hold - kp_c * (m.current_limit - xc[4])),
+             (xc[i_s], 10 * m.bus_voltage),
+             (10 * m.current_limit, 10 * m.bus_voltage)]
+    jac = _continuous_jacobian()
+    out = []
+    for s_int, c_int in cases:
+        c = xc.copy()
+        c[i_s], c[c_s] = s_int, c_int
+        J = np.asarray(jac(c, held, p, gains, cm, aux), dtype=float)[:N_PLANT_LOOP, :N_PLANT_LOOP]
+        out.append(np.linalg.eigvals(J))
+    return np.concatenate(out)
+
+
+def check_substeps(n_sub, model: Model, design: Design) -> int:
+    """An explicit substep count, validated: an integer in [1, MAX_SUBSTEPS] whose RK4 step
+    keeps the fastest continuous mode inside RK4's stability region (``|lambda_max| Ts /
+    n_sub <=`` :data:`RK4_STABILITY_RADIUS`); otherwise ParameterError naming the smallest
+    stable count. Below :func:`substeps_for` but stable is allowed (a speed/accuracy trade)."""
+    if isinstance(n_sub, bool) or not isinstance(n_sub, int | np.integer) \
+            or not 1 <= n_sub <= MAX_SUBSTEPS:
+        raise ParameterError(f"n_sub must be an integer in [1, {MAX_SUBSTEPS}] (RK4 substeps per "
+                             f"sample); received {n_sub!r}")
+    lam = float(np.abs(continuous_eigenvalues(model, design)).max())
+    Ts = design.sample_time
+    if lam * Ts / n_sub > RK4_STABILITY_RADIUS:
+        need = math.ceil(lam * Ts / RK4_STABILITY_RADIUS)
+        raise ParameterError(
+            f"n_sub = {n_sub} is unstable for RK4 on {model.name!r}: its fastest continuous mode "
+            f"|lambda| = {lam:.4g} rad/s gives |lambda| h = {lam * Ts / n_sub:.3g} > "
+            f"{RK4_STABILITY_RADIUS} (h = {Ts:g} s / n_sub); n_sub must be >= {need} "
+            f"(default substeps_for: {substeps_for(model, design)})")
+    return int(n_sub)
+
+
+def substeps_for(model: Model, design: Design | None = None, sample_time: float | None = None,
+                 *, bound: float = RK4_STEP_BOUND) -> int:
+    """RK4 substeps per controller sample, from the fastest mode of the continuous part.
+
+    Rule: ``n_sub = ceil(|lambda_max| Ts / bound)``, so that the RK4 step ``h = Ts / n_sub``
+    satisfies ``|lambda_max| h <= bound``, where ``lambda_max`` is the eigenvalue of largest
+    modulus of :func:`continuous_eigenvalues` (plant, speed and current PI loops and filter,
+    linearised at the holding point with and without the drive limits active); then raised
+    to a multiple of the discrete drive-loop updates per sample, if any.
+
+    Why ``bound = 1`` (:data:`RK4_STEP_BOUND`): RK4 is stable for ``|lambda h| <=``
+    :data:`RK4_STABILITY_RADIUS` (2.6) in every left-half-plane direction, so the bound keeps
+    a factor 2.6 of margin for modes the linearisation misses; and at ``|lambda h| = 1`` RK4's
+    one-step factor ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` differs from ``exp(z)`` by at
+    most 0.0083 (z^5/120 to leading order) in any left-half-plane direction, 2.6e-4 at 0.5,
+    where the fastest modes (the current loop, the hydraulic mode) are damped within a
+    sample. Measured against the ``backend="reference"`` integrator (SciPy LSODA, rtol 1e-10)
+    by ``python benchmarks/bench_substeps.py`` (README of ``benchmarks/``).
+
+    Parameters
+    ----------
+    model : Model
+    design : Design, optional
+        Default :func:`eha_design.controller.design.design_for(model)`.
+    sample_time : float, optional
+        Controller sample time Ts [s]; default ``design.sample_time``.
+    bound : float
+        Upper bound on ``|lambda_max| h`` [-], in (0, RK4_STABILITY_RADIUS].
+
+    Returns
+    -------
+    int
+        n_sub in [1, MAX_SUBSTEPS].
+
+    Raises
+    ------
+    ParameterError
+        If ``bound`` or ``sample_time`` is out of range, or the rule needs more than
+        :data:`MAX_SUBSTEPS` substeps (the message gives |lambda_max| and the sample time).
+
+    Examples
+    --------
+    >>> from eha_design.model.params import load_model
+    >>> substeps_for(load_model("wang2021"))
+    10
+    """
+    from ..controller.design import design_for
+
+    design = design_for(model) if design is None else design
+    Ts = design.sample_time if sample_time is None else sample_time
+    if isinstance(Ts, bool) or not isinstance(Ts, int | float) or not (math.isfinite(Ts)
+                                                                       and Ts > 0):
+        raise ParameterError(f"sample_time must be a finite number > 0 s; received {Ts!r}")
+    if isinstance(bound, bool) or not isinstance(bound, int | float) \
+            or not 0 < bound <= RK4_STABILITY_RADIUS:
+        raise ParameterError(f"bound must lie in (0, {RK4_STABILITY_RADIUS}] (|lambda| h of "
+                             f"RK4); received {bound!r}")
+    lam = float(np.abs(continuous_eigenvalues(model, design)).max())
+    n = max(1, math.ceil(lam * Ts / bound * (1 - 1e-12)))
+    for loop in (design.speed_loop, design.current_loop):
+        # A discrete drive loop updates M = Ts / ts times per sample, on substep boundaries.
+        m_ = round(Ts / loop.sample_time) if loop.sample_time > 0 else 0
+        if m_ and n % m_:
+            n = m_ * math.ceil(n / m_)
+    if n > MAX_SUBSTEPS:
+        raise ParameterError(
+            f"the continuous part of {model.name!r} has a mode at |lambda| = {lam:.4g} rad/s: "
+            f"|lambda| h <= {bound:g} needs {n} RK4 substeps per {Ts:g} s sample, above "
+            f"MAX_SUBSTEPS = {MAX_SUBSTEPS}; shorten the sample time or slow the drive loops")
+    return n
+
+
 @dataclass
 class Prepared:
     """Everything :func:`simulate` feeds the step function, as numbers (see graph.py)."""
@@ -323,12 +494,8 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     cm = (model_coefficients(model, p) if controller_model is None else
           model_coefficients(controller_model)) * np.array([k**2, k**3, k**2, k])
     updates = _inner_updates(design)
-    if n_sub is None:
-        # the default substep count, raised to a multiple of the discrete drive-loop rates
-        n_sub = DEFAULT_SUBSTEPS
-        for m_ in updates.values():
-            if m_:
-                n_sub = math.lcm(n_sub, m_) if n_sub % m_ else n_sub
+    # Default: the substep count of the fastest continuous mode (a multiple of the drive rates).
+    n_sub = substeps_for(model, design) if n_sub is None else check_substeps(n_sub, model, design)
     structure = dict(law=law, n_sub=n_sub, **updates,
                      filtered=design.feedback_filter_hz > 0, observer_input=observer_input,
                      friction=bool(friction), reaching="sat", variant=design.observer.variant,
