@@ -1,11 +1,13 @@
 """Accuracy of the RK4 substep rule against the reference integrator, on every shipped model.
 
 For each model (except those whose steps are physically unreachable), controller and step of
-5/15/50 % of the stroke (horizons: ``benchmarks/scenarios.py``), runs the compiled C loop with
-the rule's ``n_sub`` (:func:`eha_design.sim.run.substeps_for`) and with the old fixed 10, and
-the ``backend="reference"`` loop (SciPy LSODA, rtol 1e-10), and prints max |x - x_ref| [um].
-Runs that end off target (a limit cycle: any perturbation grows in it) are marked, and the
-summary gives the worst deviation over all runs and over the runs that settle.
+5/15/50 % of the stroke (horizon ``2 s / v_rated + 10 / w_c``: the travel and the transient,
+where the deviation is made; ``w_c`` as in ``benchmarks/scenarios.py``), runs the compiled C
+loop with the rule's ``n_sub`` (:func:`eha_design.sim.run.substeps_for`) and with the old
+fixed 10, and the ``backend="reference"`` loop (SciPy LSODA, rtol 1e-10), and prints
+max |x - x_ref| [um]. Runs whose reference run ends more than 0.5 % off target (still moving,
+or in a limit cycle, where any perturbation grows) are marked, and the summary gives the
+worst deviation over all runs and over the runs that end on target.
 
     python benchmarks/bench_substeps.py [--models a,b] [--controllers pid,smc,dvsmc]
 
@@ -23,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from scenarios import scenarios  # noqa: E402
+from scenarios import position_bandwidth, scenarios  # noqa: E402
 
 from eha_design.controller.design import design_for  # noqa: E402
 from eha_design.model.derived import plausibility  # noqa: E402
@@ -53,14 +55,14 @@ def main(argv=None) -> None:
         n = substeps_for(model, design)
         for ctrl in args.controllers.split(","):
             for sc in (s for s in scenarios(model, design) if s.kind == "step"):
+                T = 2 * sc.target / model.ratings.speed + 10 / position_bandwidth(model, design)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     kw = dict(on_divergence="return", **sc.options)
-                    ref = simulate(model, ctrl, sc.reference, sc.duration, design,
-                                   backend="reference", **kw)
-                    rule = simulate(model, ctrl, sc.reference, sc.duration, design, **kw)
-                    ten = simulate(model, ctrl, sc.reference, sc.duration, design, n_sub=10,
+                    ref = simulate(model, ctrl, sc.reference, T, design, backend="reference",
                                    **kw)
+                    rule = simulate(model, ctrl, sc.reference, T, design, **kw)
+                    ten = simulate(model, ctrl, sc.reference, T, design, n_sub=10, **kw)
                 k = min(len(ref.x), len(rule.x), len(ten.x))
                 d_rule = float(np.abs(rule.x[:k] - ref.x[:k]).max()) * 1e6
                 d_10 = float(np.abs(ten.x[:k] - ref.x[:k]).max()) * 1e6

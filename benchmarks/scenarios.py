@@ -6,7 +6,8 @@ Shared by ``bench_controllers.py`` and ``bench_substeps.py``. Rules (SI units):
   (its proportional gain times the pump-to-piston gain; 19.5-20.1 rad/s on every shipped model
   with today's tuning), or ``2 pi ratings.bandwidth_hz`` for a design without a position kp;
 * steps of 5, 15 and 50 % of the stroke from 0; horizon ``2 s / v_rated + 40 / w_c``: twice
-  the travel at the rated speed plus 40 loop time constants to settle (2 s at 20 rad/s, the paper's run length);
+  the travel at the rated speed plus 40 loop time constants to settle (2 s at 20 rad/s, the
+  paper's run length);
 * sine of amplitude 10 % of the stroke about mid-stroke, at ``w = v_rated / (2 A)`` (peak
   speed half the rated speed); horizon 3 periods + ``10 / w_c``;
 * load step of +50 % of the model's load force FL while holding mid-stroke, at
