@@ -35,6 +35,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import ParameterError
+from ..sanitize import system_name
 from .params import Model, parameter_keys
 from .symbolic import casadi_function
 
@@ -290,5 +291,5 @@ def linearize(model: Model, op: OperatingPoint | None = None):
     return control.ss(
         np.asarray(jx, dtype=float), B, np.eye(5), np.zeros((5, 2)),
         inputs=["U", "F_L"], outputs=list(STATE_NAMES), states=list(STATE_NAMES),
-        name=f"eha_{model.name}",
+        name=system_name(model.name, prefix="eha_"),  # free text folded to [A-Za-z0-9_]
     )  # fmt: skip
