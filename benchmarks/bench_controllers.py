@@ -41,7 +41,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from scenarios import scenarios  # noqa: E402
 
-from eha_design.controller.design import design_for  # noqa: E402
 from eha_design.model.derived import plausibility  # noqa: E402
 from eha_design.model.params import MODELS_DIR, load_model  # noqa: E402
 from eha_design.sim.metrics import (  # noqa: E402
@@ -51,6 +50,7 @@ from eha_design.sim.metrics import (  # noqa: E402
 )
 from eha_design.sim.results import jsonable  # noqa: E402
 from eha_design.sim.run import simulate  # noqa: E402
+from eha_design.tuning.resolve import design_for  # noqa: E402
 
 #: "ok" thresholds (issue 10): final error and overshoot as fractions of the step.
 FINAL_ERROR_OK, OVERSHOOT_OK = 0.005, 0.005

@@ -27,10 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from scenarios import position_bandwidth, scenarios  # noqa: E402
 
-from eha_design.controller.design import design_for  # noqa: E402
 from eha_design.model.derived import plausibility  # noqa: E402
 from eha_design.model.params import MODELS_DIR, load_model  # noqa: E402
 from eha_design.sim.run import simulate, substeps_for  # noqa: E402
+from eha_design.tuning.resolve import design_for  # noqa: E402
 
 
 def main(argv=None) -> None:

@@ -12,7 +12,6 @@ import math
 import numpy as np
 import pytest
 
-from eha_design.controller.design import design_for
 from eha_design.errors import ParameterError
 from eha_design.model.params import load_model
 from eha_design.model.plant import linearize
@@ -24,6 +23,7 @@ from eha_design.sim.run import (
     simulate,
     substeps_for,
 )
+from eha_design.tuning.resolve import design_for
 
 
 def hand_loop_matrix(model, design):

@@ -67,7 +67,7 @@ from ..errors import DesignError, ParameterError, SimulationError
 from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
-from .graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
+from .graph import CONTROLLERS, IDX, N_CONT, N_PLANT_LOOP, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
 from .results import SimResult
 
@@ -251,8 +251,6 @@ def continuous_eigenvalues(model: Model, design: Design) -> np.ndarray:
     ndarray of complex, shape (4 * N_PLANT_LOOP,)
         The eigenvalues of the four linearisations [rad/s].
     """
-    from .graph import N_CONT, N_PLANT_LOOP
-
     p = parameter_vector(model)
     cm = model_coefficients(model, p)
     gains = gain_vector(design, "pid")
@@ -322,7 +320,7 @@ def substeps_for(model: Model, design: Design | None = None, sample_time: float 
     ----------
     model : Model
     design : Design, optional
-        Default :func:`eha_design.controller.design.design_for(model)`.
+        Default :func:`eha_design.tuning.resolve.design_for(model)`.
     sample_time : float, optional
         Controller sample time Ts [s]; default ``design.sample_time``.
     bound : float
@@ -345,9 +343,10 @@ def substeps_for(model: Model, design: Design | None = None, sample_time: float 
     >>> substeps_for(load_model("wang2021"))
     10
     """
-    from ..controller.design import design_for
+    if design is None:  # python-control (0.9 s of import) is loaded only for a default design
+        from ..tuning.resolve import design_for
 
-    design = design_for(model) if design is None else design
+        design = design_for(model)
     Ts = design.sample_time if sample_time is None else sample_time
     if isinstance(Ts, bool) or not isinstance(Ts, int | float) or not (math.isfinite(Ts)
                                                                        and Ts > 0):
