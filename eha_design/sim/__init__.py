@@ -7,7 +7,9 @@
 - :mod:`~eha_design.sim.engine`: rolling it over a horizon (compiled C, CasADi VM, SciPy
   reference), batches, and ``rollout_function`` for gradients;
 - :mod:`~eha_design.sim.run`: :func:`~eha_design.sim.run.simulate` and
-  :func:`~eha_design.sim.run.simulate_batch`, the user-facing entry points;
+  :func:`~eha_design.sim.run.simulate_batch`, the user-facing entry points, and
+  :func:`~eha_design.sim.run.substeps_for`, the RK4 substep rule (fastest continuous mode)
+  that simulation and optimisation share;
 - :mod:`~eha_design.sim.results`: :class:`~eha_design.sim.results.SimResult` (named arrays,
   CSV/JSON, ``.plot()``);
 - :mod:`~eha_design.sim.metrics`: overshoot, settling time, tracking errors, effort;
