@@ -52,6 +52,8 @@ __all__ = [
     "plot_bode_margins",
     "plot_closed_loop_steps",
     "plot_damping_surface",
+    "plot_heatmaps",
+    "plot_histogram",
     "plot_lines",
     "plot_response",
     "plot_step_comparison",
@@ -614,6 +616,74 @@ def plot_damping_surface(e_m, delta_per_m2, xi, *, title: str | None = None) -> 
     if title:
         ax.set_title(title)
     fig.tight_layout()
+    return fig
+
+
+def plot_histogram(values, label: str, *, bounds=(), title: str | None = None,
+                   bins: int | str = "auto") -> Figure:
+    """Histogram of one quantity over many runs (finite values; the count of the others is
+    noted), with spec bounds as vertical lines. ``label`` names it with its unit."""
+    v = np.asarray(values, dtype=float)
+    ok = v[np.isfinite(v)]
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    if ok.size:
+        ax.hist(ok, bins=bins, color="C0", alpha=0.8)
+    for b in bounds:
+        ax.axvline(b, color="C3", lw=1.5, ls="--", label=f"spec {b:g}")
+    ax.set_xlabel(label)
+    ax.set_ylabel("runs")
+    note = "" if ok.size == v.size else f" ({v.size - ok.size} not finite, not shown)"
+    ax.set_title((title or label) + note)
+    if len(bounds):
+        ax.legend()
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_heatmaps(x, y, panels: Mapping[str, Any], *, xlabel: str, ylabel: str, zlabel: str,
+                  title: str | None = None) -> Figure:
+    """One heat map per panel (``{panel title: Z of shape (len(y), len(x))}``) over grid axes
+    ``x`` and ``y`` (log axes when the values span more than a decade), each cell annotated,
+    one shared colour scale."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    zs = [np.asarray(z, dtype=float) for z in panels.values()]
+    finite = np.concatenate([z[np.isfinite(z)] for z in zs]) if zs else np.array([])
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    n = len(zs)
+    fig, axs = plt.subplots(1, n, figsize=(4.6 * n + 1.2, 4.0), squeeze=False)
+
+    def edges(v):
+        logv = v.size > 1 and v.min() > 0 and v.max() / v.min() > 10
+        w = np.log10(v) if logv else v
+        if w.size == 1:
+            e = np.array([w[0] - 0.5, w[0] + 0.5])
+        else:
+            mid = (w[1:] + w[:-1]) / 2
+            e = np.concatenate([[w[0] - (mid[0] - w[0])], mid, [w[-1] + (w[-1] - mid[-1])]])
+        return (10**e if logv else e), logv
+
+    xe, logx = edges(x)
+    ye, logy = edges(y)
+    mesh = None
+    for ax, (name, z) in zip(axs[0], panels.items(), strict=True):
+        mesh = ax.pcolormesh(xe, ye, z, vmin=vmin, vmax=vmax, cmap="viridis", shading="flat")
+        for i, yv in enumerate(y):
+            for j, xv in enumerate(x):
+                if np.isfinite(z[i, j]):
+                    ax.text(xv, yv, f"{z[i, j]:.3g}", ha="center", va="center", fontsize=7,
+                            color="w" if z[i, j] < (vmin + vmax) / 2 else "k")
+        if logx:
+            ax.set_xscale("log")
+        if logy:
+            ax.set_yscale("log")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        if name:
+            ax.set_title(name)
+    fig.colorbar(mesh, ax=list(axs[0]), label=zlabel)
+    if title:
+        fig.suptitle(title)
     return fig
 
 

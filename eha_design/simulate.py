@@ -55,7 +55,7 @@ from __future__ import annotations
 import math
 import time as _time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -70,7 +70,7 @@ from .sim.graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
 from .sim.references import as_profile
 
 __all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
-           "initial_state", "prepare", "simulate", "simulate_batch"]
+           "initial_state", "prepare", "prepare_variant", "simulate", "simulate_batch"]
 
 BACKENDS = ("c", "casadi", "reference")
 #: RK4 substeps per 5 ms sample by default (accuracy measured in tests/test_simulate.py).
@@ -107,6 +107,11 @@ def _inner_gains(design: Design) -> list[float]:
             design.current_loop.ki]
 
 
+_GAIN_CACHE: dict[tuple, np.ndarray] = {}
+#: Bound of the gain-vector cache (entries; it is cleared when full).
+GAIN_CACHE_SIZE = 4096
+
+
 def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarray:
     """The ``gains`` input of the step function, in the order of
     :func:`eha_design.sim.graph.gain_names`.
@@ -122,6 +127,19 @@ def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarra
     ('position_kp', 'position_ki')
     """
     graph.check_controller(controller)
+    # keyed by the design's content (frozen dataclasses): the ESO gains go through SymPy
+    key = (design, controller, None if model_coeffs is None else
+           tuple(np.asarray(model_coeffs, dtype=float).ravel().tolist()))
+    hit = _GAIN_CACHE.get(key)
+    if hit is None:
+        hit = _gain_vector(design, controller, model_coeffs)
+        if len(_GAIN_CACHE) >= GAIN_CACHE_SIZE:
+            _GAIN_CACHE.clear()
+        _GAIN_CACHE[key] = hit
+    return hit.copy()
+
+
+def _gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarray:
     if controller == "open-loop":
         return np.zeros(0)
     inner = _inner_gains(design)
@@ -216,6 +234,9 @@ class Prepared:
     gains: np.ndarray
     cm: np.ndarray
     aux: np.ndarray
+    #: The per-plant options of :func:`prepare` (load, x0, plant_state, friction, limits) and
+    #: the design, so that :func:`prepare_variant` can redo the per-plant inputs.
+    options: dict = field(default_factory=dict, repr=False)
 
     def step(self, eso_input: bool = False):
         """The (cached) step function of this structure (see graph.build_step)."""
@@ -301,13 +322,7 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     elif lo < 0.0 or hi > model.cylinder.stroke:
         raise ParameterError(f"reference must lie in the stroke [0, {model.cylinder.stroke:g}] "
                              f"m; received values in [{lo:g}, {hi:g}] m")
-    load_profile = as_profile(model.load.force if load is None else load, name="load",
-                              initial=model.load.force)
-    if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
-        from .sim.references import Constant
-
-        load_profile = Constant(float(load))
-    fl = load_profile.value(t)
+    fl = _load_samples(model, load, t)
     if noise is not None:
         nz = np.asarray(noise, dtype=float)
         if nz.shape != (K + 1,) or not np.isfinite(nz).all():
@@ -341,7 +356,26 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     xc0 = initial_state(model, controller, design, x0=x0, F_L0=float(fl[0]), cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
     aux = _aux(model, design, speed_limit, speed_rate_limit, friction)
-    h = Ts / structure["n_sub"]
+    _check_friction(model, aux, Ts / structure["n_sub"], friction)
+    options = dict(design=design, load=load, x0=x0, plant_state=plant_state,
+                   observer_input=observer_input, friction=friction, speed_limit=speed_limit,
+                   speed_rate_limit=speed_rate_limit)
+    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
+                    gain_vector(design, controller, cm), cm, aux, options)
+
+
+def _load_samples(model: Model, load, t: np.ndarray) -> np.ndarray:
+    """The load force FL [N] at the samples ``t`` (default the model's constant load)."""
+    load_profile = as_profile(model.load.force if load is None else load, name="load",
+                              initial=model.load.force)
+    if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
+        from .sim.references import Constant
+
+        load_profile = Constant(float(load))
+    return load_profile.value(t)
+
+
+def _check_friction(model: Model, aux: np.ndarray, h: float, friction) -> None:
     if friction:
         slope = aux[7] / aux[9]
         if slope * h / model.load.mass > 2.5:
@@ -349,8 +383,39 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
                 f"friction regularisation too stiff for RK4 with h = {h:g} s: static/v_eps = "
                 f"{slope:g} N/(m/s) needs regularisation_velocity >= "
                 f"{aux[7] * h / (2.5 * model.load.mass):.3g} m/s or more substeps")
-    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
-                    gain_vector(design, controller, cm), cm, aux)
+
+
+def prepare_variant(prep: Prepared, model: Model) -> Prepared:
+    """``prep`` for another plant ``model``: the per-plant inputs recomputed, the rest shared.
+
+    The plant parameters ``p``, the initial state ``xc0`` (at rest holding this plant's load),
+    the load samples ``F_L`` and the limits ``aux`` come from ``model``; the reference, noise,
+    structure, gains and the controller's model ``cm`` stay those of ``prep`` (a controller
+    tuned for the plant ``prep`` was prepared with). The result equals
+    ``prepare(model, ..., controller_model=M)`` with ``M`` the controller's model of
+    ``prep``, at a fraction of its cost (no reference sampling, no gain computation), which
+    is what batches and sweeps of plant variations need.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`prepare` on the per-plant inputs (x0 outside this plant's stroke, a friction
+        regularisation too stiff for its mass, ...).
+    """
+    o = prep.options
+    if not o:
+        raise ParameterError("prepare_variant needs a Prepared made by prepare()")
+    design = o["design"]
+    if not 0.0 <= o["x0"] <= model.cylinder.stroke:
+        raise ParameterError(f"x0 must lie in the stroke [0, {model.cylinder.stroke}] m; "
+                             f"received {o['x0']!r}")
+    fl = _load_samples(model, o["load"], prep.time)
+    xc0 = initial_state(model, prep.controller, design, x0=o["x0"], F_L0=float(fl[0]),
+                        cm=prep.cm, plant_state=o["plant_state"],
+                        observer_input=o["observer_input"])
+    aux = _aux(model, design, o["speed_limit"], o["speed_rate_limit"], o["friction"])
+    _check_friction(model, aux, prep.sample_time / prep.structure["n_sub"], o["friction"])
+    return replace(prep, xc0=xc0, F_L=fl, p=parameter_vector(model), aux=aux)
 
 
 def _rollout(prep: Prepared, backend: str):
@@ -545,7 +610,12 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
     OUT : ndarray (B, K+1, len(OUT_NAMES))
     """
     models = [model] if models is None else list(models)
-    preps = [prepare(m, controller, reference, duration, design, **options) for m in models]
+    if options.get("controller_model") is not None:
+        # one controller's model for every run: only the per-plant inputs differ
+        first = prepare(models[0], controller, reference, duration, design, **options)
+        preps = [first] + [prepare_variant(first, m) for m in models[1:]]
+    else:  # each run's controller knows its own plant
+        preps = [prepare(m, controller, reference, duration, design, **options) for m in models]
     B = max(len(preps), 1 if gains is None else len(gains))
     if len(preps) not in (1, B):
         raise ParameterError(f"models ({len(preps)}) and gains ({B}) must have the same count")

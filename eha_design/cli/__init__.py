@@ -21,6 +21,7 @@ COMMANDS = {
     "tune-pid": "tune_pid",
     "optimise": "optimise",
     "reproduce": "reproduce",
+    "sweep": "sweep",
 }
 
 

@@ -132,10 +132,19 @@ def _compiler() -> str | None:
 
 
 class CompiledRollout:
-    """A compiled step function rolled in C; call :meth:`run`."""
+    """A compiled step function rolled in C; call :meth:`run`.
 
-    def __init__(self, path: Path):
+    It pickles as its library path plus the generated C source, so it can be sent to another
+    process (a Dask worker): there it loads the library from the same path if that file
+    exists (same machine or shared file system), else compiles the source into that
+    process's cache directory (:func:`cache_dir`). No CasADi graph is rebuilt.
+    """
+
+    def __init__(self, path: Path, source: str | None = None,
+                 flags: tuple[str, ...] = CFLAGS):
         self.path = path
+        self.source = source
+        self.flags = flags
         self._lib = ctypes.CDLL(str(path))
         fn = self._lib.eha_rollout
         dp = ctypes.POINTER(ctypes.c_double)
@@ -143,6 +152,9 @@ class CompiledRollout:
         fn.argtypes = [ll, ll] + [dp, ll] * 8 + [dp, dp, ctypes.POINTER(ll)]
         fn.restype = ctypes.c_int
         self._fn = fn
+
+    def __reduce__(self):
+        return _restore_rollout, (str(self.path), self.source, self.flags)
 
     def run(self, xc0, ref, fl, noise, p, g, cm, aux, *, threads: int = 1):
         """Roll ``B`` runs of ``K`` samples.
@@ -225,26 +237,49 @@ def compiled(step: ca.Function, eso_zoh: ca.Function, flags: tuple[str, ...] = C
         if key in _LOADED:
             _BY_ID[id(step)] = (step, _LOADED[key], flags)
             return _LOADED[key]
-        d = cache_dir()
-        so = d / f"{step.name()}_{key}.so"
-        if not so.is_file():
-            if cc is None:
-                raise SimulationError("backend 'c' needs a C compiler (gcc, cc or $CC); none "
-                                      "found; use backend='casadi'")
-            d.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=d) as tmp:
-                src = Path(tmp) / f"{step.name()}.c"
-                src.write_text(source)
-                out = Path(tmp) / so.name
-                proc = subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"],
-                                      capture_output=True, text=True)
-                if proc.returncode != 0:
-                    raise SimulationError(f"compiling the step function failed: "
-                                          f"{proc.stderr.strip()[:500]}")
-                os.replace(out, so)  # atomic: concurrent processes never see half a file
-        runner = CompiledRollout(so)
+        so = cache_dir() / f"{step.name()}_{key}.so"
+        _build_library(so, source, flags, cc)
+        runner = CompiledRollout(so, source, flags)
         _LOADED[key] = runner
         _BY_ID[id(step)] = (step, runner, flags)
+        return runner
+
+
+def _build_library(so: Path, source: str, flags: tuple[str, ...], cc: str | None) -> None:
+    """Compile ``source`` to the shared library ``so`` unless that file exists."""
+    if so.is_file():
+        return
+    if cc is None:
+        raise SimulationError("backend 'c' needs a C compiler (gcc, cc or $CC); none "
+                              "found; use backend='casadi'")
+    so.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
+        src = Path(tmp) / f"{so.stem}.c"
+        src.write_text(source)
+        out = Path(tmp) / so.name
+        proc = subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SimulationError(f"compiling the step function failed: "
+                                  f"{proc.stderr.strip()[:500]}")
+        os.replace(out, so)  # atomic: concurrent processes never see half a file
+
+
+def _restore_rollout(path: str, source: str | None, flags: tuple[str, ...]) -> CompiledRollout:
+    """Unpickle a :class:`CompiledRollout` (see its docstring)."""
+    with _LOCK:
+        key = f"path:{Path(path).name}"
+        if key in _LOADED:
+            return _LOADED[key]
+        so = Path(path)
+        if not so.is_file():
+            if source is None:
+                raise SimulationError(f"compiled rollout {path} is not on this machine and "
+                                      "carries no source to rebuild it")
+            so = cache_dir() / so.name
+            _build_library(so, source, tuple(flags), _compiler())
+        runner = CompiledRollout(so, source, tuple(flags))
+        _LOADED[key] = runner
         return runner
 
 
