@@ -22,7 +22,7 @@ import pytest
 from scipy import stats
 
 from eha_design.errors import ParameterError
-from eha_design.simulate import EndStopWarning, simulate
+from eha_design.sim.run import EndStopWarning, simulate
 from eha_design.sweep import (
     SweepSpec,
     binomial_interval,
@@ -259,7 +259,7 @@ def test_design_grid_with_heat_map(model, local_client, tmp_path):
     import matplotlib
 
     matplotlib.use("Agg")
-    from eha_design import plots
+    from eha_design.sim import plots
 
     spec = SweepSpec(model, None, scenarios=(parse_scenario("step:0.3"),), duration=1.0,
                      grid=(parse_grid_axis("dvsmc.xi_max", "0.5,1"),

@@ -77,8 +77,8 @@ def _pairs(items, what):
 
 def build_spec(args):
     """The :class:`~eha_design.sweep.SweepSpec` of the command line (and ``--config``)."""
-    from ..design import design_for
-    from ..params import load_model
+    from ..controller.design import design_for
+    from ..model.params import load_model
     from ..sweep import (
         SweepSpec,
         load_sweep,
@@ -110,7 +110,7 @@ def build_spec(args):
 def run(args) -> int:
     from pathlib import Path
 
-    from ..results import jsonable
+    from ..sim.results import jsonable
     from ..sweep import run_sweep
 
     spec = build_spec(args)
@@ -119,7 +119,7 @@ def run(args) -> int:
     summary = res.summary(confidence=args.confidence, method=args.interval)
     files = []
     if args.out:
-        from .. import plots
+        from ..sim import plots
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

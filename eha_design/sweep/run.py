@@ -31,20 +31,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.integrate import trapezoid
 
 from ..errors import ParameterError, SimulationError
+from ..sim.engine import default_threads
+from ..sim.graph import OUT
+from ..sim.references import Sine
+from ..sim.run import divergence_limits, gain_vector, prepare, prepare_variant
 from . import metrics as bm
-from .spec import Scenario, SweepSpec, apply_grid_point, sample_values, vary_model
+from .spec import METRICS, Scenario, SweepSpec, apply_grid_point, sample_values, vary_model
 from .stats import YieldEstimate, binomial_interval, rank_drivers
 
 __all__ = ["METRICS", "SweepResult", "default_duration", "run_chunk", "run_sweep"]
 
-#: Per-run metrics, SI units in the names (step metrics only for step scenarios,
-#: recovery_time_s only for load steps; diverged / outside_stroke are 0 or 1).
-METRICS = ("overshoot_m", "overshoot_pct", "settling_time_s", "settling_time_first_entry_s",
-           "rise_time_s", "steady_state_error_m", "max_error_m", "iae_m_s", "rmse_m",
-           "final_error_m", "recovery_time_s", "max_current_A", "max_voltage_V",
-           "max_pressure_Pa", "diverged", "outside_stroke")
 #: Settling band of the step metrics, as a fraction of the step (the paper's ±1 %).
 BAND = 0.01
 #: Band of a load step's recovery time, as a fraction of the stroke.
@@ -95,15 +94,12 @@ def _reference(model, scenario: Scenario):
     if scenario.kind == "step":
         return (scenario.start + scenario.amplitude) * s, scenario.start * s
     if scenario.kind == "sine":
-        from ..sim.references import Sine
-
         return Sine(scenario.amplitude * s, scenario.frequency_hz,
                     center=(scenario.start + scenario.amplitude) * s), scenario.start * s
     return scenario.start * s, scenario.start * s
 
 
 def _build_job(spec: SweepSpec) -> _Job:
-    from ..simulate import divergence_limits, gain_vector, prepare
 
     model, design = spec.model, spec.design
     scen_jobs = []
@@ -160,8 +156,6 @@ def _noise(job: _Job, j: np.ndarray, k: int, n: int) -> np.ndarray:
 
 def run_chunk(job: _Job, start: int, stop: int) -> dict[str, np.ndarray]:
     """Metrics of runs ``start .. stop - 1`` (the body of one Dask task)."""
-    from ..simulate import prepare_variant
-
     idx = np.arange(start, stop, dtype=np.int64)
     d_idx, j_idx = idx // job.runs, idx % job.runs
     uniq, inverse = np.unique(j_idx, return_inverse=True)
@@ -192,8 +186,6 @@ def run_chunk(job: _Job, start: int, stop: int) -> dict[str, np.ndarray]:
 
 
 def _metrics(job: _Job, sj: _ScenarioJob, t, states, O, ref) -> dict[str, np.ndarray]:
-    from ..sim.graph import OUT
-
     x = states[:, :, 0]
     B = x.shape[0]
     with np.errstate(invalid="ignore"):
@@ -221,8 +213,6 @@ def _metrics(job: _Job, sj: _ScenarioJob, t, states, O, ref) -> dict[str, np.nda
         tol = np.full(B, LOAD_BAND * stroke / BAND)  # band * step = LOAD_BAND * stroke
         rec = bm.last_entry(ta, x[:, after], np.full(B, ref[-1]), BAND, tol)
         m["recovery_time_s"] = rec
-    from scipy.integrate import trapezoid
-
     m["max_error_m"] = np.max(np.abs(e), axis=1)
     m["iae_m_s"] = trapezoid(np.abs(e), t, axis=1)
     m["rmse_m"] = np.sqrt(bm.time_average(t, e * e))
@@ -273,8 +263,6 @@ class _Progress:
 
 
 def _default_workers() -> int:
-    from ..sim.engine import default_threads
-
     return default_threads()
 
 
@@ -508,7 +496,7 @@ class SweepResult:
 
     def plot_histogram(self, metric: str, scenario: str | None = None):
         """Histogram of one metric over the runs, with its spec bound(s) marked."""
-        from .. import plots
+        from ..sim import plots  # matplotlib only when drawing (workers never draw)
 
         v = self.metric(metric, scenario)
         bounds = [s.value for s in self.spec.specs if s.metric == metric
@@ -521,7 +509,7 @@ class SweepResult:
         """Heat map over two grid axes of the yield (``value="yield"``) or of a metric's
         ``statistic`` per grid point; a third axis gives one panel per value; a single axis
         gives a line (the paper's Fig. 5: settling time against xi_max)."""
-        from .. import plots
+        from ..sim import plots  # matplotlib only when drawing
 
         axes = [a.key for a in self.spec.grid]
         if not axes:

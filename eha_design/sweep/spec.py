@@ -13,7 +13,7 @@ Forms (the command line and a ``[sweep]`` TOML section use the same strings):
   rest at ``F0 S``), ``load-step:DF[:F0[:T_FRAC]]`` (holding ``F0 S``, default mid-stroke,
   the load steps by ``DF`` times the force at rated pressure at ``T_FRAC T``, default 0.1);
 - spec ``METRIC<=VALUE`` or ``METRIC>=VALUE`` (SI units in the metric's name, see
-  :data:`eha_design.sweep.run.METRICS`), optionally ``METRIC@SCENARIO<=VALUE`` to apply it to
+  :data:`METRICS`), optionally ``METRIC@SCENARIO<=VALUE`` to apply it to
   one scenario only (otherwise it applies to every scenario that has the metric).
 
 Per-run randomness: the values of sample ``j`` come from
@@ -42,13 +42,21 @@ from typing import Any
 
 import numpy as np
 
+from ..controller.design import Design, design_for
 from ..errors import ParameterError
+from ..model.params import parameter_keys, read_toml_section
 
 __all__ = ["DISTRIBUTIONS", "SCENARIO_KINDS", "Distribution", "GridAxis", "Scenario", "Spec",
            "SweepSpec", "apply_grid_point", "load_sweep", "parse_distribution",
            "parse_grid_axis", "parse_scenario", "parse_spec", "sample_index_rng",
            "sample_models", "sample_values"]
 
+#: Per-run metrics, SI units in the names (step metrics only for step scenarios,
+#: recovery_time_s only for load steps; diverged / outside_stroke are 0 or 1).
+METRICS = ("overshoot_m", "overshoot_pct", "settling_time_s", "settling_time_first_entry_s",
+           "rise_time_s", "steady_state_error_m", "max_error_m", "iae_m_s", "rmse_m",
+           "final_error_m", "recovery_time_s", "max_current_A", "max_voltage_V",
+           "max_pressure_Pa", "diverged", "outside_stroke")
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "pct", "normal-pct")
 SCENARIO_KINDS = ("step", "sine", "load-step")
 
@@ -86,8 +94,6 @@ class Distribution:
     b: float = 0.0
 
     def __post_init__(self) -> None:
-        from ..params import parameter_keys
-
         if self.key not in parameter_keys():
             raise ParameterError(f"unknown model parameter {self.key!r} in a sweep; known: "
                                  f"{', '.join(parameter_keys())}")
@@ -202,8 +208,6 @@ class GridAxis:
     values: tuple[float, ...]
 
     def __post_init__(self) -> None:
-        from ..design import Design
-
         block, _, name = self.key.partition(".")
         blocks = {f.name for f in dataclasses.fields(Design)}
         if block not in blocks:
@@ -337,8 +341,6 @@ class Spec:
 
 def parse_spec(text: Any) -> Spec:
     """``Spec`` from ``"overshoot_pct<=1"`` or ``"settling_time_s@step:0.1<=0.5"``."""
-    from .run import METRICS
-
     if not isinstance(text, str):
         raise ParameterError(f"spec must be a string like 'overshoot_pct<=1'; received "
                              f"{text!r}")
@@ -383,8 +385,6 @@ class SweepSpec:
 
     def __post_init__(self) -> None:
         if self.design is None:
-            from ..design import design_for
-
             object.__setattr__(self, "design", design_for(self.model))
         if not (isinstance(self.runs, int) and self.runs >= 1):
             raise ParameterError(f"runs must be an integer >= 1; received {self.runs!r}")
@@ -432,8 +432,6 @@ def load_sweep(path: str | Path, model=None, design=None) -> dict[str, Any]:
     ``[sweep.parameters]`` (``"section.key" = "uniform:LOW:HIGH"`` or a table) and
     ``[sweep.grid]`` (``"block.field" = [values]`` or ``"log:START:STOP:N"``).
     """
-    from ..params import read_toml_section
-
     path, data = read_toml_section(path, "sweep", "sweep file")
     known = {"controller", "runs", "seed", "duration", "noise_std", "law", "scenarios",
              "specs", "parameters", "grid"}
