@@ -77,7 +77,6 @@ def _pairs(items, what):
 
 def build_spec(args):
     """The :class:`~eha_design.sweep.SweepSpec` of the command line (and ``--config``)."""
-    from ..controller.design import design_for
     from ..model.params import load_model
     from ..sweep import (
         SweepSpec,
@@ -87,6 +86,7 @@ def build_spec(args):
         parse_scenario,
         parse_spec,
     )
+    from ..tuning.resolve import design_for
 
     model = load_model(args.model)
     design = design_for(model, args.design)

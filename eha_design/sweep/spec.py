@@ -42,9 +42,10 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.design import Design, design_for
+from ..controller.design import Design
 from ..errors import ParameterError
 from ..model.params import parameter_keys, read_toml_section
+from ..tuning.resolve import design_for
 
 __all__ = ["DISTRIBUTIONS", "SCENARIO_KINDS", "Distribution", "GridAxis", "Scenario", "Spec",
            "SweepSpec", "apply_grid_point", "load_sweep", "parse_distribution",
