@@ -1,4 +1,19 @@
-"""Exceptions raised by eha_design, each naming the offending item and the reason."""
+"""Exceptions raised by eha_design, each naming the offending item and the reason.
+
+One class per kind of mistake: a bad value of a physical parameter or of an input
+(:class:`ParameterError`), a design that cannot work (:class:`DesignError`, with
+:class:`IncompleteDesignError` for a design file that lacks a block), an option that is not one
+of its allowed names (:class:`ChoiceError`), a run that failed (:class:`SimulationError`).
+"""
+
+__all__ = [
+    "ChoiceError",
+    "DesignError",
+    "EhaDesignError",
+    "IncompleteDesignError",
+    "ParameterError",
+    "SimulationError",
+]
 
 
 class EhaDesignError(Exception):
@@ -19,3 +34,12 @@ class IncompleteDesignError(DesignError):
 
 class SimulationError(EhaDesignError, RuntimeError):
     """A simulation diverged, produced NaN or left the physical envelope."""
+
+
+class ChoiceError(ParameterError, DesignError):
+    """A named option (controller, law, reaching law, observer variant, backend, ...) is not one
+    of its allowed values (:mod:`eha_design.choices`).
+
+    It is both a :class:`ParameterError` and a :class:`DesignError` so that code catching either
+    (as 0.1.0 raised one or the other, depending on the option) keeps working.
+    """

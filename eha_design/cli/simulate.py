@@ -17,7 +17,9 @@ import json
 import math
 import warnings
 
-CONTROLLER_CHOICES = ("pid", "smc", "dvsmc", "open-loop")
+from ..choices import Backend, Controller, Law
+
+CONTROLLER_CHOICES = Controller.values()
 #: The metrics every --json output carries (SI units in the names).
 JSON_METRICS = ("overshoot_m", "overshoot_pct", "settling_time_s", "settling_time_first_entry_s",
                 "rise_time_s", "steady_state_error_m", "mae_m", "mse_m2", "iae_m_s", "itae_m_s2",
@@ -39,13 +41,13 @@ def add_parser(sub) -> None:
     p.add_argument("--design", default=None, help="design TOML file (its [design] section)")
     p.add_argument("--load", type=float, default=None, help="load force FL [N]; default model's")
     p.add_argument("--x0", type=float, default=0.0, help="initial position [m]")
-    p.add_argument("--law", choices=("continuous", "printed", "sampled"), default="continuous",
+    p.add_argument("--law", choices=Law.values(), default="continuous",
                    help="SMC/DV-SMC law: derived continuous law, paper's printed Eq. 14/21, "
                    "or the sampled-data law")
     p.add_argument("--noise", type=float, default=0.0, help="position noise std [m]")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--substeps", type=int, default=None, help="RK4 substeps per sample")
-    p.add_argument("--backend", choices=("c", "casadi", "reference"), default="c")
+    p.add_argument("--backend", choices=Backend.values(), default="c")
     p.add_argument("--json", action="store_true", help="print metrics and final state as JSON")
     p.add_argument("--csv", default=None, metavar="F", help="write every signal to a CSV file")
     p.add_argument("--plot", default=None, metavar="F", help="save a plot of the response")

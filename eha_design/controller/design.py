@@ -47,21 +47,22 @@ Every value is validated when the design is built; an error names the key and th
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..choices import ObserverVariant, Placement, Reaching
 from ..errors import DesignError, IncompleteDesignError
 from ..model.params import read_toml_section
+from ..validate import CheckedFields, choice, number
 from ..validate import expression as _expr
 
 if TYPE_CHECKING:
     import sympy as sp
 
-REACHING_LAWS = ("sign", "sat", "exponential")
-OBSERVER_VARIANTS = ("model", "integrator")
+REACHING_LAWS = Reaching.values()
+OBSERVER_VARIANTS = ObserverVariant.values()
 
 
 def _num(unit: str, *, positive: bool = True, default: float | None = None):
@@ -69,31 +70,21 @@ def _num(unit: str, *, positive: bool = True, default: float | None = None):
     return field(metadata=meta) if default is None else field(default=default, metadata=meta)
 
 
-class _Block:
+class _Block(CheckedFields):
+    """A design block: numeric fields checked as declared (:func:`_num`), reaching law named."""
+
     _section = ""
+    _error = DesignError
+
+    def _where(self, name: str) -> str:
+        return f"design.{self._section}.{name}" if self._section else f"design.{name}"
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            where = f"design.{self._section}.{f.name}" if self._section else f"design.{f.name}"
-            if "unit" not in f.metadata:
-                continue
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise DesignError(f"{where} must be a number [{f.metadata['unit']}]; "
-                                  f"received {value!r}")
-            value = float(value)
-            if not math.isfinite(value):
-                raise DesignError(f"{where} must be finite; received {value!r}")
-            if f.metadata["positive"] and not value > 0:
-                raise DesignError(f"{where} must be > 0 {f.metadata['unit']}; received {value!r}")
-            if not f.metadata["positive"] and value < 0:
-                raise DesignError(f"{where} must be >= 0 {f.metadata['unit']}; "
-                                  f"received {value!r}")
-            object.__setattr__(self, f.name, value)
+        super().__post_init__()
         reaching = getattr(self, "reaching", None)
-        if reaching is not None and reaching not in REACHING_LAWS:
-            raise DesignError(f"design.{self._section}.reaching must be one of {REACHING_LAWS}; "
-                              f"received {reaching!r}")
+        if reaching is not None:
+            object.__setattr__(self, "reaching",
+                               choice(f"design.{self._section}.reaching", reaching, Reaching))
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -150,20 +141,19 @@ class ObserverGains(_Block):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.placement not in ("base", "error"):
-            raise DesignError("design.observer.placement must be 'base' or 'error'; "
-                              f"received {self.placement!r}")
-        if self.variant not in OBSERVER_VARIANTS:
-            raise DesignError(f"design.observer.variant must be one of {OBSERVER_VARIANTS}; "
-                              f"received {self.variant!r}")
-        if not (isinstance(self.tau, int | float) and math.isfinite(self.tau) and self.tau > 0):
-            raise DesignError(f"design.observer.tau must be > 0; received {self.tau!r}")
+        object.__setattr__(self, "placement",
+                           choice("design.observer.placement", self.placement, Placement))
+        object.__setattr__(self, "variant",
+                           choice("design.observer.variant", self.variant, ObserverVariant))
+        object.__setattr__(self, "tau", number("design.observer.tau", self.tau, positive=True,
+                                               error=DesignError))
         if self.l is not None:
-            l = tuple(float(v) for v in self.l)
-            if len(l) != 4 or not all(math.isfinite(v) for v in l):
+            if isinstance(self.l, str | bytes) or len(self.l) != 4:
                 raise DesignError(
                     f"design.observer.l must be 4 finite numbers; received {self.l!r}"
                 )
+            l = tuple(number(f"design.observer.l[{k}]", v, error=DesignError)
+                      for k, v in enumerate(self.l))
             object.__setattr__(self, "l", l)
 
     def gains(self) -> tuple[float, float, float, float]:
@@ -210,15 +200,21 @@ class Design:
     controller_time_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        k = self.controller_time_scale
-        if isinstance(k, bool) or not isinstance(k, int | float) or not 0 < k <= 1:
-            raise DesignError("design.controller_time_scale must be in (0, 1]; "
-                              f"received {k!r}")
-        if not (math.isfinite(self.sample_time) and self.sample_time > 0):
-            raise DesignError(f"design.sample_time must be > 0 s; received {self.sample_time!r}")
-        if not (math.isfinite(self.feedback_filter_hz) and self.feedback_filter_hz >= 0):
-            raise DesignError("design.feedback_filter_hz must be >= 0 Hz (0: no filter); "
-                              f"received {self.feedback_filter_hz!r}")
+        for name, cls in (("dvsmc", DVSMCGains), ("smc", SMCGains), ("observer", ObserverGains),
+                          ("position_loop", PIDGains), ("speed_loop", PIDGains),
+                          ("current_loop", PIDGains)):
+            if not isinstance(getattr(self, name), cls):
+                raise DesignError(f"design.{name} must be a {cls.__name__}; received "
+                                  f"{getattr(self, name)!r}")
+        k = number("design.controller_time_scale", self.controller_time_scale, error=DesignError)
+        if not 0 < k <= 1:
+            raise DesignError(f"design.controller_time_scale must be in (0, 1]; received {k!r}")
+        for name, unit, positive in (("sample_time", "s", True),
+                                     ("feedback_filter_hz", "Hz", False)):
+            object.__setattr__(self, name, number(f"design.{name}", getattr(self, name),
+                                                  unit=unit, positive=positive,
+                                                  nonneg=not positive, error=DesignError))
+        object.__setattr__(self, "controller_time_scale", k)
         nyquist = 0.5 / self.sample_time
         if self.feedback_filter_hz >= nyquist:
             raise DesignError(f"design.feedback_filter_hz must be below the Nyquist frequency "

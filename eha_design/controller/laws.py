@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
+from ..choices import ObserverVariant, Reaching
 from ..errors import DesignError
 from ..model.plant import reduced_form
 from ..model.symbolic import casadi_function, to_casadi
@@ -169,7 +170,7 @@ def reaching_law(kind: str = "sat") -> ReachingLaw:
         return ReachingLaw(kind, -epsilon * sat(sigma / phi))
     if kind == "exponential":
         return ReachingLaw(kind, -epsilon * sat(sigma / phi) - k_exp * sigma)
-    raise DesignError(f"reaching law must be 'sign', 'sat' or 'exponential'; received {kind!r}")
+    raise Reaching.error("reaching law", kind)
 
 
 def surface_rate(surface: Surface, control: sp.Expr = u) -> sp.Expr:
@@ -233,7 +234,7 @@ def law_for_observer(law: Law, variant: str) -> sp.Expr:
         return law.u
     if variant == "integrator":
         return law.u.subs({A1: 0, A2: 0, A3: 0})
-    raise DesignError(f"observer variant must be 'model' or 'integrator'; received {variant!r}")
+    raise ObserverVariant.error("observer variant", variant)
 
 
 @cache
@@ -314,9 +315,7 @@ def law_expressions(kind: str, reaching: str = "sat", variant: str = "model"
     """
     _check_kind(kind)
     reaching_law(reaching)  # validates the name
-    if variant not in ("model", "integrator"):
-        raise DesignError(f"observer variant must be 'model' or 'integrator'; received "
-                          f"{variant!r}")
+    ObserverVariant.parse(variant, "observer variant")
     if kind in ("smc", "dvsmc"):
         law = smc_law(reaching) if kind == "smc" else dvsmc_law(reaching)
         return law_for_observer(law, variant), law.sigma
@@ -580,9 +579,7 @@ def sampled_law(surface_kind: str = "dvsmc", reaching: str = "sat", Ts=TS) -> Sa
 
 
 def _reduced_numeric(model_coeffs, variant: str) -> tuple[np.ndarray, np.ndarray]:
-    if variant not in ("model", "integrator"):
-        raise DesignError(f"observer variant must be 'model' or 'integrator'; received "
-                          f"{variant!r}")
+    ObserverVariant.parse(variant, "observer variant")
     c = np.asarray(model_coeffs, dtype=float).ravel()
     if c.shape != (4,) or not np.all(np.isfinite(c)):
         raise DesignError(f"model_coeffs must be 4 finite numbers [g3, A1, A2, A3]; received "

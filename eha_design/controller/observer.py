@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
+from ..choices import ObserverVariant
 from ..errors import DesignError
 from ..model.symbolic import casadi_function, to_casadi
 from .laws import A1, A2, A3, g3, zh1, zh2, zh3, zh4
@@ -60,7 +61,7 @@ def eso_rhs(variant: str = "model") -> sp.Matrix:
     elif variant == "integrator":
         h_hat = zh4
     else:
-        raise DesignError(f"observer variant must be 'model' or 'integrator'; received {variant!r}")
+        raise ObserverVariant.error("observer variant", variant)
     return sp.Matrix(
         [
             zh2 + LG[0] * innov,
@@ -96,7 +97,7 @@ def error_matrix(variant: str = "model") -> sp.Matrix:
 #: Observer bandwidth [rad/s] and the Laplace variable, for the symbolic gain derivation.
 omega0 = sp.Symbol("omega_0", positive=True)
 s_lap = sp.Symbol("s")
-VARIANTS = ("model", "integrator")
+VARIANTS = ObserverVariant.values()
 #: Order and units of the ESO state, of the scaled gains L and of the model coefficients.
 ZH_UNITS = ("m", "m/s", "m/s^2", "m/s^3")
 L_UNITS = ("1/s", "1/s^2", "1/s^3", "1/s^4")
@@ -104,9 +105,7 @@ MODEL_COEFFS = (g3, A1, A2, A3)
 
 
 def _check_variant(variant: str) -> str:
-    if variant not in VARIANTS:
-        raise DesignError(f"observer variant must be 'model' or 'integrator'; received {variant!r}")
-    return variant
+    return ObserverVariant.parse(variant, "observer variant").value
 
 
 @cache

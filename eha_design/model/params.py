@@ -18,7 +18,6 @@ Examples
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ParameterError
+from ..validate import CheckedFields
 
 #: Folder of the model files shipped with the package (package data; ``models/`` at the root of
 #: the source tree links here).
@@ -43,31 +43,10 @@ def _field(unit: str, doc: str, *, positive: bool = True, default: float | None 
     return field(default=default, metadata=meta)
 
 
-class _Section:
-    """Validation shared by the parameter sections: finite floats, > 0 or >= 0 as declared."""
+class _Section(CheckedFields):
+    """A parameter section: every field a finite float, > 0 or >= 0 as declared."""
 
     _section: str = ""
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            where = f"{self._section}.{f.name}"
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ParameterError(
-                    f"{where} must be a number [{f.metadata['unit']}]; received {value!r}"
-                )
-            value = float(value)
-            if not math.isfinite(value):
-                raise ParameterError(f"{where} must be finite; received {value!r}")
-            if f.metadata["positive"] and not value > 0:
-                raise ParameterError(
-                    f"{where} must be > 0 {f.metadata['unit']}; received {value!r}"
-                )
-            if not f.metadata["positive"] and value < 0:
-                raise ParameterError(
-                    f"{where} must be >= 0 {f.metadata['unit']}; received {value!r}"
-                )
-            object.__setattr__(self, f.name, value)
 
     def to_dict(self) -> dict[str, float]:
         """The section's values as a plain dict (SI units)."""

@@ -87,16 +87,20 @@ Examples
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..choices import Controller, Law
 from ..errors import ParameterError
 from ..model.params import parameter_keys, read_toml_section
+from ..validate import choice as _choice
+from ..validate import integer as _integer
+from ..validate import number as _number
 
-CONTROLLERS = ("dvsmc", "smc")
+#: The controllers whose gains the optimiser knows (:data:`VARIABLES`).
+CONTROLLERS = (Controller.DVSMC.value, Controller.SMC.value)
 #: Decision variables of each controller (order of the NLP's x).
 VARIABLES = {
     "dvsmc": ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "omega0"),
@@ -114,32 +118,7 @@ DEFAULT_BOUNDS = {"omega_n": (3.0, 60.0), "xi_min": (0.0, 1.5), "xi_max": (0.0, 
 ROBUST_KEYS = {"bulk_modulus": "cylinder.bulk_modulus", "mass": "load.mass",
                "leakage": "cylinder.leakage", "load": "load.force"}
 BASELINES = ("none", "differential-evolution", "nelder-mead")
-LAWS = ("continuous", "sampled")
-
-
-def _number(where: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(f"{where} must be a number; received {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(f"{where} must be finite; received {value!r}")
-    if positive and not v > 0:
-        raise ParameterError(f"{where} must be > 0; received {value!r}")
-    if nonneg and v < 0:
-        raise ParameterError(f"{where} must be >= 0; received {value!r}")
-    return v
-
-
-def _integer(where: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ParameterError(f"{where} must be an integer >= {minimum}; received {value!r}")
-    return int(value)
-
-
-def _choice(where: str, value: Any, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise ParameterError(f"{where} must be one of {choices}; received {value!r}")
-    return value
+LAWS = (Law.CONTINUOUS.value, Law.SAMPLED.value)
 
 
 def _unknown(where: str, data: Mapping, known) -> None:

@@ -40,13 +40,14 @@ from functools import cache
 
 import casadi as ca
 
+from ..choices import Controller, Law, ObserverVariant, Reaching
 from ..controller import laws, observer
 from ..errors import DesignError
 from ..model.plant import DYNAMIC_KEYS, plant_function
 from ..model.symbolic import casadi_function
 
-CONTROLLERS = ("pid", "smc", "dvsmc", "open-loop")
-LAWS = ("continuous", "printed", "sampled")
+CONTROLLERS = Controller.values()
+LAWS = Law.values()
 OBSERVER_INPUTS = ("omega", "command")
 #: What the SMC/DV-SMC law is fed: the ESO's estimates, or the true sampled reduced states
 #: (x, v, acceleration and the true fd / h; a validation tool, no real rig has them).
@@ -122,8 +123,7 @@ def gain_names(controller: str) -> tuple[str, ...]:
 
 def check_controller(controller: str) -> None:
     """Raise DesignError unless ``controller`` is one of :data:`CONTROLLERS`."""
-    if controller not in CONTROLLERS:
-        raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
+    Controller.parse(controller, "controller")
 
 
 @dataclass(frozen=True)
@@ -145,16 +145,9 @@ class Structure:
 
     def __post_init__(self) -> None:
         check_controller(self.controller)
-        if self.law not in LAWS:
-            raise DesignError(f"law must be one of {LAWS}; received {self.law!r}")
-        if self.reaching not in ("sign", "sat", "exponential"):
-            raise DesignError(
-                f"reaching law must be 'sign', 'sat' or 'exponential'; received {self.reaching!r}"
-            )
-        if self.variant not in ("model", "integrator"):
-            raise DesignError(
-                f"observer variant must be 'model' or 'integrator'; received {self.variant!r}"
-            )
+        Law.parse(self.law, "law")
+        Reaching.parse(self.reaching, "reaching law")
+        ObserverVariant.parse(self.variant, "observer variant")
         if isinstance(self.n_sub, bool) or not isinstance(self.n_sub, int) or self.n_sub < 1:
             raise DesignError(f"n_sub must be an integer >= 1; received {self.n_sub!r}")
         if self.observer_input not in OBSERVER_INPUTS:

@@ -42,20 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
-
-
-def _finite(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be a number; received {value!r}") from None
-    if math.isnan(v) or (math.isinf(v) and name not in ("hold_time",)):
-        raise ParameterError(f"{name} must be finite; received {value!r}")
-    if positive and not v > 0:
-        raise ParameterError(f"{name} must be > 0; received {value!r}")
-    if nonneg and v < 0:
-        raise ParameterError(f"{name} must be >= 0; received {value!r}")
-    return v
+from ..validate import number as _finite
 
 
 class Profile:
@@ -167,7 +154,8 @@ class Trapezoid(Profile):
         object.__setattr__(self, "final", _finite("trapezoid final value", self.final))
         object.__setattr__(self, "rise_time",
                            _finite("trapezoid rise_time", self.rise_time, positive=True))
-        object.__setattr__(self, "hold_time", _finite("hold_time", self.hold_time, nonneg=True))
+        object.__setattr__(self, "hold_time", _finite("hold_time", self.hold_time, nonneg=True,
+                                                                allow_inf=True))
         if self.fall_time is not None:
             object.__setattr__(self, "fall_time",
                                _finite("trapezoid fall_time", self.fall_time, positive=True))

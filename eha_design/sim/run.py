@@ -59,20 +59,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..choices import Backend, Controller
 from ..controller import laws, observer
 from ..controller.design import Design
 from ..errors import DesignError, ParameterError, SimulationError
 from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
-from .graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
+from .graph import IDX, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
 from .results import SimResult
 
 __all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
            "initial_state", "prepare", "simulate", "simulate_batch"]
 
-BACKENDS = ("c", "casadi", "reference")
+BACKENDS = Backend.values()
 #: RK4 substeps per 5 ms sample by default (accuracy measured in tests/test_simulate.py).
 DEFAULT_SUBSTEPS = 10
 
@@ -378,7 +379,7 @@ def _rollout(prep: Prepared, backend: str):
         O = np.asarray(step1.map(len(X))(starts.T, prep.ref.T, prep.F_L[None], prep.noise[None],
                                          prep.p, prep.gains, prep.cm, prep.aux)[1]).T
         return X, O
-    raise ParameterError(f"backend must be one of {BACKENDS}; received {backend!r}")
+    raise Backend.error("backend", backend)
 
 
 def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
@@ -443,8 +444,7 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
                              f"{on_divergence!r}")
     if end_stops not in ("warn", "raise"):
         raise ParameterError(f"end_stops must be 'warn' or 'raise'; received {end_stops!r}")
-    if controller not in CONTROLLERS:
-        raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
+    Controller.parse(controller, "controller")
     if design is None:  # python-control (0.9 s of import) is loaded only for a default design
         from ..tuning.resolve import design_for
 

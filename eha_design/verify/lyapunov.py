@@ -37,6 +37,7 @@ import numpy as np
 import sympy as sp
 from scipy.linalg import expm
 
+from ..choices import ObserverVariant
 from ..controller import laws as L
 from ..controller.observer import error_matrix_numeric, observer_gains
 from ..errors import DesignError
@@ -226,9 +227,7 @@ def disturbance_rate_bound(model, variant: str, envelope: Envelope | None = None
     d_fd = sum(abs(float(sp.diff(fd_expr, sym).subs(subs))) * r for sym, r in rates.items())
     if variant == "model":
         return float(d_fd)
-    if variant != "integrator":
-        raise DesignError(f"observer variant must be 'model' or 'integrator'; received "
-                          f"{variant!r}")
+    ObserverVariant.parse(variant, "observer variant")  # 'integrator' here, or ChoiceError
     env = envelope or default_envelope(model)
     # h' = dh/dz1 z2 + dh/dz2 z3 + dh/dz3 z3' + fd'
     cm = dict(zip(L.MODEL_COEFFS, L.model_coefficients(model), strict=True))
