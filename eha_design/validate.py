@@ -35,6 +35,7 @@ __all__ = ["CheckedFields", "choice", "choice_error", "expression", "integer", "
 
 def number(where: str, value: Any, *, unit: str = "", positive: bool = False,
            nonneg: bool = False, allow_inf: bool = False,
+           magnitude: tuple[float, float] | None = None,
            error: type[Exception] = ParameterError) -> float:
     """``value`` as a float: a real number (not a bool), finite, and > 0 or >= 0 if asked.
 
@@ -50,6 +51,8 @@ def number(where: str, value: Any, *, unit: str = "", positive: bool = False,
         Require ``value > 0`` / ``value >= 0``.
     allow_inf : bool
         Accept ``±inf`` (never NaN).
+    magnitude : (float, float), optional
+        Require ``value == 0`` or ``lo <= |value| <= hi`` (in the SI unit).
     error : type
         The exception class raised.
     """
@@ -60,6 +63,9 @@ def number(where: str, value: Any, *, unit: str = "", positive: bool = False,
     if math.isnan(v) or (math.isinf(v) and not allow_inf):
         raise error(f"{where} must be finite; received {value!r}")
     shown = f" {unit}" if unit else ""
+    if magnitude is not None and v != 0 and not magnitude[0] <= abs(v) <= magnitude[1]:
+        raise error(f"{where} must be 0 or of magnitude {magnitude[0]:g} to {magnitude[1]:g}"
+                    f"{shown} (SI); received {value!r}")
     if positive and not v > 0:
         raise error(f"{where} must be > 0{shown}; received {value!r}")
     if nonneg and v < 0:
@@ -94,11 +100,13 @@ class CheckedFields:
 
     At construction every such field is checked by :func:`number` (> 0 if ``positive``, else
     >= 0) and stored as a float; :meth:`_where` names it in the message, :attr:`_error` is the
-    class raised.
+    class raised, :attr:`_magnitude` an optional range of magnitudes.
     """
 
     _section = ""
     _error: type[Exception] = ParameterError
+    #: ``(lo, hi)``: every value must be 0 or of a magnitude in this range (see :func:`number`).
+    _magnitude: tuple[float, float] | None = None
 
     def _where(self, name: str) -> str:
         return f"{self._section}.{name}" if self._section else name
@@ -109,7 +117,8 @@ class CheckedFields:
                 continue
             positive = f.metadata["positive"]
             value = number(self._where(f.name), getattr(self, f.name), unit=f.metadata["unit"],
-                           positive=positive, nonneg=not positive, error=self._error)
+                           positive=positive, nonneg=not positive,
+                           magnitude=self._magnitude, error=self._error)
             object.__setattr__(self, f.name, value)
 
 
