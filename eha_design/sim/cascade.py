@@ -32,9 +32,11 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
+from ..controller import laws
 from ..controller.cascade_law import (
     HORIZON,
     KALMAN_IDX,
@@ -42,10 +44,12 @@ from ..controller.cascade_law import (
     MEASUREMENTS,
     NK,
     PREDICTED,
+    controller_function,
     data_layout,
     data_size,
 )
 from ..errors import DesignError
+from .graph import drive_rhs_function
 from ..model.plant import parameter_vector
 from ..controller.zoh import zoh
 
@@ -134,8 +138,6 @@ def cascade_model(model, design, *, filtered: bool | None = None,
 
 @lru_cache(maxsize=256)
 def _cascade_model(key) -> CascadeModel:
-    from .graph import drive_rhs_function
-
     p, kps, kis, kpc, kic, fhz, filt, Ts, _, _ = key
     f = drive_rhs_function(filt)
     wc = 2 * math.pi * max(fhz, 1e-9)
@@ -373,11 +375,6 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     :mod:`eha_design.verify.closed_loop`: here the plant is the exact ZOH of the linear cascade
     (no RK4, no limits), which is what the default design is tuned on.
     """
-    import casadi as ca
-
-    from ..controller import laws
-    from ..controller.cascade_law import controller_function
-
     kb = design.cascade
     cm_ctrl = cascade_model(model, design)
     cm_plant = cascade_model(plant, design)

@@ -40,16 +40,17 @@ from functools import cache
 
 import casadi as ca
 
+from ..choices import Controller, Law, ObserverVariant, Reaching
 from ..controller import cascade_law, laws, observer
 from ..errors import DesignError
 from ..model.plant import DYNAMIC_KEYS, plant_function
 from ..model.symbolic import casadi_function
 
-CONTROLLERS = ("pid", "smc", "dvsmc", "open-loop")
+CONTROLLERS = Controller.values()
 #: SMC/DV-SMC laws: the paper's derived continuous law, its printed Eq. 14/21, the sampled-data
 #: law on the reduced model (all three with the ESO), and the cascade law on the discrete model
 #: of the whole cascade with its Kalman filter (:mod:`eha_design.controller.cascade_law`).
-LAWS = ("continuous", "printed", "sampled", "cascade")
+LAWS = Law.values()
 OBSERVER_INPUTS = ("omega", "command")
 #: What the SMC/DV-SMC law is fed: the ESO's estimates, or the true sampled reduced states
 #: (x, v, acceleration and the true fd / h; a validation tool, no real rig has them).
@@ -139,8 +140,7 @@ def gain_names(controller: str, law: str = "continuous",
 
 def check_controller(controller: str) -> None:
     """Raise DesignError unless ``controller`` is one of :data:`CONTROLLERS`."""
-    if controller not in CONTROLLERS:
-        raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
+    Controller.parse(controller, "controller")
 
 
 @dataclass(frozen=True)
@@ -164,16 +164,9 @@ class Structure:
 
     def __post_init__(self) -> None:
         check_controller(self.controller)
-        if self.law not in LAWS:
-            raise DesignError(f"law must be one of {LAWS}; received {self.law!r}")
-        if self.reaching not in ("sign", "sat", "exponential"):
-            raise DesignError(
-                f"reaching law must be 'sign', 'sat' or 'exponential'; received {self.reaching!r}"
-            )
-        if self.variant not in ("model", "integrator"):
-            raise DesignError(
-                f"observer variant must be 'model' or 'integrator'; received {self.variant!r}"
-            )
+        Law.parse(self.law, "law")
+        Reaching.parse(self.reaching, "reaching law")
+        ObserverVariant.parse(self.variant, "observer variant")
         if isinstance(self.n_sub, bool) or not isinstance(self.n_sub, int) or self.n_sub < 1:
             raise DesignError(f"n_sub must be an integer >= 1; received {self.n_sub!r}")
         if self.observer_input not in OBSERVER_INPUTS:

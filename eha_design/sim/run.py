@@ -55,26 +55,42 @@ from __future__ import annotations
 import math
 import time as _time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from functools import cache
 
+import casadi as ca
 import numpy as np
 
+from ..choices import Backend, Controller
 from ..controller import laws, observer
 from ..controller.design import Design
 from ..errors import DesignError, ParameterError, SimulationError
 from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
-from .graph import CONTROLLERS, IDX, KF, N_STATE, OUT, gain_names
+from .cascade import cascade_data as _cascade_data
+from .graph import IDX, KF, N_CONT, N_PLANT_LOOP, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
 from .results import SimResult
 
-__all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
-           "initial_state", "prepare", "simulate", "simulate_batch"]
+__all__ = ["BACKENDS", "MAX_SUBSTEPS", "RK4_STABILITY_RADIUS", "RK4_STEP_BOUND",
+           "EndStopWarning", "Prepared", "check_substeps", "continuous_eigenvalues",
+           "divergence_limits", "gain_vector", "initial_state", "prepare", "prepare_variant",
+           "simulate", "simulate_batch", "substeps_for"]
 
-BACKENDS = ("c", "casadi", "reference")
-#: RK4 substeps per 5 ms sample by default (accuracy measured in tests/test_simulate.py).
+BACKENDS = Backend.values()
+#: The fixed RK4 substep count of 0.1.0 (kept for callers that report it; the default of
+#: :func:`simulate` is now :func:`substeps_for`).
 DEFAULT_SUBSTEPS = 10
+#: Default bound on |lambda_max| h of the RK4 substep (see :func:`substeps_for`).
+RK4_STEP_BOUND = 1.0
+#: |z| below which z = lambda h is inside RK4's stability region for every direction of the
+#: left half-plane (the boundary |R(z)| = 1 comes closest to the origin, 2.62, near 120 deg;
+#: 2.785 on the real axis, 2.828 on the imaginary axis).
+RK4_STABILITY_RADIUS = 2.6
+#: Largest substep count accepted: the step function unrolls every substep into its graph, so
+#: its build and C-compile time grow linearly with n_sub.
+MAX_SUBSTEPS = 200
 
 
 class EndStopWarning(UserWarning):
@@ -107,10 +123,18 @@ def _inner_gains(design: Design) -> list[float]:
             design.current_loop.ki]
 
 
+_GAIN_CACHE: dict[tuple, np.ndarray] = {}
+#: Bound of the gain-vector cache (entries; it is cleared when full).
+GAIN_CACHE_SIZE = 4096
+
+
 def gain_vector(design: Design, controller: str, model_coeffs=None, *,
                 law: str = "continuous", cascade_data=None) -> np.ndarray:
     """The ``gains`` input of the step function, in the order of
     :func:`eha_design.sim.graph.gain_names`.
+
+    ``law="cascade"``: the surface gains, the move weight, ``cascade_data`` (the controller's
+    model and Kalman gain, :func:`eha_design.sim.cascade.cascade_data`) and the drive gains.
 
     The ESO gains are :func:`eha_design.observer.observer_gains`: with
     ``placement = "error"`` for the model-assisted ESO they depend on ``model_coeffs``
@@ -123,26 +147,39 @@ def gain_vector(design: Design, controller: str, model_coeffs=None, *,
     ('position_kp', 'position_ki')
     """
     graph.check_controller(controller)
+    # keyed by the design's content (frozen dataclasses): the ESO gains go through SymPy
+    if law == "cascade":
+        if cascade_data is None:
+            raise DesignError("gain_vector: law='cascade' needs cascade_data "
+                              "(eha_design.sim.cascade.cascade_data)")
+        return np.array([*laws.gain_vector(design, controller), design.cascade.move_weight,
+                         *cascade_data, *_inner_gains(design)], dtype=float)
+    key = (design, controller, None if model_coeffs is None else
+           tuple(np.asarray(model_coeffs, dtype=float).ravel().tolist()))
+    hit = _GAIN_CACHE.get(key)
+    if hit is None:
+        hit = _gain_vector(design, controller, model_coeffs)
+        if len(_GAIN_CACHE) >= GAIN_CACHE_SIZE:
+            _GAIN_CACHE.clear()
+        _GAIN_CACHE[key] = hit
+    return hit.copy()
+
+
+def _gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarray:
     if controller == "open-loop":
         return np.zeros(0)
     inner = _inner_gains(design)
     if controller == "pid":
         pl = design.position_loop
         return np.array([pl.kp, pl.ki, pl.kd, pl.tf, *inner], dtype=float)
-    law_gains = laws.gain_vector(design, controller)
-    if law == "cascade":
-        if cascade_data is None:
-            raise DesignError("gain_vector: law='cascade' needs cascade_data "
-                              "(eha_design.sim.cascade.cascade_data)")
-        return np.array([*law_gains, design.cascade.move_weight, *cascade_data, *inner],
-                        dtype=float)
+    law = laws.gain_vector(design, controller)
     obs = design.observer
     if (obs.variant == "model" and obs.l is None and obs.placement == "error"
             and model_coeffs is None):
         raise DesignError("gain_vector: the model-assisted ESO's error-pole placement depends "
                           "on the controller's model; pass model_coeffs=[g3, A1, A2, A3]")
     L = observer.observer_gains(obs, model_coeffs)
-    return np.array([*law_gains, *L, *inner], dtype=float)
+    return np.array([*law, *L, *inner], dtype=float)
 
 
 _CM_CACHE: dict[tuple, np.ndarray] = {}
@@ -203,11 +240,167 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
     if controller == "pid" and design.position_loop.ki > 0:
         xc[IDX["position_integral"]] = xp[3]
     # the cascade law's Kalman estimate starts at the same rest state, holding the force
-    xc[KF][:9] = xc[:9]
+    xc[KF][:N_PLANT_LOOP] = xc[:N_PLANT_LOOP]
     xc[IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
     xc[IDX["previous_measurement"]] = xp[0]
     xc[IDX["previous_u_star"]] = xp[3]
     return xc
+
+
+@cache
+def _continuous_jacobian() -> ca.Function:
+    """``J(c, held, p, gains, cm, aux)``: d(rhs)/dc of the continuous part within a sample.
+
+    The rhs is the graph's own (:func:`eha_design.sim.graph.build_parts`, PID structure: the
+    plant, speed and current PI loops and the filter do not depend on the outer controller,
+    whose output u* is held over the sample).
+    """
+    _, rhs = graph.build_parts("pid")
+    c, held = ca.SX.sym("c", rhs.size1_in(0)), ca.SX.sym("held", rhs.size1_in(1))
+    p, g = ca.SX.sym("p", rhs.size1_in(2)), ca.SX.sym("g", rhs.size1_in(3))
+    cm, aux = ca.SX.sym("cm", rhs.size1_in(4)), ca.SX.sym("aux", rhs.size1_in(5))
+    return ca.Function("eha_cont_jac", [c, held, p, g, cm, aux],
+                       [ca.jacobian(rhs(c, held, p, g, cm, aux), c)])
+
+
+def continuous_eigenvalues(model: Model, design: Design) -> np.ndarray:
+    """Eigenvalues [rad/s] of the continuous part RK4 integrates within one sample, linearised.
+
+    The continuous part is the 5-state plant, the speed and current PI loops (as continuous
+    loops) and the feedback filter (``N_PLANT_LOOP`` states; the ESO is advanced exactly and
+    the outer controller's output is held). Its Jacobian is taken from the graph's own rhs at
+    the holding point (:func:`initial_state`) with each combination of the two drive limits
+    active (none, current reference limited, voltage saturated, both): the plant is affine in
+    its states, so these four cover every linearisation the limits can produce.
+
+    Parameters
+    ----------
+    model : Model
+    design : Design
+        Its speed/current loop gains and feedback filter are used.
+
+    Returns
+    -------
+    ndarray of complex, shape (4 * N_PLANT_LOOP,)
+        The eigenvalues of the four linearisations [rad/s].
+    """
+    p = parameter_vector(model)
+    cm = model_coefficients(model, p)
+    gains = gain_vector(design, "pid")
+    aux = _aux(model, design, None, None, None)
+    xc = initial_state(model, "pid", design, cm=cm)[:N_CONT]
+    held = np.array([xc[3], xc[0], xc[3], model.load.force, 0.0])
+    m = model.motor
+    kp_c = design.current_loop.kp
+    i_s, c_s = IDX["speed_integral"], IDX["current_integral"]
+    # Integral states that put the limits in force: far beyond a limit, or at the holding value.
+    u_hold = xc[c_s]
+    cases = [(xc[i_s], u_hold),
+             (10 * m.current_limit, u_hold - kp_c * (m.current_limit - xc[4])),
+             (xc[i_s], 10 * m.bus_voltage),
+             (10 * m.current_limit, 10 * m.bus_voltage)]
+    jac = _continuous_jacobian()
+    out = []
+    for s_int, c_int in cases:
+        c = xc.copy()
+        c[i_s], c[c_s] = s_int, c_int
+        J = np.asarray(jac(c, held, p, gains, cm, aux), dtype=float)[:N_PLANT_LOOP, :N_PLANT_LOOP]
+        out.append(np.linalg.eigvals(J))
+    return np.concatenate(out)
+
+
+def check_substeps(n_sub, model: Model, design: Design) -> int:
+    """An explicit substep count, validated: an integer in [1, MAX_SUBSTEPS] whose RK4 step
+    keeps the fastest continuous mode inside RK4's stability region (``|lambda_max| Ts /
+    n_sub <=`` :data:`RK4_STABILITY_RADIUS`); otherwise ParameterError naming the smallest
+    stable count. Below :func:`substeps_for` but stable is allowed (a speed/accuracy trade)."""
+    if isinstance(n_sub, bool) or not isinstance(n_sub, int | np.integer) \
+            or not 1 <= n_sub <= MAX_SUBSTEPS:
+        raise ParameterError(f"n_sub must be an integer in [1, {MAX_SUBSTEPS}] (RK4 substeps per "
+                             f"sample); received {n_sub!r}")
+    lam = float(np.abs(continuous_eigenvalues(model, design)).max())
+    Ts = design.sample_time
+    if lam * Ts / n_sub > RK4_STABILITY_RADIUS:
+        need = math.ceil(lam * Ts / RK4_STABILITY_RADIUS)
+        raise ParameterError(
+            f"n_sub = {n_sub} is unstable for RK4 on {model.name!r}: its fastest continuous mode "
+            f"|lambda| = {lam:.4g} rad/s gives |lambda| h = {lam * Ts / n_sub:.3g} > "
+            f"{RK4_STABILITY_RADIUS} (h = {Ts:g} s / n_sub); n_sub must be >= {need} "
+            f"(default substeps_for: {substeps_for(model, design)})")
+    return int(n_sub)
+
+
+def substeps_for(model: Model, design: Design | None = None, sample_time: float | None = None,
+                 *, bound: float = RK4_STEP_BOUND) -> int:
+    """RK4 substeps per controller sample, from the fastest mode of the continuous part.
+
+    Rule: ``n_sub = ceil(|lambda_max| Ts / bound)``, so that the RK4 step ``h = Ts / n_sub``
+    satisfies ``|lambda_max| h <= bound``, where ``lambda_max`` is the eigenvalue of largest
+    modulus of :func:`continuous_eigenvalues` (plant, speed and current PI loops and filter,
+    linearised at the holding point with and without the drive limits active); then raised
+    to a multiple of the discrete drive-loop updates per sample, if any.
+
+    Why ``bound = 1`` (:data:`RK4_STEP_BOUND`): RK4 is stable for ``|lambda h| <=``
+    :data:`RK4_STABILITY_RADIUS` (2.6) in every left-half-plane direction, so the bound keeps
+    a factor 2.6 of margin for modes the linearisation misses; and at ``|lambda h| = 1`` RK4's
+    one-step factor ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` differs from ``exp(z)`` by at
+    most 0.0083 (z^5/120 to leading order) in any left-half-plane direction, 2.6e-4 at 0.5,
+    where the fastest modes (the current loop, the hydraulic mode) are damped within a
+    sample. Measured against the ``backend="reference"`` integrator (SciPy LSODA, rtol 1e-10)
+    by ``python benchmarks/bench_substeps.py`` (README of ``benchmarks/``).
+
+    Parameters
+    ----------
+    model : Model
+    design : Design, optional
+        Default :func:`eha_design.tuning.resolve.design_for(model)`.
+    sample_time : float, optional
+        Controller sample time Ts [s]; default ``design.sample_time``.
+    bound : float
+        Upper bound on ``|lambda_max| h`` [-], in (0, RK4_STABILITY_RADIUS].
+
+    Returns
+    -------
+    int
+        n_sub in [1, MAX_SUBSTEPS].
+
+    Raises
+    ------
+    ParameterError
+        If ``bound`` or ``sample_time`` is out of range, or the rule needs more than
+        :data:`MAX_SUBSTEPS` substeps (the message gives |lambda_max| and the sample time).
+
+    Examples
+    --------
+    >>> from eha_design.model.params import load_model
+    >>> substeps_for(load_model("wang2021"))
+    10
+    """
+    if design is None:  # python-control (0.9 s of import) is loaded only for a default design
+        from ..tuning.resolve import design_for
+
+        design = design_for(model)
+    Ts = design.sample_time if sample_time is None else sample_time
+    if isinstance(Ts, bool) or not isinstance(Ts, int | float) or not (math.isfinite(Ts)
+                                                                       and Ts > 0):
+        raise ParameterError(f"sample_time must be a finite number > 0 s; received {Ts!r}")
+    if isinstance(bound, bool) or not isinstance(bound, int | float) \
+            or not 0 < bound <= RK4_STABILITY_RADIUS:
+        raise ParameterError(f"bound must lie in (0, {RK4_STABILITY_RADIUS}] (|lambda| h of "
+                             f"RK4); received {bound!r}")
+    lam = float(np.abs(continuous_eigenvalues(model, design)).max())
+    n = max(1, math.ceil(lam * Ts / bound * (1 - 1e-12)))
+    for loop in (design.speed_loop, design.current_loop):
+        # A discrete drive loop updates M = Ts / ts times per sample, on substep boundaries.
+        m_ = round(Ts / loop.sample_time) if loop.sample_time > 0 else 0
+        if m_ and n % m_:
+            n = m_ * math.ceil(n / m_)
+    if n > MAX_SUBSTEPS:
+        raise ParameterError(
+            f"the continuous part of {model.name!r} has a mode at |lambda| = {lam:.4g} rad/s: "
+            f"|lambda| h <= {bound:g} needs {n} RK4 substeps per {Ts:g} s sample, above "
+            f"MAX_SUBSTEPS = {MAX_SUBSTEPS}; shorten the sample time or slow the drive loops")
+    return n
 
 
 @dataclass
@@ -226,6 +419,9 @@ class Prepared:
     gains: np.ndarray
     cm: np.ndarray
     aux: np.ndarray
+    #: The per-plant options of :func:`prepare` (load, x0, plant_state, friction, limits) and
+    #: the design, so that :func:`prepare_variant` can redo the per-plant inputs.
+    options: dict = field(default_factory=dict, repr=False)
 
     def step(self, eso_input: bool = False):
         """The (cached) step function of this structure (see graph.build_step)."""
@@ -279,7 +475,8 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
             friction: dict | None = None, speed_limit: float | None = None,
             speed_rate_limit: float | None = None, controller_model: Model | None = None,
             estimates: str = "eso") -> Prepared:
-    """The numeric inputs of one run (arguments as :func:`simulate`)."""
+    """The numeric inputs of one run (arguments as :func:`simulate`; ``law=None``: the
+    design's law for SMC / DV-SMC)."""
     graph.check_controller(controller)
     if design is None:  # python-control (0.9 s of import) is loaded only for a default design
         from ..tuning.resolve import design_for
@@ -313,11 +510,7 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     elif lo < 0.0 or hi > model.cylinder.stroke:
         raise ParameterError(f"reference must lie in the stroke [0, {model.cylinder.stroke:g}] "
                              f"m; received values in [{lo:g}, {hi:g}] m")
-    load_profile = as_profile(model.load.force if load is None else load, name="load",
-                              initial=model.load.force)
-    if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
-        load_profile = Constant(float(load))
-    fl = load_profile.value(t)
+    fl = _load_samples(model, load, t)
     if noise is not None:
         nz = np.asarray(noise, dtype=float)
         if nz.shape != (K + 1,) or not np.isfinite(nz).all():
@@ -337,12 +530,8 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
     cm = (model_coefficients(model, p) if controller_model is None else
           model_coefficients(controller_model)) * np.array([k**2, k**3, k**2, k])
     updates = _inner_updates(design)
-    if n_sub is None:
-        # the default substep count, raised to a multiple of the discrete drive-loop rates
-        n_sub = DEFAULT_SUBSTEPS
-        for m_ in updates.values():
-            if m_:
-                n_sub = math.lcm(n_sub, m_) if n_sub % m_ else n_sub
+    # Default: the substep count of the fastest continuous mode (a multiple of the drive rates).
+    n_sub = substeps_for(model, design) if n_sub is None else check_substeps(n_sub, model, design)
     structure = dict(law=law, n_sub=n_sub, **updates,
                      filtered=design.feedback_filter_hz > 0, observer_input=observer_input,
                      friction=bool(friction), reaching="sat", variant=design.observer.variant,
@@ -353,18 +542,36 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         structure["reaching"] = getattr(design, controller).reaching
     cascade_data = None
     if law == "cascade":
-        from .cascade import cascade_data as _cascade_data
-
         if design.cascade is None:
             raise DesignError("law='cascade' needs a design with a [design.cascade] block")
         structure["horizon"] = design.cascade.horizon
+        # the controller's model is the plant it believes in, not time-scaled (the ZOH model
+        # and the Kalman filter resolve modes above Nyquist)
         cascade_data = _cascade_data(model if controller_model is None else controller_model,
                                      design, controller, filtered=structure["filtered"])
     graph.Structure(controller, **structure)  # validates
     xc0 = initial_state(model, controller, design, x0=x0, F_L0=float(fl[0]), cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
     aux = _aux(model, design, speed_limit, speed_rate_limit, friction)
-    h = Ts / structure["n_sub"]
+    _check_friction(model, aux, Ts / structure["n_sub"], friction)
+    options = dict(design=design, load=load, x0=x0, plant_state=plant_state,
+                   observer_input=observer_input, friction=friction, speed_limit=speed_limit,
+                   speed_rate_limit=speed_rate_limit)
+    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
+                    gain_vector(design, controller, cm, law=law, cascade_data=cascade_data),
+                    cm, aux, options)
+
+
+def _load_samples(model: Model, load, t: np.ndarray) -> np.ndarray:
+    """The load force FL [N] at the samples ``t`` (default the model's constant load)."""
+    load_profile = as_profile(model.load.force if load is None else load, name="load",
+                              initial=model.load.force)
+    if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
+        load_profile = Constant(float(load))
+    return load_profile.value(t)
+
+
+def _check_friction(model: Model, aux: np.ndarray, h: float, friction) -> None:
     if friction:
         slope = aux[7] / aux[9]
         if slope * h / model.load.mass > 2.5:
@@ -372,9 +579,39 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
                 f"friction regularisation too stiff for RK4 with h = {h:g} s: static/v_eps = "
                 f"{slope:g} N/(m/s) needs regularisation_velocity >= "
                 f"{aux[7] * h / (2.5 * model.load.mass):.3g} m/s or more substeps")
-    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
-                    gain_vector(design, controller, cm, law=law, cascade_data=cascade_data),
-                    cm, aux)
+
+
+def prepare_variant(prep: Prepared, model: Model) -> Prepared:
+    """``prep`` for another plant ``model``: the per-plant inputs recomputed, the rest shared.
+
+    The plant parameters ``p``, the initial state ``xc0`` (at rest holding this plant's load),
+    the load samples ``F_L`` and the limits ``aux`` come from ``model``; the reference, noise,
+    structure, gains and the controller's model ``cm`` stay those of ``prep`` (a controller
+    tuned for the plant ``prep`` was prepared with). The result equals
+    ``prepare(model, ..., controller_model=M)`` with ``M`` the controller's model of
+    ``prep``, at a fraction of its cost (no reference sampling, no gain computation), which
+    is what batches and sweeps of plant variations need.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`prepare` on the per-plant inputs (x0 outside this plant's stroke, a friction
+        regularisation too stiff for its mass, ...).
+    """
+    o = prep.options
+    if not o:
+        raise ParameterError("prepare_variant needs a Prepared made by prepare()")
+    design = o["design"]
+    if not 0.0 <= o["x0"] <= model.cylinder.stroke:
+        raise ParameterError(f"x0 must lie in the stroke [0, {model.cylinder.stroke}] m; "
+                             f"received {o['x0']!r}")
+    fl = _load_samples(model, o["load"], prep.time)
+    xc0 = initial_state(model, prep.controller, design, x0=o["x0"], F_L0=float(fl[0]),
+                        cm=prep.cm, plant_state=o["plant_state"],
+                        observer_input=o["observer_input"])
+    aux = _aux(model, design, o["speed_limit"], o["speed_rate_limit"], o["friction"])
+    _check_friction(model, aux, prep.sample_time / prep.structure["n_sub"], o["friction"])
+    return replace(prep, xc0=xc0, F_L=fl, p=parameter_vector(model), aux=aux)
 
 
 def _rollout(prep: Prepared, backend: str):
@@ -403,7 +640,7 @@ def _rollout(prep: Prepared, backend: str):
         O = np.asarray(step1.map(len(X))(starts.T, prep.ref.T, prep.F_L[None], prep.noise[None],
                                          prep.p, prep.gains, prep.cm, prep.aux)[1]).T
         return X, O
-    raise ParameterError(f"backend must be one of {BACKENDS}; received {backend!r}")
+    raise Backend.error("backend", backend)
 
 
 def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
@@ -468,8 +705,7 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
                              f"{on_divergence!r}")
     if end_stops not in ("warn", "raise"):
         raise ParameterError(f"end_stops must be 'warn' or 'raise'; received {end_stops!r}")
-    if controller not in CONTROLLERS:
-        raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
+    Controller.parse(controller, "controller")
     if design is None:  # python-control (0.9 s of import) is loaded only for a default design
         from ..tuning.resolve import design_for
 
@@ -570,7 +806,12 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
     OUT : ndarray (B, K+1, len(OUT_NAMES))
     """
     models = [model] if models is None else list(models)
-    preps = [prepare(m, controller, reference, duration, design, **options) for m in models]
+    if options.get("controller_model") is not None:
+        # one controller's model for every run: only the per-plant inputs differ
+        first = prepare(models[0], controller, reference, duration, design, **options)
+        preps = [first] + [prepare_variant(first, m) for m in models[1:]]
+    else:  # each run's controller knows its own plant
+        preps = [prepare(m, controller, reference, duration, design, **options) for m in models]
     B = max(len(preps), 1 if gains is None else len(gains))
     if len(preps) not in (1, B):
         raise ParameterError(f"models ({len(preps)}) and gains ({B}) must have the same count")
