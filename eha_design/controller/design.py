@@ -53,7 +53,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..choices import ObserverVariant, Placement, Reaching
+from ..choices import Law, ObserverVariant, Placement, Reaching
 from ..errors import DesignError, IncompleteDesignError
 from ..model.params import read_toml_section
 from ..validate import CheckedFields, choice, number
@@ -214,7 +214,7 @@ class CascadeGains(_Block):
 #: ("continuous"), its printed Eq. 14/21 ("printed"), the sampled-data law on the reduced model
 #: with the ESO ("sampled"), or the cascade law with its Kalman filter ("cascade", needs a
 #: ``[design.cascade]`` block).
-DESIGN_LAWS = ("continuous", "printed", "sampled", "cascade")
+DESIGN_LAWS = Law.values()
 
 
 @dataclass(frozen=True)
