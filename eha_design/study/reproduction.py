@@ -32,6 +32,7 @@ from ..sim.references import Sine
 from ..sim.results import jsonable
 from ..sim.run import simulate
 from ..tuning.resolve import design_for
+from ..tuning.defaults import paper_design
 from ..verify import errata
 from ..verify.checks import check_design
 from .report import Report, fmt
@@ -135,8 +136,11 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     doc.table(["item", "where", "verdict"], [[i.key, i.where, i.verdict] for i in items])
     tick("reduced form and errata")
 
-    # 3. Design and stability checks.
-    design = design_for(model)
+    # 3. Design and stability checks. The paper's controllers run as the paper ran them (the
+    # continuous laws with the ESO, paper_design); the toolkit's default cascade controllers
+    # run beside them (section 6).
+    default = design_for(model)
+    design = paper_design(model) if default.law == "cascade" else default
     rows = check_design(model, design)
     results["design"] = design.to_dict()
     results["checks"] = [r.to_dict() for r in rows]
@@ -257,6 +261,13 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
         for c in ("smc", "dvsmc"):
             extra[f"{c}_{law}"] = {f"{s * 1e3:g}mm": _metrics(simulate(
                 model, c, s, duration=t_step, design=design, law=law)) for s in STEPS}
+    if default.law == "cascade":  # the toolkit's default controllers on the same scenarios
+        for c in ("smc", "dvsmc"):
+            extra[f"{c}_cascade"] = {f"{s * 1e3:g}mm": _metrics(simulate(
+                model, c, s, duration=t_step, design=default)) for s in STEPS}
+            r = simulate(model, c, sine, duration=t_sine, design=default)
+            extra[f"{c}_cascade"]["sine_max_abs_error_m"] = float(np.max(np.abs(r.x -
+                                                                               r.reference)))
     for c in ("smc", "dvsmc"):  # the law alone: true states instead of the ESO's estimates
         extra[f"{c}_true_states"] = {f"{s * 1e3:g}mm": _metrics(simulate(
             model, c, s, duration=t_step, design=design, estimates="true")) for s in STEPS}
@@ -330,7 +341,11 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
                        ("dvsmc_continuous", "DV-SMC, continuous law"),
                        ("dvsmc_sampled", "DV-SMC, sampled-data law"),
                        ("smc_true_states", "SMC, true states (no ESO)"),
-                       ("dvsmc_true_states", "DV-SMC, true states (no ESO)")):
+                       ("dvsmc_true_states", "DV-SMC, true states (no ESO)"),
+                       ("smc_cascade", "SMC ξ = 1, cascade law + Kalman (default design)"),
+                       ("dvsmc_cascade", "DV-SMC, cascade law + Kalman (default design)")):
+        if key not in extra:
+            continue
         brow.append([label] + [f"{extra[key][f'{s * 1e3:g}mm']['overshoot_m'] * 1e3:.3f} / "
                                f"{fmt(extra[key][f'{s * 1e3:g}mm']['settling_time_s'])}"
                                for s in STEPS])
