@@ -16,8 +16,8 @@ from eha_design.controller import laws
 from eha_design.controller.cascade_law import (
     MOVE_WEIGHT,
     NK,
-    U,
     U_PREV,
+    U,
     cascade_law,
     controller_function,
     data_layout,

@@ -58,13 +58,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cache
 
+import casadi as ca
 import sympy as sp
 
 from ..errors import DesignError
+from ..model.symbolic import to_casadi
 from .laws import (
     E0,
     E1,
     E2,
+    GAINS,
     REFERENCE,
     TS,
     Surface,
@@ -298,8 +301,6 @@ def data_size(horizon: int = HORIZON) -> int:
 
 
 def _block(data, layout, name):
-    import casadi as ca
-
     off, (r, c) = layout[name]
     return ca.reshape(data[off:off + r * c], r, c)
 
@@ -328,8 +329,8 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     """
     import casadi as ca
 
-    from .laws import GAINS, REFERENCE, TS, sigma as sigma_sym
-    from ..model.symbolic import to_casadi
+    from .laws import REFERENCE, TS
+    from .laws import sigma as sigma
 
     law = cascade_law(surface_kind, reaching, horizon)
     layout = data_layout(horizon)
@@ -363,11 +364,11 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     (sigma_now,) = to_casadi([law.sigma], values)
     s_in = ca.SX.sym("s")
     flow_values = {k: v for k, v in values.items() if k in law.targets[0].free_symbols}
-    flow_values[sigma_sym] = s_in
-    (flow_expr,) = to_casadi([reaching_flow(reaching, sigma_sym)], flow_values)
+    flow_values[sigma] = s_in
+    (flow_expr,) = to_casadi([reaching_flow(reaching, sigma)], flow_values)
     flow = ca.Function("reaching_flow", [s_in, gains], [flow_expr])
     target = sigma_now
-    for j, t in enumerate(target_symbols(horizon)):
+    for t in target_symbols(horizon):
         target = flow(target, gains)
         values[t] = target
     (u_ls,) = to_casadi([law.u], values)

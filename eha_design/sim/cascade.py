@@ -48,10 +48,10 @@ from ..controller.cascade_law import (
     data_layout,
     data_size,
 )
-from ..errors import DesignError
-from .graph import drive_rhs_function
-from ..model.plant import parameter_vector
 from ..controller.zoh import zoh
+from ..errors import DesignError
+from ..model.plant import parameter_vector
+from .graph import drive_rhs_function
 
 __all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "cascade_data", "cascade_model",
            "controller_data", "loop_analysis",

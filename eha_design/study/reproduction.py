@@ -31,8 +31,8 @@ from ..sim import plots
 from ..sim.references import Sine
 from ..sim.results import jsonable
 from ..sim.run import simulate
-from ..tuning.resolve import design_for
 from ..tuning.defaults import paper_design
+from ..tuning.resolve import design_for
 from ..verify import errata
 from ..verify.checks import check_design
 from .report import Report, fmt

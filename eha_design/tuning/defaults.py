@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.design import Design, DVSMCGains, CascadeGains, ObserverGains, SMCGains
+from ..controller.design import CascadeGains, Design, DVSMCGains, ObserverGains, SMCGains
 from ..controller.laws import model_coefficients
 from ..errors import DesignError
 from ..model.params import Model
