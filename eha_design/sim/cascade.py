@@ -345,10 +345,23 @@ def _data_cached(key, cmod, model, kb):
     if key not in _DATA:
         if len(_DATA) > 256:
             _DATA.clear()
-        kal = kalman_design(model, cmod, kb.disturbance_rate,
-                            (kb.position_noise, kb.speed_noise, kb.current_noise))
-        _DATA[key] = controller_data(cmod, kal, kb.horizon)
+        _DATA[key] = controller_data(cmod, _kalman_cached(model, cmod, kb), kb.horizon)
     return _DATA[key]
+
+
+_KAL: dict = {}
+
+
+def _kalman_cached(model, cmod, kb) -> KalmanDesign:
+    """:func:`kalman_design` for the design's block, cached by the model's content."""
+    key = (cmod.Phi.tobytes(), cmod.C.tobytes(), tuple(_scales(model)), kb.disturbance_rate,
+           kb.position_noise, kb.speed_noise, kb.current_noise)
+    if key not in _KAL:
+        if len(_KAL) > 256:
+            _KAL.clear()
+        _KAL[key] = kalman_design(model, cmod, kb.disturbance_rate,
+                                  (kb.position_noise, kb.speed_noise, kb.current_noise))
+    return _KAL[key]
 
 
 @dataclass(frozen=True)
@@ -366,6 +379,22 @@ class LoopAnalysis:
     step_overshoot: float
 
 
+@lru_cache(maxsize=32)
+def _loop_jacobian(controller, reaching, horizon, sample_time, filtered) -> ca.Function:
+    """Exact Jacobians of the cascade controller at rest, limits inactive (cached per
+    structure): ``J(y, x_prev, u_prev, r, data, gains, move_weight, kp) -> (du/d(y, x_prev,
+    u_prev), dx_hat/d(y, x_prev, u_prev), du/dr)``."""
+    f = controller_function(controller, reaching, horizon, sample_time, filtered)
+    y, xp, up, r = ca.SX.sym("y", 3), ca.SX.sym("xp", NK), ca.SX.sym("up"), ca.SX.sym("r")
+    data = ca.SX.sym("data", f.size1_in(4))
+    gains = ca.SX.sym("gains", f.size1_in(5))
+    lam, kp = ca.SX.sym("lam"), ca.SX.sym("kp")
+    u, _, xh = f(ca.vertcat(r, 0, 0, 0), y, xp, up, data, gains, lam, ca.DM([1e300, 1e300]), kp)
+    v = ca.vertcat(y, xp, up)
+    return ca.Function("cascade_loop_jacobian", [y, xp, up, r, data, gains, lam, kp],
+                       [ca.jacobian(u, v), ca.jacobian(xh, v), ca.jacobian(u, r)])
+
+
 def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
                   n_freq: int = 400) -> LoopAnalysis:
     """Linearise the cascade law (its CasADi function, by exact Jacobians) on ``plant``'s ZOH
@@ -381,17 +410,12 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     data = cascade_data(model, design, controller)
     block = getattr(design, controller)
     gains = [getattr(block, str(s)) for s in laws.GAINS[controller]]
-    f = controller_function(controller, block.reaching, kb.horizon, design.sample_time,
-                            cm_ctrl.filtered)
-    y, xp, up, r = ca.SX.sym("y", 3), ca.SX.sym("xp", NK), ca.SX.sym("up"), ca.SX.sym("r")
-    u, _, xh = f(ca.vertcat(r, 0, 0, 0), y, xp, up, data, gains, kb.move_weight,
-                 [1e300, 1e300], design.speed_loop.kp)
-    v = ca.vertcat(y, xp, up)
-    J = ca.Function("J", [y, xp, up, r], [ca.jacobian(u, v), ca.jacobian(xh, v),
-                                         ca.jacobian(u, r)])
+    J = _loop_jacobian(controller, block.reaching, kb.horizon, design.sample_time,
+                       cm_ctrl.filtered)
     # a reference a hair off the state keeps sigma inside the layer but away from sign(0)
-    Ju, Jx, ur = (np.asarray(v, dtype=float)
-                  for v in J(np.zeros(3), np.zeros(NK), 0.0, 1e-9 * model.cylinder.stroke))
+    Ju, Jx, ur = (np.asarray(v, dtype=float) for v in J(
+        np.zeros(3), np.zeros(NK), 0.0, 1e-9 * model.cylinder.stroke, data, gains,
+        kb.move_weight, design.speed_loop.kp))
     uy, ux, uu = Ju[0, :3], Ju[0, 3:3 + NK], Ju[0, -1]
     xy, xx, xu = Jx[:, :3], Jx[:, 3:3 + NK], Jx[:, -1]
     # state (X_k, xhat_{k-1}, u_{k-1}) -> (X_{k+1}, xhat_k, u_k), y_k = C X_k; input d_k adds to
@@ -414,8 +438,7 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     w = np.linspace(1e-3, math.pi, n_freq)
     S = np.array([1.0 + Cu @ np.linalg.solve(np.exp(1j * wi) * np.eye(n) - A, B) for wi in w])
     k = int(np.argmax(np.abs(S)))
-    kal = kalman_design(model, cm_ctrl, kb.disturbance_rate,
-                        (kb.position_noise, kb.speed_noise, kb.current_noise))
+    kal = _kalman_cached(model, cm_ctrl, kb)
     # unit reference step from rest, over 10 time constants of the surface
     Br = np.zeros(n)
     Br[:NK] = cm_plant.Gamma * float(ur[0, 0])
