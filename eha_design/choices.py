@@ -25,6 +25,7 @@ eha_design.errors.ChoiceError: backend must be one of ('c', 'casadi', 'reference
 from __future__ import annotations
 
 from enum import StrEnum
+from functools import cache
 from typing import Any, Self
 
 from .errors import ChoiceError
@@ -45,6 +46,7 @@ class Choice(StrEnum):
     """Base class of the options: a string enum with parsing and the list of values."""
 
     @classmethod
+    @cache  # per class: the members never change, and options are checked on every run
     def values(cls) -> tuple[str, ...]:
         """The allowed values, in definition order."""
         return tuple(m.value for m in cls)

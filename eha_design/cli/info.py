@@ -61,21 +61,33 @@ def _number(v: float) -> str:
     return f"{v:.6g}" if math.isfinite(v) else str(v)
 
 
-def info_dict(model) -> dict:
-    """Everything ``info`` shows, as a JSON-ready dict."""
+def _derived(model) -> tuple[dict, dict, list]:
+    """Derived quantities, their units and the plausibility findings (the slow part: SymPy,
+    CasADi and python-control are imported only here)."""
     from ..model.derived import UNITS, derived_quantities, plausibility
+
+    return (derived_quantities(model).to_dict(), dict(UNITS),
+            [f.to_dict() for f in plausibility(model)])
+
+
+def info_dict(model) -> dict:
+    """Everything ``info`` shows, as a JSON-ready dict (the derived part cached on disk by
+    the model's values, :mod:`eha_design.diskcache`)."""
+    from ..diskcache import cached
     from ..model.params import parameter_keys, parameter_unit
 
     params = {k: {"value": model.value(k), "unit": parameter_unit(k),
                   "source": model.sources.get(k, "")} for k in parameter_keys()}
+    derived, units, findings = cached("info", (model.name, model.to_dict()),
+                                      lambda: _derived(model))
     return {
         "model": model.name,
         "source": model.source,
         "path": str(model.path) if model.path else None,
         "parameters": params,
-        "derived": derived_quantities(model).to_dict(),
-        "units": dict(UNITS),
-        "findings": [f.to_dict() for f in plausibility(model)],
+        "derived": derived,
+        "units": units,
+        "findings": findings,
     }
 
 

@@ -26,7 +26,6 @@ import math
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm
 
 from ..errors import DesignError
 
@@ -88,6 +87,8 @@ def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     m = B.shape[1]
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A, B
+    from scipy.linalg import expm  # scipy.linalg only when the numeric ZOH is asked for
+
     E = expm(M * Ts)
     return E[:n, :n], E[:n, n:]
 

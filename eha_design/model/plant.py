@@ -80,6 +80,9 @@ DYNAMIC_KEYS = (
     "load.stiffness",
 )  # fmt: skip
 
+#: (section, field) of each of DYNAMIC_KEYS (parameter_vector reads them on every run).
+_DYNAMIC_PATHS = tuple(tuple(k.split(".")) for k in DYNAMIC_KEYS)
+
 STATE_NAMES = ("x", "v", "dp", "omega", "i")
 STATE_UNITS = ("m", "m/s", "Pa", "rad/s", "A")
 
@@ -206,7 +209,7 @@ def parameter_subs(model: Model) -> dict[sp.Symbol, float]:
 
 def parameter_vector(model: Model) -> np.ndarray:
     """The model's values in the order :data:`DYNAMIC_KEYS` (the CasADi input ``p``)."""
-    return np.array([model.value(k) for k in DYNAMIC_KEYS], dtype=float)
+    return np.array([getattr(getattr(model, s), n) for s, n in _DYNAMIC_PATHS], dtype=float)
 
 
 @cache

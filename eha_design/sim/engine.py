@@ -121,6 +121,18 @@ def compiler_available() -> bool:
     return _compiler() is not None
 
 
+_COMPILER_SEEN: dict[tuple, str | None] = {}
+
+
+def compiler_name() -> str | None:
+    """The C compiler the backend would use (``$CC``, gcc, cc or clang), or None (looked up
+    once per ``$CC`` and ``$PATH``)."""
+    env = (os.environ.get("CC"), os.environ.get("PATH"))
+    if env not in _COMPILER_SEEN:
+        _COMPILER_SEEN[env] = _compiler()
+    return _COMPILER_SEEN[env]
+
+
 def _compiler() -> str | None:
     cc = os.environ.get("CC")
     if cc and shutil.which(cc):
@@ -147,9 +159,11 @@ class CompiledRollout:
         self.flags = flags
         self._lib = ctypes.CDLL(str(path))
         fn = self._lib.eha_rollout
-        dp = ctypes.POINTER(ctypes.c_double)
+        # raw addresses (c_void_p): no per-call pointer objects, the arrays are kept alive
+        # by run() for the duration of the call
+        vp = ctypes.c_void_p
         ll = ctypes.c_longlong
-        fn.argtypes = [ll, ll] + [dp, ll] * 8 + [dp, dp, ctypes.POINTER(ll)]
+        fn.argtypes = [ll, ll] + [vp, ll] * 8 + [vp, vp, vp]
         fn.restype = ctypes.c_int
         self._fn = fn
 
@@ -183,22 +197,17 @@ class CompiledRollout:
         OUT = np.empty((B, K, N_OUT))
         done = np.zeros(B, dtype=np.int64)
         threads = max(1, min(int(threads), B))
-        chunks = np.array_split(np.arange(B), threads)
+        chunks = [np.arange(B)] if threads == 1 else np.array_split(np.arange(B), threads)
 
         def work(idx):
             if idx.size == 0:
                 return 0
             b0 = int(idx[0])
             cargs = []
-            for a, stride in arrays:
-                view = a.reshape(-1)[b0 * stride:] if stride else a.reshape(-1)
-                cargs += [view.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), stride]
-            xs = X.reshape(-1)[b0 * K * N_STATE:]
-            os_ = OUT.reshape(-1)[b0 * K * N_OUT:]
-            return self._fn(idx.size, K, *cargs,
-                            xs.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
-                            os_.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
-                            done[b0:].ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)))
+            for a, stride in arrays:  # contiguous float64: run b starts 8 * b * stride bytes in
+                cargs += [a.ctypes.data + 8 * b0 * stride, stride]
+            return self._fn(idx.size, K, *cargs, X.ctypes.data + 8 * b0 * K * N_STATE,
+                            OUT.ctypes.data + 8 * b0 * K * N_OUT, done.ctypes.data + 8 * b0)
 
         if threads == 1:
             codes = [work(chunks[0])]
@@ -353,14 +362,15 @@ def reference_rollout(sample: ca.Function, rhs: ca.Function, Ts: float, xc0, ref
 
 def first_bad(X: np.ndarray, limits: dict[int, float]) -> tuple[int, int] | None:
     """``(sample, state index)`` of the first non-finite state or one beyond its limit."""
+    idx = list(limits)
+    lim = np.array(list(limits.values()))
+    # fast path: every state finite and within its limit (NaN fails both tests)
+    if np.isfinite(X).all() and (np.abs(X[:, idx]) <= lim).all():
+        return None
     bad = ~np.isfinite(X)
-    idx = np.fromiter(limits, dtype=int)
-    lim = np.fromiter(limits.values(), dtype=float)
     with np.errstate(invalid="ignore"):
         bad[:, idx] |= np.abs(X[:, idx]) > lim
     rows = bad.any(axis=1)
-    if not rows.any():
-        return None
     k = int(np.argmax(rows))
     return k, int(np.argmax(bad[k]))
 
@@ -374,4 +384,5 @@ def default_threads() -> int:
 
 
 __all__ = ["CompiledRollout", "cache_dir", "casadi_rollout", "compiled", "compiler_available",
+           "compiler_name",
            "default_threads", "first_bad", "reference_rollout", "rollout_function"]

@@ -35,9 +35,21 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy.integrate import trapezoid as _trapezoid
 
 from ..errors import ParameterError
+
+
+def trapezoid(y: Any, x: Any, axis: int = -1) -> Any:
+    """Trapezoidal rule ``sum(diff(x) (y[1:] + y[:-1]) / 2)`` along ``axis`` (1-D ``x``), the
+    expression of :func:`scipy.integrate.trapezoid`, without importing scipy.integrate
+    (about 0.3 s of start-up for every command)."""
+    y = np.asarray(y, dtype=float)
+    x = np.asarray(x, dtype=float)
+    y = np.moveaxis(y, axis, -1)
+    return np.sum(np.diff(x) * (y[..., 1:] + y[..., :-1]) / 2.0, axis=-1)
+
+
+_trapezoid = trapezoid
 
 # --------------------------------------------------------------------------- validation
 

@@ -252,6 +252,27 @@ class SimResult:
         put("meta", dict(self.meta))
         put("units", dict(self.units))
 
+    @classmethod
+    def _from_engine(cls, time, states, reference, outputs, flags, events, meta, state_names,
+                     units) -> SimResult:
+        """A record of arrays the simulation engine has just built (right shapes and dtypes
+        by construction): stored as read-only views, without the checks and copies of
+        ``__init__``, which would cost as much as a short compiled run."""
+        def ro(a: np.ndarray) -> np.ndarray:
+            v = a.view()
+            v.setflags(write=False)
+            return v
+
+        obj = object.__new__(cls)
+        for name, value in (("time", ro(time)), ("states", ro(states)),
+                            ("reference", ro(reference)),
+                            ("outputs", {k: ro(v) for k, v in outputs.items()}),
+                            ("flags", {k: ro(v) for k, v in flags.items()}),
+                            ("events", list(events)), ("meta", dict(meta)),
+                            ("state_names", tuple(state_names)), ("units", dict(units))):
+            object.__setattr__(obj, name, value)
+        return obj
+
     # ------------------------------------------------------------------ access
 
     def __len__(self) -> int:

@@ -62,6 +62,7 @@ import numpy as np
 from ..choices import Backend, Controller
 from ..controller import laws, observer
 from ..controller.design import Design
+from ..diskcache import cached
 from ..errors import DesignError, ParameterError, SimulationError
 from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
@@ -132,8 +133,9 @@ def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarra
     key = (design, controller, None if model_coeffs is None else
            tuple(np.asarray(model_coeffs, dtype=float).ravel().tolist()))
     hit = _GAIN_CACHE.get(key)
-    if hit is None:
-        hit = _gain_vector(design, controller, model_coeffs)
+    if hit is None:  # the disk layer spares a new process the SymPy ESO gains
+        hit = cached("gains", (repr(design), *key[1:]),
+                     lambda: _gain_vector(design, controller, model_coeffs))
         if len(_GAIN_CACHE) >= GAIN_CACHE_SIZE:
             _GAIN_CACHE.clear()
         _GAIN_CACHE[key] = hit
@@ -169,8 +171,8 @@ def model_coefficients(model: Model, p: np.ndarray | None = None) -> np.ndarray:
     if key not in _CM_CACHE:
         if len(_CM_CACHE) > 10000:
             _CM_CACHE.clear()
-        cm = graph.model_coefficient_function()(p)
-        _CM_CACHE[key] = np.asarray(cm, dtype=float).ravel()
+        _CM_CACHE[key] = cached("model_coefficients", key, lambda: np.asarray(
+            graph.model_coefficient_function()(p), dtype=float).ravel())
     return _CM_CACHE[key].copy()
 
 
@@ -250,8 +252,12 @@ class Prepared:
                                       self.sample_time)
 
     def runner(self):
-        """The compiled C rollout of this structure (engine.compiled)."""
-        return engine.compiled(self.step(True), self.eso_zoh())
+        """The compiled C rollout of this structure (engine.compiled), found through the disk
+        cache by the structure alone when a previous process built it (no graph rebuilt)."""
+        key = (self.controller, tuple(self.structure.items()), self.sample_time,
+               engine.CFLAGS, engine.compiler_name())
+        return cached("rollout", key,
+                      lambda: engine.compiled(self.step(True), self.eso_zoh()))
 
 
 def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction) -> np.ndarray:
@@ -580,10 +586,10 @@ def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
     if prep.controller == "open-loop":
         ref = np.full(K1, prep.xc0[0])
         meta["reference"] = f"open loop, voltage profile {reference!s}"
-    return SimResult(time=t, states=states[:, :5], reference=ref, outputs=outputs, flags=flags,
-                     events=events, meta=meta, state_names=STATE_NAMES,
-                     units={"u_star_raw": "rad/s", "voltage_peak": "V", "current_ref_peak": "A",
-                            "F_L": "N"})
+    return SimResult._from_engine(
+        time=t, states=states[:, :5], reference=ref, outputs=outputs, flags=flags,
+        events=events, meta=meta, state_names=STATE_NAMES,
+        units={"u_star_raw": "rad/s", "voltage_peak": "V", "current_ref_peak": "A", "F_L": "N"})
 
 
 def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,

@@ -9,7 +9,8 @@ other runs share its batch.
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import trapezoid
+
+from ..sim.metrics import trapezoid
 
 __all__ = ["first_entry", "last_entry", "overshoot", "rise_time", "steady_state_error",
            "time_average"]

@@ -31,11 +31,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from ..errors import ParameterError, SimulationError
 from ..sim.engine import default_threads
 from ..sim.graph import OUT
+from ..sim.metrics import trapezoid
 from ..sim.references import Sine
 from ..sim.run import divergence_limits, gain_vector, prepare, prepare_variant
 from . import metrics as bm

@@ -15,35 +15,35 @@ Examples
 ['bandwidth_rad_s', 'crossover_rad_s', 'error_unit']
 """
 
-from .cascade import (
-    CROSSOVER_RTOL,
-    LOOP_NAMES,
-    PM_ATOL_DEG,
-    CascadeTargets,
-    CascadeTuning,
-    LoopTarget,
-    LoopTuning,
-    tune_cascade,
-)
-from .defaults import default_design, default_outer_gains, design_from_tuning
-from .pid import (
-    GM_INFINITE,
-    PADE_ORDER,
-    InfeasibleTarget,
-    controller_tf,
-    loop_margins,
-    tune_pi,
-    tune_pid,
-)
-from .plants import (
-    closed_current_loop,
-    closed_speed_loop,
-    current_loop_plant,
-    feedback_filter,
-    position_loop_plant,
-    speed_loop_plant,
-)
-from .resolve import design_for
+import importlib
+
+#: Public name -> submodule. Loaded on first use (PEP 562): python-control, which the tuning
+#: needs, takes about a second to import, and ``design_for`` with a cached default design
+#: (the command line's usual path) needs none of it.
+_WHERE = {
+    **dict.fromkeys(("CROSSOVER_RTOL", "LOOP_NAMES", "PM_ATOL_DEG", "CascadeTargets",
+                     "CascadeTuning", "LoopTarget", "LoopTuning", "tune_cascade"), "cascade"),
+    **dict.fromkeys(("default_design", "default_outer_gains", "design_from_tuning"),
+                    "defaults"),
+    **dict.fromkeys(("GM_INFINITE", "PADE_ORDER", "InfeasibleTarget", "controller_tf",
+                     "loop_margins", "tune_pi", "tune_pid"), "pid"),
+    **dict.fromkeys(("closed_current_loop", "closed_speed_loop", "current_loop_plant",
+                     "feedback_filter", "position_loop_plant", "speed_loop_plant"), "plants"),
+    "design_for": "resolve",
+}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted([*globals(), *_WHERE])
+
 
 __all__ = [
     "CROSSOVER_RTOL",

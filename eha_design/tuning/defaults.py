@@ -16,15 +16,18 @@ Examples
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..controller.design import Design, DVSMCGains, ObserverGains, SMCGains
 from ..controller.laws import model_coefficients
+from ..diskcache import cached
 from ..errors import DesignError
 from ..model.params import Model
-from .cascade import CascadeTuning, tune_cascade
+
+if TYPE_CHECKING:
+    from .cascade import CascadeTuning
 
 __all__ = ["CONTROLLER_MODE_FRACTION", "controller_time_scale", "default_controller_model",
            "default_design", "default_outer_gains", "design_from_tuning", "fastest_model_mode"]
@@ -256,6 +259,12 @@ def design_from_tuning(model: Model, tuning: CascadeTuning) -> Design:
 _DEFAULT_CACHE: dict[tuple, Design] = {}
 
 
+def _tuned_default(model: Model) -> Design:
+    from .cascade import tune_cascade  # python-control: imported only when tuning runs
+
+    return design_from_tuning(model, tune_cascade(model, adapt=True))
+
+
 def _model_key(model: Model) -> tuple:
     return tuple((s, tuple(sorted(d.items()))) for s, d in model.to_dict().items())
 
@@ -276,6 +285,7 @@ def default_design(model: Model) -> Design:
     """
     key = _model_key(model)
     if key not in _DEFAULT_CACHE:
-        _DEFAULT_CACHE[key] = design_from_tuning(model, tune_cascade(model, adapt=True))
+        # on disk too: tuning takes seconds and every command-line call would redo it
+        _DEFAULT_CACHE[key] = cached("default_design", key, lambda: _tuned_default(model))
     return _DEFAULT_CACHE[key]
 

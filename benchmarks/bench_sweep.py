@@ -1,0 +1,107 @@
+"""Benchmark of a Monte Carlo sweep on Dask: 10,000 one-second closed-loop runs end to end.
+
+The sweep (:func:`eha_design.sweep.run_sweep`): the default design of ``wang2021``, DV-SMC,
+a 50 %-of-stroke step (50 mm), 1 s per run, the plant scattered (load mass ±20 %, load force
+3-7 kN, leakage ±20 %, bulk modulus ±20 %, all uniform), specs overshoot <= 1 % and settling
+(last entry ±1 %) <= 1 s. End to end means what :func:`run_sweep` times: the templates and
+gains in this process, then per task the sampling, the per-plant inputs, the compiled batch
+and the metrics, and the table assembled here. The cluster's start-up (worker processes,
+imports, the first load of the compiled library) is timed apart.
+
+The same sweep runs on a ``LocalCluster`` of 1 and of 2 single-threaded worker processes,
+alternately ``--repeat`` times (the machine may be shared: ratios come from the same run,
+paired, and the spread is printed); the two tables must be bit-identical. The last line::
+
+    runs=N wall_s=X runs_per_s=X workers=N speedup_2_workers=X
+
+(``wall_s`` and ``runs_per_s`` of the 2-worker sweep, medians; ``speedup_2_workers`` the
+median of the paired ratios 1-worker / 2-worker time.)
+
+Run::
+
+    python benchmarks/bench_sweep.py              # 10,000 runs, 3 repeats
+    python benchmarks/bench_sweep.py --runs 2000 --repeat 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+
+
+def sweep_spec(runs: int):
+    from eha_design.model.params import load_model
+    from eha_design.sweep import SweepSpec, parse_distribution, parse_scenario, parse_spec
+
+    model = load_model("wang2021")
+    return SweepSpec(
+        model, None, runs=runs, seed=0, duration=1.0,
+        parameters=tuple(parse_distribution(k, v) for k, v in (
+            ("load.mass", "pct:20"), ("load.force", "uniform:3000:7000"),
+            ("cylinder.leakage", "pct:20"), ("cylinder.bulk_modulus", "pct:20"))),
+        scenarios=(parse_scenario("step:0.5"),),
+        specs=(parse_spec("overshoot_pct<=1"), parse_spec("settling_time_s<=1")))
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=10_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args(argv)
+
+    from distributed import Client, LocalCluster
+
+    from eha_design.sweep import run_sweep
+
+    spec = sweep_spec(args.runs)
+    print(f"machine: {os.cpu_count()} CPUs (os.cpu_count), load average "
+          f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} at start")
+    t0 = time.perf_counter()
+    inline = run_sweep(sweep_spec(min(args.runs, 1000)), inline=True)
+    print(f"inline (this process, no Dask) {len(inline)} runs: {inline.wall_s:.2f} s "
+          f"({len(inline) / inline.wall_s:.0f} runs/s; first call incl. build "
+          f"{time.perf_counter() - t0:.2f} s)")
+    clusters = {}
+    for nw in (1, 2):
+        t0 = time.perf_counter()
+        cluster = LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
+                               dashboard_address=":0")
+        client = Client(cluster)
+        run_sweep(sweep_spec(2 * nw * 8), client=client)  # warm: imports, library load
+        clusters[nw] = (cluster, client)
+        print(f"LocalCluster with {nw} worker(s) started and warmed in "
+              f"{time.perf_counter() - t0:.2f} s")
+    times: dict[int, list[float]] = {1: [], 2: []}
+    tables = {}
+    try:
+        for rep in range(args.repeat):
+            for nw in (1, 2):
+                res = run_sweep(spec, client=clusters[nw][1])
+                times[nw].append(res.wall_s)
+                tables[nw] = res
+                y = res.yield_()
+                print(f"  repeat {rep + 1}, {nw} worker(s): {res.wall_s:.2f} s, "
+                      f"{len(res) / res.wall_s:.0f} runs/s, yield {y}")
+    finally:
+        for cluster, client in clusters.values():
+            client.close()
+            cluster.close()
+    same = all(np.array_equal(tables[1].columns[k], tables[2].columns[k], equal_nan=True)
+               for k in tables[1].columns)
+    print(f"1-worker and 2-worker tables bit-identical: {same}")
+    ratios = [a / b for a, b in zip(times[1], times[2], strict=True)]
+    w2 = statistics.median(times[2])
+    print(f"1 worker: {', '.join(f'{t:.2f}' for t in times[1])} s; 2 workers: "
+          f"{', '.join(f'{t:.2f}' for t in times[2])} s; paired speed-ups "
+          f"{', '.join(f'{r:.2f}' for r in ratios)}; load average at end "
+          f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    print(f"runs={args.runs} wall_s={w2:.2f} runs_per_s={args.runs / w2:.0f} workers=2 "
+          f"speedup_2_workers={statistics.median(ratios):.2f}")
+
+
+if __name__ == "__main__":
+    main()
