@@ -16,16 +16,19 @@ Examples
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..controller.design import CascadeGains, Design, DVSMCGains, ObserverGains, SMCGains
 from ..controller.laws import model_coefficients
+from ..diskcache import cached
 from ..errors import DesignError
 from ..model.params import Model
 from ..model.plant import equilibrium
-from .cascade import CascadeTargets, CascadeTuning, LoopTarget, tune_cascade
+
+if TYPE_CHECKING:
+    from .cascade import CascadeTargets, CascadeTuning
 
 __all__ = ["CASCADE_DELAY_PRODUCT", "CASCADE_HYDRAULIC_FRACTION", "CONTROLLER_MODE_FRACTION",
            "controller_time_scale", "default_cascade_gains", "default_controller_model",
@@ -361,6 +364,8 @@ def default_targets(model: Model, sample_time: float = 0.005,
     >>> round(t.current.crossover_rad_s), round(t.speed.crossover_rad_s)
     (2496, 312)
     """
+    from .cascade import CascadeTargets, LoopTarget  # python-control, as _tuning
+
     m = model.motor
     op = equilibrium(model)
     headroom_u = m.bus_voltage - abs(float(op.U))
@@ -440,6 +445,12 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
 _DEFAULT_CACHE: dict[tuple, Design] = {}
 
 
+def _tuned_default(model: Model) -> Design:
+    from .cascade import tune_cascade  # python-control: imported only when tuning runs
+
+    return design_from_tuning(model, _tuning(model))
+
+
 def _model_key(model: Model) -> tuple:
     return tuple((s, tuple(sorted(d.items()))) for s, d in model.to_dict().items())
 
@@ -452,11 +463,14 @@ def paper_design(model: Model) -> Design:
     """
     key = ("paper",) + _model_key(model)
     if key not in _DEFAULT_CACHE:
-        _DEFAULT_CACHE[key] = design_from_tuning(model, _tuning(model), law="continuous")
+        _DEFAULT_CACHE[key] = cached("paper_design", key, lambda: design_from_tuning(
+            model, _tuning(model), law="continuous"))
     return _DEFAULT_CACHE[key]
 
 
 def _tuning(model: Model) -> CascadeTuning:
+    from .cascade import tune_cascade  # python-control: imported only when tuning runs
+
     return tune_cascade(model, default_targets(model), adapt=True)
 
 
@@ -476,6 +490,7 @@ def default_design(model: Model) -> Design:
     """
     key = _model_key(model)
     if key not in _DEFAULT_CACHE:
-        _DEFAULT_CACHE[key] = design_from_tuning(model, _tuning(model))
+        # on disk too: tuning takes seconds and every command-line call would redo it
+        _DEFAULT_CACHE[key] = cached("default_design", key, lambda: _tuned_default(model))
     return _DEFAULT_CACHE[key]
 
