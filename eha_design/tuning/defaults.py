@@ -446,8 +446,6 @@ _DEFAULT_CACHE: dict[tuple, Design] = {}
 
 
 def _tuned_default(model: Model) -> Design:
-    from .cascade import tune_cascade  # python-control: imported only when tuning runs
-
     return design_from_tuning(model, _tuning(model))
 
 
