@@ -61,6 +61,7 @@ from functools import cache
 import casadi as ca
 import sympy as sp
 
+from ..diskcache import cached
 from ..errors import DesignError
 from ..model.symbolic import to_casadi
 from .laws import (
@@ -327,11 +328,14 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     ``ref`` = [xd, xd', xd'', xd'''] [m, m/s, m/s^2, m/s^3] at the sample; ``y`` [m, rad/s, A];
     ``data`` :func:`data_layout`; ``gains`` as :data:`eha_design.laws.GAINS` for the surface.
     """
-    import casadi as ca
+    # building takes seconds (SymPy derivation and translation): cached on disk too
+    return cached("cascade_controller", (surface_kind, reaching, horizon, float(sample_time),
+                                         bool(filtered)),
+                  lambda: _build_controller(surface_kind, reaching, horizon, sample_time,
+                                            filtered))
 
-    from .laws import REFERENCE, TS
-    from .laws import sigma as sigma
 
+def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
     law = cascade_law(surface_kind, reaching, horizon)
     layout = data_layout(horizon)
     ref, y = ca.SX.sym("ref", 4), ca.SX.sym("y", 3)
