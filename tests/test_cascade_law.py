@@ -189,7 +189,7 @@ def test_limits_inside_the_law(model, design):
         ref = [rng.uniform(0, 0.1), 0, 0, 0]
         u, _, xh = f(ref, np.asarray(cm.C @ xp), xp, rng.normal() * 200, data,
                      [g.omega_n, g.xi_min, g.xi_max, g.delta, g.epsilon, g.phi, g.k_exp],
-                     kb.move_weight, [w_lim, i_lim], kps)
+                     kb.move_weight, [w_lim, i_lim], kps, 1e300, design.current_loop.kp)
         u, xh = float(u), np.asarray(xh).ravel()
         assert abs(u) <= w_lim * (1 + 1e-12)
         i_ref = kps * (u - xh[3]) + xh[5]
@@ -209,4 +209,4 @@ def test_controller_function_is_casadi(model, design):
     f = controller_function("smc", "sat", 3, design.sample_time, True)
     assert isinstance(f, ca.Function)
     assert f.name_in() == ["ref", "y", "x_prev", "u_prev", "data", "gains", "move_weight",
-                           "limits", "kp_speed"]
+                           "limits", "kp_speed", "voltage_limit", "kp_current"]

@@ -268,8 +268,9 @@ KALMAN_IDX = {name: k for k, name in enumerate(KALMAN_LABELS)}
 #: one) [m], motor speed [rad/s], motor current [A].
 MEASUREMENTS = ("position", "omega", "i")
 #: Predicted quantities, rows of the prediction matrices: position [m], velocity [m/s],
-#: acceleration [m/s^2], motor speed [rad/s], speed-loop integral term [A].
-PREDICTED = ("x", "v", "a", "omega", "speed_integral")
+#: acceleration [m/s^2], motor speed [rad/s], speed-loop integral term [A], current [A],
+#: current-loop integral term [V].
+PREDICTED = ("x", "v", "a", "omega", "speed_integral", "i", "current_integral")
 
 
 def data_layout(horizon: int = HORIZON) -> dict[str, tuple[int, tuple[int, int]]]:
@@ -312,18 +313,21 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
                         filtered: bool = True):
     """One sample of the cascade controller as a ``casadi.Function`` (SX).
 
-    ``ctrl(ref[4], y[3], x_prev[NK], u_prev, data, gains, move_weight, limits[2], kp_speed)
-    -> (u, sigma, x_hat[NK])``
+    ``ctrl(ref[4], y[3], x_prev[NK], u_prev, data, gains, move_weight, limits[2], kp_speed,
+    voltage_limit, kp_current) -> (u, sigma, x_hat[NK])``
 
     1. Kalman update (current-estimator form): ``X_bar = Phi [x_prev; 1] + Gamma u_prev``,
        ``X_hat = X_bar + M (y - C X_bar)`` with ``C`` picking the filtered (or, without a filter,
        the raw) position, the motor speed and the current;
     2. the prediction ``P_j [X_hat; 1] + H_j u`` and the least-squares command of
        :func:`cascade_law` on the reaching-law targets;
-    3. the bounds ``|u| <= limits[0]`` (speed [rad/s]) and ``|i_ref[k+j]| <= limits[1]``
-       (current [A], ``i_ref = kp_speed (u - omega) + I_w``) for j = 0..horizon, intersected in
-       order and an interval dropped if it would empty the intersection; the command is the
-       least-squares one clipped to the result (the exact solution of the one-variable QP).
+    3. the bounds ``|u| <= limits[0]`` (speed [rad/s]), ``|i_ref[k+j]| <= limits[1]``
+       (current [A], ``i_ref = kp_speed (u - omega) + I_w``) and ``|U[k+j]| <= voltage_limit``
+       (the current loop's voltage [V], ``U = kp_current (i_ref - i) + I_i``: the speed the bus
+       can sustain under load, often well below ``U_bus / Ke``) for j = 0..horizon,
+       intersected in order and an interval dropped if it would empty the intersection; the
+       command is the least-squares one clipped to the result (the exact solution of the
+       one-variable QP).
 
     ``ref`` = [xd, xd', xd'', xd'''] [m, m/s, m/s^2, m/s^3] at the sample; ``y`` [m, rad/s, A];
     ``data`` :func:`data_layout`; ``gains`` as :data:`eha_design.laws.GAINS` for the surface.
@@ -344,6 +348,7 @@ def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
     gains = ca.SX.sym("gains", len(GAINS[surface_kind]))
     lim, kps = ca.SX.sym("limits", 2), ca.SX.sym("kp_speed")
     lam = ca.SX.sym("move_weight")
+    u_max, kpc = ca.SX.sym("voltage_limit"), ca.SX.sym("kp_current")
     # 1. Kalman update
     xbar = ca.mtimes(_block(data, layout, "Phi"), ca.vertcat(xp, 1)) + \
         _block(data, layout, "Gamma") * up
@@ -376,26 +381,27 @@ def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
         target = flow(target, gains)
         values[t] = target
     (u_ls,) = to_casadi([law.u], values)
-    # 3. the drive limits as bounds on u
-    i_max = lim[1]
+    # 3. the drive limits as bounds on u: |a + b u| <= limit at each predicted sample
     lo, hi = -lim[0], lim[0]
     big = 1e300
     rows = [(z0, ca.SX.zeros(len(PREDICTED), 1))] + list(zip(fj, hj, strict=True))
     w, iw = PREDICTED.index("omega"), PREDICTED.index("speed_integral")
+    ic, ii = PREDICTED.index("i"), PREDICTED.index("current_integral")
     for f, h in rows:
-        a = -kps * f[w] + f[iw]
-        b = kps * (1 - h[w]) + h[iw]
-        ok = ca.fabs(b) > 1e-12 * ca.fmax(kps, 1e-300)
-        bb = ca.if_else(ok, b, 1)
-        l1, l2 = (-i_max - a) / bb, (i_max - a) / bb
-        lj = ca.if_else(ok, ca.fmin(l1, l2), -big)
-        hj_ = ca.if_else(ok, ca.fmax(l1, l2), big)
-        nlo, nhi = ca.fmax(lo, lj), ca.fmin(hi, hj_)
-        keep = nlo <= nhi
-        lo, hi = ca.if_else(keep, nlo, lo), ca.if_else(keep, nhi, hi)
+        a_i, b_i = -kps * f[w] + f[iw], kps * (1 - h[w]) + h[iw]  # current reference
+        a_u, b_u = kpc * (a_i - f[ic]) + f[ii], kpc * (b_i - h[ic]) + h[ii]  # voltage
+        for a, b, limit in ((a_i, b_i, lim[1]), (a_u, b_u, u_max)):
+            ok = ca.fabs(b) > 1e-12 * ca.fmax(ca.fabs(kps) + ca.fabs(kpc), 1e-300)
+            bb = ca.if_else(ok, b, 1)
+            l1, l2 = (-limit - a) / bb, (limit - a) / bb
+            lj = ca.if_else(ok, ca.fmin(l1, l2), -big)
+            hj_ = ca.if_else(ok, ca.fmax(l1, l2), big)
+            nlo, nhi = ca.fmax(lo, lj), ca.fmin(hi, hj_)
+            keep = nlo <= nhi
+            lo, hi = ca.if_else(keep, nlo, lo), ca.if_else(keep, nhi, hi)
     u_cmd = ca.fmin(ca.fmax(u_ls, lo), hi)
     name = f"cascade_{surface_kind}_{reaching}_N{horizon}" + ("" if filtered else "_nofilter")
-    return ca.Function(name, [ref, y, xp, up, data, gains, lam, lim, kps],
+    return ca.Function(name, [ref, y, xp, up, data, gains, lam, lim, kps, u_max, kpc],
                        [u_cmd, sigma_now, xh],
                        ["ref", "y", "x_prev", "u_prev", "data", "gains", "move_weight", "limits",
-                        "kp_speed"], ["u", "sigma", "x_hat"])
+                        "kp_speed", "voltage_limit", "kp_current"], ["u", "sigma", "x_hat"])

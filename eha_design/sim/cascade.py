@@ -83,9 +83,10 @@ class CascadeModel:
         """``[(P_j, H_j)]`` for j = 0..horizon: :data:`PREDICTED` at k+j = ``P_j [X; 1] + H_j u``
         with u held over the horizon."""
         T = np.zeros((len(PREDICTED), NK + 1))
-        T[0, KALMAN_IDX["x"]] = T[1, KALMAN_IDX["v"]] = 1.0
         T[2, :NK], T[2, NK] = self.acc, self.acc0
-        T[3, KALMAN_IDX["omega"]] = T[4, KALMAN_IDX["speed_integral"]] = 1.0
+        for row, name in enumerate(PREDICTED):
+            if name != "a":
+                T[row, KALMAN_IDX[name]] = 1.0
         # [X; 1] evolves as F [X; 1] + G u
         F = np.zeros((NK + 1, NK + 1))
         F[:NK, :NK], F[:NK, NK], F[NK, NK] = self.Phi, self.gamma0, 1.0
@@ -389,7 +390,8 @@ def _loop_jacobian(controller, reaching, horizon, sample_time, filtered) -> ca.F
     data = ca.SX.sym("data", f.size1_in(4))
     gains = ca.SX.sym("gains", f.size1_in(5))
     lam, kp = ca.SX.sym("lam"), ca.SX.sym("kp")
-    u, _, xh = f(ca.vertcat(r, 0, 0, 0), y, xp, up, data, gains, lam, ca.DM([1e300, 1e300]), kp)
+    u, _, xh = f(ca.vertcat(r, 0, 0, 0), y, xp, up, data, gains, lam, ca.DM([1e300, 1e300]), kp,
+                 1e300, 1.0)
     v = ca.vertcat(y, xp, up)
     return ca.Function("cascade_loop_jacobian", [y, xp, up, r, data, gains, lam, kp],
                        [ca.jacobian(u, v), ca.jacobian(xh, v), ca.jacobian(u, r)])

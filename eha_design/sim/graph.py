@@ -364,7 +364,8 @@ class _Parts:
             meas = ca.vertcat(y, x[3], x[4])
             u_raw, sigma, xh = ctrl(ref, meas, xc[KF], xc[IDX["previous_u_star"]],
                                     self.data(g), self.law_gains(g), kg["move_weight"],
-                                    ca.vertcat(aux[2], aux[1]), kg["speed_kp"])
+                                    ca.vertcat(aux[2], aux[1]), kg["speed_kp"], aux[0],
+                                    kg["current_kp"])
             disc["kalman"] = xh
         else:
             law = law_function(s, Ts)
