@@ -13,6 +13,12 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from eha_design.controller import laws
+from eha_design.controller.cascade_design import (
+    cascade_data,
+    cascade_model,
+    kalman_design,
+    noise_levels,
+)
 from eha_design.controller.cascade_law import (
     MOVE_WEIGHT,
     NK,
@@ -28,7 +34,6 @@ from eha_design.controller.cascade_law import (
 )
 from eha_design.errors import DesignError
 from eha_design.sim import graph
-from eha_design.sim.cascade import cascade_data, cascade_model, kalman_design, noise_levels
 from eha_design.tuning.defaults import default_design
 
 

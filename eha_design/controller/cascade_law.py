@@ -9,7 +9,8 @@ filter and the inner speed and current loops add about 10 ms of lag that the law
 **Prediction model.** The outer controller drives, through a zero-order hold, the plant together
 with the inner PI loops and the feedback filter; with the limits inactive that is a linear
 system, and over one sample it is exactly ``X[k+1] = Phi X[k] + Gamma u[k] (+ disturbances,
-held)`` (:mod:`eha_design.sim.cascade` computes ``Phi, Gamma`` from the same CasADi graph the
+held)`` (:mod:`eha_design.controller.cascade_design` computes ``Phi, Gamma`` from the
+plant's CasADi function and the drive equations the
 simulation integrates). From the observer's estimate ``X_hat[k]`` the position, velocity and
 acceleration ``j`` samples ahead are affine in the held command ``u``::
 

@@ -190,7 +190,8 @@ class CascadeGains(_Block):
     ``horizon``: samples over which the predicted surface is fitted; ``move_weight`` [-]: the
     dimensionless move penalty lambda. ``disturbance_rate`` [1/s]: the decay rate of the
     slowest estimation-error mode, reached by weighting the disturbance random walks
-    (:func:`eha_design.sim.cascade.kalman_design`). The noise levels are standard deviations of
+    (:func:`eha_design.controller.cascade_design.kalman_design`). The noise levels are standard
+    deviations of
     the measurements: position [m], motor speed [rad/s], current [A].
     """
 

@@ -630,7 +630,7 @@ def drive_rhs_function(filtered: bool = True) -> ca.Function:
     ``flow`` = Q_un [m^3/s], ``loop_gains`` = [speed kp, ki, current kp, ki] and the filter
     cut-off ``omega_c`` [rad/s]; the limits are left out (this is the model of the unsaturated
     cascade). ``A, B_*`` are the Jacobians; ``c0`` is ``dc`` at zero state and inputs (constant
-    terms such as a friction torque). Used by :mod:`eha_design.sim.cascade`.
+    terms such as a friction torque). Used by :mod:`eha_design.controller.cascade_design`.
     """
     s = Structure("smc", filtered=filtered)
     parts = _Parts(s)

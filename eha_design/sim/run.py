@@ -63,13 +63,13 @@ import numpy as np
 
 from ..choices import Backend, Controller
 from ..controller import laws, observer
+from ..controller.cascade_design import cascade_data as _cascade_data
 from ..controller.design import Design
 from ..diskcache import cached
 from ..errors import DesignError, ParameterError, SimulationError
 from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
-from .cascade import cascade_data as _cascade_data
 from .graph import IDX, KF, N_CONT, N_PLANT_LOOP, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
 from .results import SimResult
@@ -135,7 +135,8 @@ def gain_vector(design: Design, controller: str, model_coeffs=None, *,
     :func:`eha_design.sim.graph.gain_names`.
 
     ``law="cascade"``: the surface gains, the move weight, ``cascade_data`` (the controller's
-    model and Kalman gain, :func:`eha_design.sim.cascade.cascade_data`) and the drive gains.
+    model and Kalman gain, :func:`eha_design.controller.cascade_design.cascade_data`) and the
+    drive gains.
 
     The ESO gains are :func:`eha_design.observer.observer_gains`: with
     ``placement = "error"`` for the model-assisted ESO they depend on ``model_coeffs``
@@ -152,7 +153,7 @@ def gain_vector(design: Design, controller: str, model_coeffs=None, *,
     if law == "cascade":
         if cascade_data is None:
             raise DesignError("gain_vector: law='cascade' needs cascade_data "
-                              "(eha_design.sim.cascade.cascade_data)")
+                              "(eha_design.controller.cascade_design.cascade_data)")
         return np.array([*laws.gain_vector(design, controller), design.cascade.move_weight,
                          *cascade_data, *_inner_gains(design)], dtype=float)
     key = (design, controller, None if model_coeffs is None else

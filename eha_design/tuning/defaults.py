@@ -149,19 +149,20 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     * DV-SMC ``xi_min = 0.7, xi_max = 0.3`` (damping 0.7 far from the target, 1 at e = 0),
       ``delta = 1/(0.1 stroke)^2``; SMC ``xi = 1``.
     * Kalman measurement noise of the sensor classes of
-      :func:`eha_design.sim.cascade.noise_levels`; horizon 3 samples.
+      :func:`eha_design.controller.cascade_design.noise_levels`; horizon 3 samples.
     * The move penalty ``lambda`` and the disturbance rate (``kd * omega_n``) are chosen, with
       ``base`` given (a design carrying the tuned inner loops), from the grid
       :data:`CASCADE_MOVE_WEIGHTS` x :data:`CASCADE_DISTURBANCE_FACTORS` as the pair with the
       smallest input-sensitivity peak Ms of the linear sampled loop on the model
-      (:func:`eha_design.sim.cascade.loop_analysis`: plant, inner loops, filter, ZOH, Kalman,
+      (:func:`eha_design.controller.cascade_design.loop_analysis`: plant, inner loops, filter,
+      ZOH, Kalman,
       law), among those whose loop is stable and whose linear step response overshoots at
       most :data:`CASCADE_LINEAR_OVERSHOOT` (the penalty slows the command: on wang2021
       lambda = 3 gives Ms 1.67 but 10.7 % overshoot, lambda = 1 Ms 2.06 and 0.45 %, lambda =
       0.3 Ms 2.80 and none). No pole of the observer is then slower than ``min(kd) * omega_n``.
     """
+    from ..controller.cascade_design import loop_analysis, noise_levels
     from ..model.derived import derived_quantities
-    from ..sim.cascade import loop_analysis, noise_levels
 
     stroke = model.cylinder.stroke
     wh = derived_quantities(model).hydraulic_natural_frequency_rad_s

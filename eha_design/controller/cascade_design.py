@@ -2,10 +2,13 @@
 
 The outer controller of an EHA commands a motor speed ``u*`` through a zero-order hold; what
 answers is the plant together with the inner speed and current PI loops and the feedback filter.
-With the limits inactive all of it is linear, and :func:`cascade_model` takes it, exactly, from
-the continuous right-hand side that the simulation integrates (:func:`eha_design.sim.graph.
-drive_rhs_function`, generated from the SymPy plant), by CasADi's exact Jacobians; the ZOH over
-one sample follows from the matrix exponential (:func:`eha_design.zoh.zoh`). Two offset-free
+With the limits inactive all of it is linear: :func:`cascade_model` takes the plant's exact
+Jacobians from its CasADi function (generated from the SymPy plant,
+:func:`eha_design.model.plant.plant_function`) and closes the PI loops and the filter around
+them in matrix form (the same equations the simulation integrates; ``tests/test_cascade_law.py``
+checks the model against the simulation graph's own right-hand side,
+:func:`eha_design.sim.graph.drive_rhs_function`); the ZOH over one sample follows from the
+matrix exponential (:func:`eha_design.controller.zoh.zoh`). Two offset-free
 disturbance states complete it: the force opposing extension (load plus constant friction) [N]
 and the unmodelled flow term ``Q_un`` [m^3/s], both held constant by the model.
 
@@ -36,8 +39,10 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from ..controller import laws
-from ..controller.cascade_law import (
+from ..errors import DesignError
+from ..model.plant import DYNAMIC_KEYS, plant_function
+from . import laws
+from .cascade_law import (
     HORIZON,
     KALMAN_IDX,
     KALMAN_LABELS,
@@ -48,10 +53,7 @@ from ..controller.cascade_law import (
     data_layout,
     data_size,
 )
-from ..controller.zoh import zoh
-from ..errors import DesignError
-from ..model.plant import parameter_vector
-from .graph import drive_rhs_function
+from .zoh import zoh
 
 __all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "cascade_data", "cascade_model",
            "controller_data", "loop_analysis",
@@ -131,7 +133,7 @@ def cascade_model(model, design, *, filtered: bool | None = None,
     _check_design_inputs(model, design)
     Ts = float(design.sample_time if sample_time is None else sample_time)
     filt = design.feedback_filter_hz > 0 if filtered is None else bool(filtered)
-    key = (tuple(parameter_vector(model)), design.speed_loop.kp, design.speed_loop.ki,
+    key = (tuple(model.value(k) for k in DYNAMIC_KEYS), design.speed_loop.kp, design.speed_loop.ki,
            design.current_loop.kp, design.current_loop.ki, design.feedback_filter_hz, filt, Ts,
            model.motor.bus_voltage, model.motor.current_limit)
     return _cascade_model(key)
@@ -140,27 +142,50 @@ def cascade_model(model, design, *, filtered: bool | None = None,
 @lru_cache(maxsize=256)
 def _cascade_model(key) -> CascadeModel:
     p, kps, kis, kpc, kic, fhz, filt, Ts, _, _ = key
-    f = drive_rhs_function(filt)
     wc = 2 * math.pi * max(fhz, 1e-9)
-    kg = [kps, kis, kpc, kic]
     n9 = 9
-    c = np.zeros(n9)
-    res = f(c=c, u=0.0, force=0.0, flow=0.0, p=np.array(p), loop_gains=kg, omega_c=wc)
-    A9, Bu, BF, BQ, c0 = (np.asarray(res[n], dtype=float)
-                          for n in ("A", "B_u", "B_force", "B_flow", "c0"))
+    # the plant: x' = Jx x + JU U + JF F + JQ Q + f0 (linear in all of them)
+    x, U, F, Q = ca.SX.sym("x", 5), ca.SX.sym("U"), ca.SX.sym("F"), ca.SX.sym("Q")
+    dx = plant_function()(x, U, np.array(p), F, 0.0, Q)[0]
+    jac = ca.Function("plant_jacobians", [x, U, F, Q], [ca.jacobian(dx, x), ca.jacobian(dx, U),
+                                           ca.jacobian(dx, F), ca.jacobian(dx, Q), dx])
+    Jx, JU, JF, JQ, f0 = (np.asarray(m, dtype=float) for m in jac(np.zeros(5), 0, 0, 0))
+    # the drive, unsaturated (eha_design.sim.graph, _Parts.algebra / rhs): with e_w = u - omega,
+    # i_ref = kps e_w + I_w, I_w' = kis e_w; e_i = i_ref - i, U = kpc e_i + I_i, I_i' = kic e_i;
+    # the filter y_f'' = wc^2 (x - y_f) - sqrt(2) wc y_f'
+    iw, ii, ix, iu = 5, 6, 0, 3  # speed/current integral, position, motor speed
+    # rows of i_ref and U as functions of [c (9), u]
+    r_iref = np.zeros(n9 + 1)
+    r_iref[iu], r_iref[iw], r_iref[n9] = -kps, 1.0, kps
+    r_U = kpc * r_iref
+    r_U[4] -= kpc
+    r_U[ii] += 1.0
+    A9 = np.zeros((n9, n9))
+    Bu, BF, BQ, c0 = (np.zeros(n9) for _ in range(4))
+    A9[:5, :5] = Jx
+    A9[:5] += np.outer(JU.ravel(), r_U[:n9])
+    Bu[:5] = JU.ravel() * r_U[n9]
+    BF[:5], BQ[:5], c0[:5] = JF.ravel(), JQ.ravel(), f0.ravel()
+    A9[iw, iu], Bu[iw] = -kis, kis
+    A9[ii] = kic * r_iref[:n9]
+    A9[ii, 4] -= kic
+    Bu[ii] = kic * r_iref[n9]
+    if filt:
+        A9[7, 8] = 1.0
+        A9[8, ix], A9[8, 7], A9[8, 8] = wc**2, -wc**2, -math.sqrt(2.0) * wc
     A = np.zeros((NK, NK))
     A[:n9, :n9] = A9
-    A[:n9, KALMAN_IDX["force"]] = BF.ravel()
-    A[:n9, KALMAN_IDX["flow"]] = BQ.ravel()
+    A[:n9, KALMAN_IDX["force"]] = BF
+    A[:n9, KALMAN_IDX["flow"]] = BQ
     if not filt:
         # the filter is not in the loop: give its (unmeasured, unused) states a decay so the
         # model stays detectable
         for k in ("filter_y", "filter_dy"):
             A[KALMAN_IDX[k], KALMAN_IDX[k]] = -1.0 / Ts
     B = np.zeros(NK)
-    B[:n9] = Bu.ravel()
+    B[:n9] = Bu
     c0v = np.zeros(NK)
-    c0v[:n9] = c0.ravel()
+    c0v[:n9] = c0
     Phi, G = zoh(A, np.column_stack([B, c0v]), Ts)
     C = np.zeros((len(MEASUREMENTS), NK))
     C[0, KALMAN_IDX["filter_y" if filt else "x"]] = 1.0
