@@ -12,6 +12,8 @@ import control as ct
 import numpy as np
 import pytest
 
+from eha_design.tuning.defaults import paper_design
+
 from eha_design.cli import main
 from eha_design.model.params import load_model
 from eha_design.sim import graph
@@ -224,9 +226,9 @@ def test_bad_designs_fail_naming_quantity_value_and_limit(wang):
 
 
 def test_too_little_delay_margin_fails(fast_model):
-    # the default SMC on compact_eha-like plants settles nominally but not with one more
-    # sample of delay; the check names the delay margin
-    d0 = design_for(fast_model)
+    # the paper's SMC (continuous law, ESO; paper_design) on compact_eha-like plants settles
+    # nominally but not with one more sample of delay; the check names the delay margin
+    d0 = paper_design(fast_model)
     ok, loop, data = _loop_verdict(fast_model, d0, "smc")
     r = {x.name: x for x in loop}["closed loop (smc): delay margin >= 1 sample(s)"]
     assert not r.passed and r.value < d0.sample_time

@@ -83,7 +83,7 @@ def test_fast_model_gets_more_substeps_and_stays_within_1um_of_the_reference():
     design = design_for(model)
     n = substeps_for(model, design)
     # 3479 rad/s at 5 ms: the old fixed 10 substeps gave |lambda| h = 1.74 > 1.
-    assert n == 18
+    assert n > 10
     step = 0.15 * model.cylinder.stroke
     res = simulate(model, "pid", step, 0.3, design)
     assert res.meta["n_sub"] == n

@@ -44,7 +44,9 @@ from eha_design.tuning import (
 from eha_design.tuning.defaults import (
     controller_time_scale,
     default_controller_model,
+    default_targets,
     fastest_model_mode,
+    paper_design,
 )
 
 # control.stability_margins finds crossings by its own root finding / interpolation; on the
@@ -383,23 +385,23 @@ def test_continuous_pid_closed_loop_has_derivative_on_measurement():
 def test_default_design_on_second_model_and_cache(compact):
     d = default_design(compact)
     assert d is default_design(compact.with_values({}))  # cached by values
-    t = tune_cascade(compact)
+    t = tune_cascade(compact, default_targets(compact), adapt=True)
     assert d.current_loop == t.loops["current"].gains
     assert d.position_loop.sample_time == d.sample_time == 0.005
-    assert d.source.startswith("tuning.default_design v2")
+    assert d.source.startswith("tuning.default_design v3 (cascade law)")
 
 
 def test_default_design_of_the_as_printed_model_is_relaxed_and_says_so(model_as_printed):
     # Ks = 8e8 N/m makes omega -> x nearly static: PM 70 deg is below what a PI reaches at
     # 20 rad/s, so the default design relaxes it and records that in its source
-    d = default_design(model_as_printed)
+    d = design_from_tuning(model_as_printed, tune_cascade(model_as_printed, adapt=True))
     assert "(relaxed)" in d.source
     with pytest.raises(InfeasibleTarget, match="position loop"):
         tune_cascade(model_as_printed)
 
 
 def test_outer_defaults_follow_the_documented_rules(model):
-    d = default_design(model)
+    d = paper_design(model)  # the paper laws' rules (the cascade law's: test_cascade_law.py)
     g = default_outer_gains(300.0, 0.005, 40.0, model.cylinder.stroke)
     assert g["omega0"] * 0.005 == pytest.approx(0.4)
     assert d.observer.omega0 == g["omega0"] and d.dvsmc.omega_n == g["omega0"] / 4
@@ -480,6 +482,7 @@ def test_controller_model_rule_rejects_bad_input(model, kwargs, match):
 
 def test_cli_json_keys_and_write(tmp_path, capsys, model, tuned):
     out = tmp_path / "design.toml"
+    tuned = tune_cascade(model, default_targets(model), adapt=True)  # what the CLI tunes
     assert cli_main(["tune-pid", "wang2021", "--json", "--write", str(out)]) == 0
     data = json.loads(capsys.readouterr().out)
     for name in ("current", "speed", "position"):

@@ -76,15 +76,17 @@ def _clean(obj):
     return _num(float(obj)) if isinstance(obj, float) else obj
 
 
-def _targets(args):
-    """CascadeTargets from the command-line overrides (None if there are none)."""
+def _targets(args, model):
+    """CascadeTargets from the command-line overrides of the model's default targets (None if
+    there are none)."""
     from dataclasses import replace
 
     from ..tuning import CascadeTargets
+    from ..tuning.defaults import default_targets
 
     if all(getattr(args, name) is None for name in _TARGET_OPTIONS):
         return None
-    t = CascadeTargets()
+    t = default_targets(model)
     loops = {}
     for name in ("current", "speed", "position"):
         lt = getattr(t, name)
@@ -114,10 +116,13 @@ def run(args) -> int:
     from ..model.params import load_model
     from ..tuning import design_from_tuning, tune_cascade
 
+    from ..tuning.defaults import default_targets
+
     model = load_model(args.model)
-    targets = _targets(args)
+    targets = _targets(args, model)
     # no targets given: exactly the model's default design (relaxing what cannot be met)
-    tuning = tune_cascade(model, targets, adapt=args.adapt or targets is None)
+    tuning = tune_cascade(model, default_targets(model) if targets is None else targets,
+                          adapt=args.adapt or targets is None)
     design = design_from_tuning(model, tuning)
     if args.write:
         design.write(args.write)

@@ -588,20 +588,21 @@ def eso_zoh_function(controller: str, variant: str = "model",
 @cache
 def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sat",
                 variant: str = "model", filtered: bool = True, observer_input: str = "omega",
-                friction: bool = False, estimates: str = "eso", sample_time: float = 0.005
-                ) -> tuple[ca.Function, ca.Function]:
+                friction: bool = False, estimates: str = "eso", sample_time: float = 0.005,
+                horizon: int = cascade_law.HORIZON) -> tuple[ca.Function, ca.Function]:
     """The two halves of :func:`build_step`, for the reference integrator.
 
     Returns
     -------
     sample : casadi.Function
-        ``sample(xc, ref, noise, gains, cm, aux) -> (held_partial[3], xc_disc[4])`` with
-        ``held_partial = [u_hold, y_k, u_obs_k]`` and the new discrete states.
+        ``sample(xc, ref, noise, gains, cm, aux) -> (held_partial[3], xc_disc[4 + NK])`` with
+        ``held_partial = [u_hold, y_k, u_obs_k]`` and the new discrete states (the last NK: the
+        cascade law's Kalman estimate).
     rhs : casadi.Function
         ``rhs(c[N_CONT], held[5], p, gains, cm, aux) -> dc[N_CONT]``.
     """
     s = Structure(controller, law, reaching, variant, 1, filtered, observer_input, friction,
-                  estimates)
+                  estimates, horizon=horizon)
     parts = _Parts(s)
     xc, ref, fl, noise, p, g, cm, aux = _symbols(s)
     u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, float(sample_time),
@@ -610,7 +611,7 @@ def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sa
         "eha_sample", [xc, ref, fl, noise, p, g, cm, aux],
         [ca.vertcat(u_hold, y, u_obs),
          ca.vertcat(disc["position_integral"], disc["previous_measurement"],
-                    disc["derivative_term"], outs["u_star"])],
+                    disc["derivative_term"], outs["u_star"], disc["kalman"])],
     )  # fmt: skip
     c = ca.SX.sym("c", N_CONT)
     held = ca.SX.sym("held", 5)

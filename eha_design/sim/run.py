@@ -529,10 +529,8 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         nz = np.random.default_rng(seed).normal(0.0, noise_std, K + 1) if noise_std > 0 \
             else np.zeros(K + 1)
     p = parameter_vector(model)
-    if controller not in ("smc", "dvsmc"):
-        law = "continuous"
-    elif law is None:
-        law = design.law
+    if law is None:  # the design's law for SMC / DV-SMC
+        law = design.law if controller in ("smc", "dvsmc") else "continuous"
     k = design.controller_time_scale  # the controller's model, slowed by k (1: the plant)
     cm = (model_coefficients(model, p) if controller_model is None else
           model_coefficients(controller_model)) * np.array([k**2, k**3, k**2, k])

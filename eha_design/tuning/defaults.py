@@ -180,24 +180,22 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
            "speed_noise": nz[1], "current_noise": nz[2], "loop_delay": delay, "ms": math.nan}
     if base is None:
         return out
+    # rank: stable and not overshooting first, then stable, then by Ms (a model no pair
+    # stabilises still gets a design, which the closed-loop check then fails, naming why)
     best = None
     for lam in CASCADE_MOVE_WEIGHTS:
         for kd in CASCADE_DISTURBANCE_FACTORS:
             trial = {**out, "move_weight": lam, "disturbance_rate": _round(kd * omega_n)}
-            d = _with_cascade(base, trial)
             try:
-                la = loop_analysis(model, model, d, "dvsmc")
+                la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
             except DesignError:
                 continue
-            ok = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
-            if ok and (best is None or la.ms < best[0]):
-                best = (la.ms, trial)
-    if best is None:
-        raise DesignError(f"default cascade design: no stable loop on the grid of move weights "
-                          f"{CASCADE_MOVE_WEIGHTS} and disturbance rates "
-                          f"{CASCADE_DISTURBANCE_FACTORS} x omega_n = {omega_n:g} rad/s")
-    best[1]["ms"] = best[0]
-    return best[1]
+            stable = la.spectral_radius < 1
+            rank = (not (stable and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT),
+                    not stable, la.ms if math.isfinite(la.ms) else math.inf)
+            if best is None or rank < best[0]:
+                best = (rank, {**trial, "ms": la.ms})
+    return out if best is None else best[1]
 
 
 def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
