@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -43,7 +43,8 @@ from IPython.display import Markdown, display
 
 from eha_design import laws as L
 from eha_design import plots
-from eha_design.design import DVSMCGains, design_for
+from eha_design.design import DVSMCGains
+from eha_design.tuning.defaults import paper_design
 from eha_design.metrics import step_metrics
 from eha_design.params import load_model
 from eha_design.report import fmt, markdown_table
@@ -72,9 +73,11 @@ def xi_of_e(e, xi_min, xi_max, delta):
 
 
 model = load_model("wang2021")
-design = design_for(model)
+# the paper's DV-SMC (continuous law with the ESO), whose xi_max the paper's Fig. 5 sweeps; the
+# toolkit's default cascade law is studied in docs/controllers.md
+design = paper_design(model)
 dv = design.dvsmc
-print(f"default DV-SMC: omega_n = {dv.omega_n:g} rad/s, xi_min = {dv.xi_min:g}, "
+print(f"paper-law DV-SMC: omega_n = {dv.omega_n:g} rad/s, xi_min = {dv.xi_min:g}, "
       f"xi_max = {dv.xi_max:g}, delta = {dv.delta:.4g} 1/m^2, epsilon = {dv.epsilon:g} m/s^3, "
       f"phi = {dv.phi:g} m/s^2")
 

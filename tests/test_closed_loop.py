@@ -12,13 +12,12 @@ import control as ct
 import numpy as np
 import pytest
 
-from eha_design.tuning.defaults import paper_design
-
 from eha_design.cli import main
 from eha_design.model.params import load_model
 from eha_design.sim import graph
 from eha_design.sim.metrics import settling_time_last_entry
 from eha_design.sim.run import prepare
+from eha_design.tuning.defaults import paper_design
 from eha_design.tuning.resolve import design_for
 from eha_design.verify import closed_loop as cl
 from eha_design.verify.checks import check_all, failures

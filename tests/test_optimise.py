@@ -17,7 +17,7 @@ import sympy as sp
 
 from eha_design import metrics, observer
 from eha_design.cli import main
-from eha_design.design import ObserverGains, design_for, load_design
+from eha_design.design import ObserverGains, load_design
 from eha_design.errors import DesignError, ParameterError
 from eha_design.optimise import OptimiseConfig, config_from_dict, load_config, optimise
 from eha_design.optimise.config import config_for
@@ -31,6 +31,7 @@ from eha_design.optimise.problem import (
 )
 from eha_design.params import load_model
 from eha_design.simulate import EndStopWarning, gain_vector, model_coefficients, simulate
+from eha_design.tuning.defaults import paper_design
 
 #: The short problem of the optimisation tests: one 15 mm step under the 5 kN load, 0.3 s.
 SHORT = dict(steps=(0.015,), horizon=0.3, starts=1, max_iter=25)
@@ -43,7 +44,8 @@ def model():
 
 @pytest.fixture(scope="module")
 def design(model):
-    return design_for(model)
+    # the optimiser tunes the paper's laws (continuous, ESO): its start is the paper design
+    return paper_design(model)
 
 
 # --------------------------------------------------------------------------- configuration

@@ -115,7 +115,6 @@ def _targets(args, model):
 def run(args) -> int:
     from ..model.params import load_model
     from ..tuning import design_from_tuning, tune_cascade
-
     from ..tuning.defaults import default_targets
 
     model = load_model(args.model)

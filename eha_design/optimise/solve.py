@@ -29,6 +29,7 @@ from ..sim import engine
 from ..sim.graph import OUT
 from ..sim.results import jsonable
 from ..sim.run import DEFAULT_SUBSTEPS, EndStopWarning, simulate
+from ..tuning.defaults import paper_design
 from ..tuning.resolve import design_for
 from ..verify.checks import check_design
 from .compile import Compiled, build
@@ -163,6 +164,19 @@ class OptimisationResult:
 
 # --------------------------------------------------------------------------- true loop
 
+
+
+def _start_design(model, design):
+    """The design the optimiser starts from: it tunes the paper's laws with the ESO, so a
+    cascade-law design (the default) is replaced by the paper design of the same model (the
+    same tuned inner loops, :func:`eha_design.tuning.defaults.paper_design`)."""
+    if design is None:
+        design = design_for(model)
+    if design.law == "cascade":
+        base = paper_design(model)
+        design = base.replace(position_loop=design.position_loop,
+                              speed_loop=design.speed_loop, current_loop=design.current_loop)
+    return design
 
 def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     """Re-simulate every run of ``problem`` with ``design`` on the true closed loop.
@@ -306,7 +320,7 @@ def prepare_problem(model: Model, config: OptimiseConfig | None = None,
                     progress=None) -> tuple[Problem, Compiled, _Progress]:
     """Build and compile the problem (see :func:`optimise`)."""
     config = config_for(model) if config is None else config
-    design = design_for(model) if design is None else design
+    design = _start_design(model, design)
     t0 = time.perf_counter()
     problem = Problem(model, config, design)
     nx = len(problem.names) + (1 if problem.epigraph else 0)
@@ -429,7 +443,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     """
     t_all = time.perf_counter()
     config = config_for(model) if config is None else config
-    design = design_for(model) if design is None else design
+    design = _start_design(model, design)
     nominal = None
     first = None
     if config.robust.enabled:
