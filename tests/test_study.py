@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from eha_design.cli import main
-from eha_design.design import design_for
 from eha_design.params import load_model
 from eha_design.simulate import simulate
 from eha_design.study import PAPER, STEPS
+from eha_design.tuning.defaults import paper_design
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,8 @@ def test_results_json_echoes_simulate(study):
     # (the same deterministic engine: equal to round-off, 1e-9 relative).
     _, res = study
     model = load_model("wang2021")
-    r = simulate(model, "dvsmc", 0.015, duration=1.2, design=design_for(model))
+    # the study's paper columns run the paper design (continuous law, ESO)
+    r = simulate(model, "dvsmc", 0.015, duration=1.2, design=paper_design(model))
     m = r.metrics()
     got = res["steps"]["15mm"]["dvsmc"]
     np.testing.assert_allclose(got["overshoot_m"], m.overshoot_m, rtol=1e-9, atol=1e-15)
