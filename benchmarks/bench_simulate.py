@@ -10,10 +10,18 @@ Butterworth feedback, 200 Hz outer sampling, 50 mm step against the 5 kN load) i
    the same right-hand side, stepped sample by sample;
 
 and compared with the reference trajectory: the same sampled loop with the continuous part
-integrated by LSODA at rtol 1e-10 (``backend="reference"``). A batch of 1000 runs over varied
-plant parameters follows. The last line is the summary to track::
+integrated by LSODA at rtol 1e-10 (``backend="reference"``). SciPy runs twice: at its tight
+tolerances and at matched accuracy (both tolerances loosened by decades until its deviation
+from the reference is no smaller than the engine's over the same horizon). A batch of 1000
+runs over varied plant parameters follows (1 and 2 threads, paired, with a check that the
+GIL is released), then the command line's start-up (fresh processes, warm disk cache) and
+the whole study (``eha-design reproduce``). The machine may be shared: every timing is
+repeated (``--repeat``) and printed as median (min-max), ratios come from interleaved runs,
+and the machine line states the CPU and its load. It prints the README's figures, and the
+last line is the summary to track::
 
-    sim_s_per_wall_s=N speedup_vs_scipy=N speedup_vs_control=N max_dev_um=N
+    sim_s_per_wall_s=N speedup_vs_scipy=N speedup_vs_scipy_matched=N speedup_vs_control=N
+    max_dev_um=N
 
 ``sim_s_per_wall_s`` is measured on the full :func:`simulate` call (result object, checks
 and all), with the compiled function already cached (its one-off build is printed too).
@@ -28,6 +36,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
 import time
 
 import numpy as np
@@ -37,7 +51,7 @@ from eha_design import laws, observer, plant
 from eha_design.design import Design, DVSMCGains, ObserverGains, PIDGains, SMCGains
 from eha_design.params import load_model
 from eha_design.sim import engine
-from eha_design.simulate import prepare, simulate, simulate_batch
+from eha_design.simulate import prepare, prepare_variant, simulate, simulate_batch
 
 STEP = 0.05  # m
 DURATION = 1.0  # s
@@ -175,37 +189,113 @@ def best_of(fn, repeat):
     return best
 
 
+def repeats(fn, repeat: int, inner: int) -> list[float]:
+    """``repeat`` timings of ``fn``, each the best of ``inner`` calls [s]."""
+    return [best_of(fn, inner) for _ in range(repeat)]
+
+
+def spread(values, scale=1.0, fmt="{:.0f}") -> str:
+    """``median (min-max)`` of ``values * scale``."""
+    v = sorted(x * scale for x in values)
+    return f"{fmt.format(statistics.median(v))} ({fmt.format(v[0])}-{fmt.format(v[-1])})"
+
+
+def machine() -> str:
+    """CPU model, CPUs this process may use, load average (the machine may be shared)."""
+    model = "unknown CPU"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    return (f"{model}, {engine.default_threads()} CPU(s) available, load average {load} "
+            f"(1/5/15 min)")
+
+
+def gil_released(runner, args) -> float:
+    """Iterations per second a pure-Python thread makes while the compiled batch runs in
+    another: far above zero only if ctypes released the GIL during the call."""
+    stop, count = [False], [0]
+
+    def spin():
+        while not stop[0]:
+            count[0] += 1
+
+    th = threading.Thread(target=spin)
+    th.start()
+    time.sleep(0.02)
+    c0, t0 = count[0], time.perf_counter()
+    runner.run(*args, threads=1)
+    rate = (count[0] - c0) / (time.perf_counter() - t0)
+    stop[0] = True
+    th.join()
+    return rate
+
+
+def cli_time(args, repeat) -> list[float]:
+    """Wall times [s] of ``eha-design ARGS`` in fresh processes (after one warm-up call)."""
+    exe = [sys.executable, "-m", "eha_design"]
+    subprocess.run(exe + args, capture_output=True, check=True)
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        subprocess.run(exe + args, capture_output=True, check=True)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short baselines, 100-run batch")
     ap.add_argument("--study", action="store_true", help="only the SMC / DV-SMC law study")
+    ap.add_argument("--repeat", type=int, default=5, help="repeats of every timing")
     args = ap.parse_args(argv)
     model, design = load_model("wang2021"), bench_design()
     if args.study:
         study_laws(model, design)
         return
+    R = max(1, args.repeat)
     Ts = design.sample_time
     K = int(round(DURATION / Ts))
+    figures = {}
+    print(f"machine: {machine()}")
     print(f"closed loop: DV-SMC + model ESO (omega0 = 100 rad/s) + PI drive, {STEP * 1e3:g} mm "
-          f"step, {model.load.force:g} N, Ts = {Ts:g} s, {DURATION:g} s")
+          f"step, {model.load.force:g} N, Ts = {Ts:g} s, {DURATION:g} s; every timing repeated "
+          f"{R} times: median (min-max)")
 
     # ---------------------------------------------------------------- this engine
     t0 = time.perf_counter()
     res = simulate(model, "dvsmc", STEP, DURATION, design)
     print(f"engine: first call (build graph, generate C, compile or load cache) "
           f"{time.perf_counter() - t0:.2f} s; RK4 substeps {res.meta['n_sub']}")
-    t_full = best_of(lambda: simulate(model, "dvsmc", STEP, DURATION, design), 30)
     prep = prepare(model, "dvsmc", STEP, DURATION, design)
     runner = prep.runner()
-    t_roll = best_of(lambda: runner.run(prep.xc0, prep.ref, prep.F_L, prep.noise, prep.p,
-                                        prep.gains, prep.cm, prep.aux), 30)
-    t_vm = best_of(lambda: simulate(model, "dvsmc", STEP, DURATION, design, backend="casadi"), 3)
-    print(f"engine simulate():        {t_full * 1e3:8.3f} ms -> {DURATION / t_full:9.0f} "
-          f"simulated s per wall s")
-    print(f"engine compiled rollout:  {t_roll * 1e3:8.3f} ms -> {DURATION / t_roll:9.0f} "
-          f"simulated s per wall s (C call only)")
-    print(f"engine CasADi VM backend: {t_vm * 1e3:8.3f} ms -> {DURATION / t_vm:9.0f} "
-          f"simulated s per wall s")
+    one = (prep.xc0, prep.ref, prep.F_L, prep.noise, prep.p, prep.gains, prep.cm, prep.aux)
+    t_full, t_roll, ratio = [], [], []
+    for _ in range(R):  # interleaved, so that both see the same machine load
+        a = best_of(lambda: simulate(model, "dvsmc", STEP, DURATION, design), 20)
+        b = best_of(lambda: runner.run(*one), 20)
+        t_full.append(a)
+        t_roll.append(b)
+        ratio.append(a / b)
+    t_vm = repeats(lambda: simulate(model, "dvsmc", STEP, DURATION, design,
+                                    backend="casadi"), max(2, R // 2), 2)
+    tf = statistics.median(t_full)
+    print(f"engine simulate():        {spread(t_full, 1e3, '{:.3f}')} ms -> "
+          f"{spread([DURATION / t for t in t_full])} simulated s per wall s")
+    print(f"engine compiled rollout:  {spread(t_roll, 1e3, '{:.3f}')} ms -> "
+          f"{spread([DURATION / t for t in t_roll])} simulated s per wall s (C call only); "
+          f"simulate() / C call = {spread(ratio, 1, '{:.2f}')}")
+    print(f"engine CasADi VM backend: {spread(t_vm, 1e3, '{:.1f}')} ms -> "
+          f"{spread([DURATION / t for t in t_vm])} simulated s per wall s, "
+          f"{statistics.median(t_vm) / tf:.0f}x the C backend")
+    figures["simulate"] = (f"`simulate()` of a 1 s closed loop: {tf * 1e3:.3f} ms, "
+                           f"{DURATION / tf:.0f} simulated s per wall s (C call alone "
+                           f"{DURATION / statistics.median(t_roll):.0f})")
+    figures["vm"] = f"CasADi VM backend: {statistics.median(t_vm) / tf:.0f}x slower than C"
 
     # ---------------------------------------------------------------- reference trajectory
     t0 = time.perf_counter()
@@ -223,21 +313,42 @@ def main(argv=None) -> None:
     loop = UserLoop(model, design)
     s0 = prep.xc0[:13]
     Kb = K if not args.quick else int(round(0.2 / Ts))
-    t0 = time.perf_counter()
-    x_sp = run_scipy(loop, s0, Kb)
-    t_sp = (time.perf_counter() - t0) * K / Kb
+    dev_engine_b = float(np.max(np.abs(res.x[:Kb + 1] - ref.x[:Kb + 1])))
+
+    def scipy_run(rtol, atol):
+        t0 = time.perf_counter()
+        x = run_scipy(loop, s0, Kb, rtol, atol)
+        return (time.perf_counter() - t0) * K / Kb, float(np.max(np.abs(x - ref.x[:Kb + 1])))
+
+    t_sp, dev_sp = scipy_run(1e-8, 1e-10)
+    # matched accuracy: loosen both tolerances by decades until SciPy's deviation from the
+    # reference is no smaller than the engine's over the same horizon
+    matched = None
+    for f in (1e1, 1e2, 1e3, 1e4, 1e5, 1e6):
+        tm, dm = scipy_run(1e-8 * f, 1e-10 * f)
+        print(f"  SciPy LSODA rtol {1e-8 * f:.0e}, atol {1e-10 * f:.0e}: {tm:8.3f} s per "
+              f"{DURATION:g} s, max dev {dm * 1e6:.4f} um")
+        matched = (tm, dm, 1e-8 * f, 1e-10 * f)
+        if dm >= dev_engine_b:
+            break
+    t_spm, dev_spm, rtol_m, atol_m = matched
     t0 = time.perf_counter()
     x_ct = run_control(loop, s0, Kb)
     t_ct = (time.perf_counter() - t0) * K / Kb
-    dev_sp = float(np.max(np.abs(x_sp - ref.x[:Kb + 1])))
     dev_ct = float(np.max(np.abs(x_ct - ref.x[:Kb + 1])))
     scale = "" if Kb == K else f" (timed over {Kb * Ts:g} s, scaled to {DURATION:g} s)"
-    print(f"SciPy solve_ivp LSODA per sample:       {t_sp:8.2f} s{scale}, "
-          f"{DURATION / t_sp:7.2f} sim s / wall s, max dev {dev_sp * 1e6:.4f} um")
+    print(f"SciPy solve_ivp LSODA per sample (rtol 1e-8, atol 1e-10): {t_sp:8.3f} s{scale}, "
+          f"max dev {dev_sp * 1e6:.4f} um")
+    print(f"SciPy at matched accuracy (rtol {rtol_m:.0e}, atol {atol_m:.0e}): {t_spm:8.3f} s"
+          f"{scale}, max dev {dev_spm * 1e6:.4f} um (engine {dev_engine_b * 1e6:.4f} um over "
+          f"the same {Kb * Ts:g} s)")
     print(f"python-control input_output_response:   {t_ct:8.2f} s{scale}, "
-          f"{DURATION / t_ct:7.2f} sim s / wall s, max dev {dev_ct * 1e6:.4f} um")
-    print(f"engine:                                 {t_full * 1e3:8.3f} ms, "
+          f"max dev {dev_ct * 1e6:.4f} um")
+    print(f"engine:                                 {tf * 1e3:8.3f} ms, "
           f"max dev {dev_engine * 1e6:.4f} um")
+    figures["baselines"] = (f"speed-up over SciPy LSODA: {t_sp / tf:.0f}x at rtol 1e-8, "
+                            f"{t_spm / tf:.0f}x at matched accuracy (rtol {rtol_m:.0e}); over "
+                            f"python-control: {t_ct / tf:.0f}x")
 
     # ---------------------------------------------------------------- batch
     B = 1000 if not args.quick else 100
@@ -249,29 +360,64 @@ def main(argv=None) -> None:
         "cylinder.bulk_modulus": float(model.cylinder.bulk_modulus * rng.uniform(0.8, 1.2)),
     }) for _ in range(B)]
     t0 = time.perf_counter()
-    preps = [prepare(m, "dvsmc", STEP, DURATION, design, controller_model=model) for m in models]
+    preps = [prepare_variant(prep, m) for m in models]
     t_prep = time.perf_counter() - t0
     stacked = {k: np.array([getattr(p, k) for p in preps]) for k in ("xc0", "F_L", "p", "aux")}
-    for threads in sorted({1, engine.default_threads()}):
-        tb = best_of(lambda th=threads: runner.run(
-            stacked["xc0"], prep.ref, stacked["F_L"], prep.noise, stacked["p"], prep.gains,
-            prep.cm, stacked["aux"], threads=th), 3)
-        X, _, _ = runner.run(stacked["xc0"], prep.ref, stacked["F_L"], prep.noise,
-                             stacked["p"], prep.gains, prep.cm, stacked["aux"], threads=threads)
-        ok = int(np.isfinite(X[:, -1, 0]).sum())
-        print(f"batch {B} runs x {DURATION:g} s, {threads} thread(s): rollout {tb:.3f} s "
-              f"-> {B * DURATION / tb:.0f} sim s / wall s ({ok} finite; final x in "
-              f"[{X[:, -1, 0].min() * 1e3:.3f}, {X[:, -1, 0].max() * 1e3:.3f}] mm); "
-              f"preparing the {B} models: {t_prep:.2f} s")
+    bargs = (stacked["xc0"], prep.ref, stacked["F_L"], prep.noise, stacked["p"], prep.gains,
+             prep.cm, stacked["aux"])
+    threads = engine.default_threads()
+    t1s, t2s, cpu = [], [], []
+    for _ in range(max(2, R // 2)):  # alternated, paired
+        t1s.append(best_of(lambda: runner.run(*bargs, threads=1), 2))
+        c0, w0 = time.process_time(), time.perf_counter()
+        runner.run(*bargs, threads=threads)
+        cpu.append((time.process_time() - c0) / (time.perf_counter() - w0))
+        t2s.append(best_of(lambda: runner.run(*bargs, threads=threads), 2))
+    pair = [a / b for a, b in zip(t1s, t2s, strict=True)]
+    X, _, _ = runner.run(*bargs, threads=threads)
+    rate = gil_released(runner, bargs)
+    print(f"batch {B} runs x {DURATION:g} s: rollout {spread(t1s, 1, '{:.3f}')} s on 1 thread, "
+          f"{spread(t2s, 1, '{:.3f}')} s on {threads}; paired speed-up "
+          f"{spread(pair, 1, '{:.2f}')}; process CPU / wall on {threads} threads "
+          f"{spread(cpu, 1, '{:.2f}')} ({int(np.isfinite(X[:, -1, 0]).sum())} finite)")
+    print(f"  a Python thread ran {rate / 1e6:.1f} M iterations/s during a 1-thread batch call "
+          f"(the GIL is released by ctypes, so the threads can run concurrently)")
+    print(f"  preparing the {B} plant variations (prepare_variant): {t_prep:.3f} s = "
+          f"{t_prep / B * 1e6:.0f} us per run, vs {statistics.median(t1s) / B * 1e6:.0f} us "
+          f"per run for the rollout")
     t0 = time.perf_counter()
     simulate_batch(model, "dvsmc", STEP, DURATION, design, models=models,
                    controller_model=model)
-    print(f"simulate_batch() end to end ({B} runs, all threads): "
-          f"{time.perf_counter() - t0:.2f} s")
-    study_laws(model, design)
+    t_sb = time.perf_counter() - t0
+    print(f"simulate_batch() end to end ({B} runs, all threads): {t_sb:.2f} s")
+    figures["batch"] = (f"batch of {B} one-second runs: {statistics.median(t1s):.3f} s on 1 "
+                        f"thread, speed-up {statistics.median(pair):.2f}x on {threads} (process "
+                        f"CPU/wall {statistics.median(cpu):.2f}); preparation "
+                        f"{t_prep / B * 1e6:.0f} us per run; simulate_batch() end to end "
+                        f"{t_sb:.2f} s")
 
-    print(f"sim_s_per_wall_s={DURATION / t_full:.0f} speedup_vs_scipy={t_sp / t_full:.0f} "
-          f"speedup_vs_control={t_ct / t_full:.0f} max_dev_um={dev_engine * 1e6:.3f}")
+    # ---------------------------------------------------------------- command line
+    info = cli_time(["info", "wang2021"], R)
+    sim = cli_time(["simulate", "wang2021", "--duration", "1"], R)
+    print(f"command line (fresh processes, warm disk cache): eha-design info "
+          f"{spread(info, 1, '{:.2f}')} s, eha-design simulate (1 s) {spread(sim, 1, '{:.2f}')} s")
+    figures["cli"] = (f"`eha-design info` {statistics.median(info):.2f} s, `eha-design "
+                      f"simulate` (1 s run) {statistics.median(sim):.2f} s (warm cache)")
+    if not args.quick:
+        with tempfile.TemporaryDirectory() as out:
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "eha_design", "reproduce", "--out", out],
+                           capture_output=True, check=True)
+            figures["study"] = (f"`eha-design reproduce` (the whole study): "
+                                f"{time.perf_counter() - t0:.0f} s")
+        study_laws(model, design)
+
+    print(f"README figures (machine: {machine()}):")
+    for line in figures.values():
+        print(f"  - {line}")
+    print(f"sim_s_per_wall_s={DURATION / tf:.0f} speedup_vs_scipy={t_sp / tf:.0f} "
+          f"speedup_vs_scipy_matched={t_spm / tf:.0f} speedup_vs_control={t_ct / tf:.0f} "
+          f"max_dev_um={dev_engine * 1e6:.3f}")
 
 
 if __name__ == "__main__":

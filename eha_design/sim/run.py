@@ -251,8 +251,15 @@ def _continuous_jacobian() -> ca.Function:
                        [ca.jacobian(rhs(c, held, p, g, cm, aux), c)])
 
 
+_EIG_CACHE: dict[tuple, np.ndarray] = {}
+
+
 def continuous_eigenvalues(model: Model, design: Design) -> np.ndarray:
     """Eigenvalues [rad/s] of the continuous part RK4 integrates within one sample, linearised.
+
+    Cached by content (the plant's values and the design; in memory, and on disk through
+    :mod:`eha_design.diskcache`): four Jacobians and eigenvalue problems cost more than the
+    compiled run they choose the substeps of.
 
     The continuous part is the 5-state plant, the speed and current PI loops (as continuous
     loops) and the feedback filter (``N_PLANT_LOOP`` states; the ESO is advanced exactly and
@@ -273,6 +280,20 @@ def continuous_eigenvalues(model: Model, design: Design) -> np.ndarray:
         The eigenvalues of the four linearisations [rad/s].
     """
     p = parameter_vector(model)
+    m = model.motor
+    key = (tuple(p.tolist()), m.bus_voltage, m.current_limit, model.load.force,
+           model.load.static_friction, design)
+    hit = _EIG_CACHE.get(key)
+    if hit is None:
+        hit = cached("continuous_eigenvalues", (key[:-1], repr(design)),
+                     lambda: _continuous_eigenvalues(model, design, p))
+        if len(_EIG_CACHE) >= GAIN_CACHE_SIZE:
+            _EIG_CACHE.clear()
+        _EIG_CACHE[key] = hit
+    return hit.copy()
+
+
+def _continuous_eigenvalues(model: Model, design: Design, p: np.ndarray) -> np.ndarray:
     cm = model_coefficients(model, p)
     gains = gain_vector(design, "pid")
     aux = _aux(model, design, None, None, None)
