@@ -20,8 +20,9 @@ def _code_cells(nb):
     return [c.source.strip() for c in nb.cells if c.cell_type == "code"]
 
 
-def test_the_five_design_studies_are_there():
-    assert len(NOTEBOOKS) >= 5, [p.name for p in NOTEBOOKS]
+def test_the_six_design_studies_are_there():
+    assert len(NOTEBOOKS) >= 6, [p.name for p in NOTEBOOKS]
+    assert any(p.name == "06_monte_carlo_yield.py" for p in NOTEBOOKS)
 
 
 @pytest.mark.parametrize("script", NOTEBOOKS, ids=lambda p: p.stem)
