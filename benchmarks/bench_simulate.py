@@ -235,16 +235,22 @@ def gil_released(runner, args) -> float:
     return rate
 
 
-def cli_time(args, repeat) -> list[float]:
-    """Wall times [s] of ``eha-design ARGS`` in fresh processes (after one warm-up call)."""
+def cli_time(args, repeat) -> tuple[list[float], list[float]]:
+    """Wall and CPU (user + system) times [s] of ``eha-design ARGS`` in fresh processes (after
+    one warm-up call)."""
+    import resource
+
     exe = [sys.executable, "-m", "eha_design"]
     subprocess.run(exe + args, capture_output=True, check=True)
-    out = []
+    wall, cpu = [], []
     for _ in range(repeat):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(exe + args, capture_output=True, check=True)
-        out.append(time.perf_counter() - t0)
-    return out
+        wall.append(time.perf_counter() - t0)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+    return wall, cpu
 
 
 def main(argv=None) -> None:
@@ -397,12 +403,16 @@ def main(argv=None) -> None:
                         f"{t_sb:.2f} s")
 
     # ---------------------------------------------------------------- command line
-    info = cli_time(["info", "wang2021"], R)
-    sim = cli_time(["simulate", "wang2021", "--duration", "1"], R)
+    info, info_cpu = cli_time(["info", "wang2021"], R)
+    sim, sim_cpu = cli_time(["simulate", "wang2021", "--duration", "1"], R)
     print(f"command line (fresh processes, warm disk cache): eha-design info "
-          f"{spread(info, 1, '{:.2f}')} s, eha-design simulate (1 s) {spread(sim, 1, '{:.2f}')} s")
+          f"{spread(info, 1, '{:.2f}')} s wall, {spread(info_cpu, 1, '{:.2f}')} s CPU; "
+          f"eha-design simulate (1 s) {spread(sim, 1, '{:.2f}')} s wall, "
+          f"{spread(sim_cpu, 1, '{:.2f}')} s CPU")
     figures["cli"] = (f"`eha-design info` {statistics.median(info):.2f} s, `eha-design "
-                      f"simulate` (1 s run) {statistics.median(sim):.2f} s (warm cache)")
+                      f"simulate` (1 s run) {statistics.median(sim):.2f} s (warm cache; CPU "
+                      f"{statistics.median(info_cpu):.2f} s and "
+                      f"{statistics.median(sim_cpu):.2f} s)")
     if not args.quick:
         with tempfile.TemporaryDirectory() as out:
             t0 = time.perf_counter()

@@ -76,16 +76,24 @@ def main(argv=None) -> None:
         print(f"LocalCluster with {nw} worker(s) started and warmed in "
               f"{time.perf_counter() - t0:.2f} s")
     times: dict[int, list[float]] = {1: [], 2: []}
+    cpus: dict[int, list[float]] = {1: [], 2: []}
     tables = {}
     try:
         for rep in range(args.repeat):
             for nw in (1, 2):
-                res = run_sweep(spec, client=clusters[nw][1])
+                client = clusters[nw][1]
+                # CPU seconds of the worker processes and of this one: what the sweep costs
+                # whatever else runs on the machine
+                c0 = sum(client.run(time.process_time).values()) + time.process_time()
+                res = run_sweep(spec, client=client)
+                cpu = sum(client.run(time.process_time).values()) + time.process_time() - c0
                 times[nw].append(res.wall_s)
+                cpus[nw].append(cpu)
                 tables[nw] = res
                 y = res.yield_()
                 print(f"  repeat {rep + 1}, {nw} worker(s): {res.wall_s:.2f} s, "
-                      f"{len(res) / res.wall_s:.0f} runs/s, yield {y}")
+                      f"{len(res) / res.wall_s:.0f} runs/s, CPU {cpu:.2f} s "
+                      f"({cpu / len(res) * 1e6:.0f} us per run), yield {y}")
     finally:
         for cluster, client in clusters.values():
             client.close()
@@ -99,6 +107,9 @@ def main(argv=None) -> None:
           f"{', '.join(f'{t:.2f}' for t in times[2])} s; paired speed-ups "
           f"{', '.join(f'{r:.2f}' for r in ratios)}; load average at end "
           f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    c2 = statistics.median(cpus[2])
+    print(f"CPU time of the 2-worker sweep {c2:.2f} s: on 2 otherwise idle cores its wall time "
+          f"cannot be below {c2 / 2:.2f} s (CPU / 2, a bound, not a measurement)")
     print(f"runs={args.runs} wall_s={w2:.2f} runs_per_s={args.runs / w2:.0f} workers=2 "
           f"speedup_2_workers={statistics.median(ratios):.2f}")
 
