@@ -49,11 +49,29 @@ def design(model):
 # --------------------------------------------------------------------------- configuration
 
 
-def test_defaults_state_the_papers_scenarios():
+def test_defaults_are_stroke_relative_scenarios():
     cfg = OptimiseConfig()
-    assert cfg.steps == (0.005, 0.015, 0.05)
+    assert cfg.steps is None and cfg.horizon is None and cfg.n_sub is None
+    assert cfg.step_fractions == (0.05, 0.15, 0.5)
     assert cfg.variables == ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "omega0")
     assert cfg.bound("delta") == (1e2, 1e8)
+
+
+@pytest.mark.parametrize("stroke", [0.06, 0.1, 0.5])
+def test_scenarios_scale_with_the_stroke(model, design, stroke):
+    # Truth by hand: steps = (5, 15, 50) % of the stroke; horizon = travel of the largest step
+    # at the rated speed (0.3 m/s) + 12 / omega_n (20 rad/s), rounded up to 5 ms samples.
+    m = model.with_values({"cylinder.stroke": stroke})
+    pr = Problem(m, OptimiseConfig(starts=1), design)
+    np.testing.assert_allclose(pr.steps, [0.05 * stroke, 0.15 * stroke, 0.5 * stroke],
+                               rtol=1e-12)
+    T = 0.5 * stroke / 0.3 + 12 / 20.0
+    assert T <= pr.horizon < T + 0.005 and [r.duration for r in pr.runs] == [pr.horizon] * 3
+    assert [r.target for r in pr.runs] == list(pr.steps)
+    # The paper's absolute steps stay available explicitly.
+    paper = Problem(m, OptimiseConfig(steps=(0.005, 0.015, 0.05), horizon=0.6, starts=1),
+                    design)
+    assert paper.steps == (0.005, 0.015, 0.05) and paper.horizon == 0.6
 
 
 def test_toml_section_is_read_and_cli_style_overrides_merge(tmp_path):
@@ -89,6 +107,9 @@ def test_model_file_section_is_used(model):
     ({"bounds": {"gamma": [1.0, 2.0]}}, r"optimise\.bounds key must be one of"),
     ({"steps": []}, r"needs at least one scenario"),
     ({"steps": [0.0]}, r"optimise\.steps must be non-zero"),
+    ({"step_fractions": [1.5]}, r"optimise\.step_fractions must lie in \[-1, 1\]"),
+    ({"step_fractions": []}, r"needs at least one scenario"),
+    ({"n_sub": 0}, r"optimise\.n_sub must be an integer >= 1"),
     ({"steps": 0.01}, r"optimise\.steps must be a list"),
     ({"horizon": 0.0}, r"optimise\.horizon must be > 0"),
     ({"starts": 0}, r"optimise\.starts must be an integer >= 1"),
@@ -318,8 +339,70 @@ def test_cli_json_and_write(tmp_path, capsys):
                  "--starts", "1", "--max-iter", "25", "--json", "--quiet", "--write", str(out)])
     assert code == 0
     d = json.loads(capsys.readouterr().out)
+    assert d["ok"] and d["failures"] == []
     assert d["improved"] and d["cost_after"]["true"] < d["cost_before"]["true"]
     assert load_design(out).dvsmc.omega_n == pytest.approx(d["gains_after"]["omega_n"])
+
+
+def test_cli_json_succeeds_on_a_very_different_model(capsys):
+    # compact_eha: 60 mm stroke, 50 kg, 2 kN, a 778 rad/s hydraulic mode (wang2021: 0.1 m,
+    # 243 kg, 5 kN, 192 rad/s). One 15 %-of-stroke step (9 mm), the derived horizon
+    # 0.009 m / 0.2 m/s + 12 / (20 rad/s) = 0.645 s. Truth beside the optimiser's own
+    # verdict: both designs re-simulated here over the 3x horizon and scored with the
+    # metrics module's ITAE and overshoot.
+    code = main(["optimise", "compact_eha", "--scenarios", "15%", "--starts", "1",
+                 "--max-iter", "25", "--json", "--quiet"])
+    d = json.loads(capsys.readouterr().out)
+    assert code == 0 and d["ok"] and d["failures"] == []
+    assert d["scenario"]["steps_m"] == [pytest.approx(0.009)]
+    assert d["scenario"]["horizon_s"] == pytest.approx(0.645)
+    T = d["recheck_after"]["duration_s"]
+    assert T == pytest.approx(3 * 0.645)
+    m = load_model("compact_eha")
+    from eha_design.design import design_from_dict
+
+    def score(des):
+        res = simulate(m, "dvsmc", 0.009, T, des)
+        ref = np.full_like(res.x, 0.009)
+        return (metrics.itae(res.time, res.x, ref) / (0.009 * T**2 / 2)
+                + metrics.overshoot(res.time, res.x, 0.0, 0.009)[0] / 0.009), res
+
+    before, _ = score(design_for(m))
+    after, res = score(design_from_dict(d["design"], design_for(m)))
+    assert after < before
+    assert metrics.settling_time_last_entry(res.time, res.x, 0.009, 0.01, 0.009) < T
+
+
+def test_impossible_configuration_is_reported_failed_and_not_written(tmp_path, capsys):
+    # 40 kN on wang2021: holding it needs FL/A = 40e3 / 1.134e-3 = 35 MPa, over three times
+    # the rated 11 MPa, so no gain can meet the pressure limit (by hand).
+    out = tmp_path / "never.toml"
+    code = main(["optimise", "wang2021", "--scenarios", "0.015", "--horizon", "0.3",
+                 "--starts", "1", "--max-iter", "25", "--load", "40000", "--json", "--quiet",
+                 "--write", str(out)])
+    cap = capsys.readouterr()
+    d = json.loads(cap.out)
+    assert code == 1 and not out.exists()
+    assert d["ok"] is False and "no IPOPT start reached a feasible point" in d["failures"][0]
+    assert "FAILED" in cap.err and "was not written" in cap.err
+
+
+def test_recheck_fails_a_design_that_does_not_settle(model, design):
+    # omega_n = 0.5 rad/s: the surface's time constant is 2 s, so a 15 mm step cannot settle
+    # within 3 x 0.3 s; the re-check must say so and _verdict must refuse it. Independent
+    # truth: the metrics module on a plain simulate() of the same design.
+    from eha_design.optimise.solve import _verdict, recheck, resimulate
+
+    pr = Problem(model, OptimiseConfig(**SHORT), design)
+    slow = design.replace(dvsmc=design.dvsmc.__class__(**{**design.dvsmc.to_dict(),
+                                                          "omega_n": 0.5}))
+    rc, rc0 = recheck(pr, slow), recheck(pr, design)
+    assert rc0.ok and rc.duration == pytest.approx(0.9)
+    assert any("does not settle" in f for f in rc.failures)
+    res = simulate(model, "dvsmc", 0.015, 0.9, slow)
+    assert abs(res.x[-1] - 0.015) > 0.01 * 0.015
+    why = _verdict(pr, slow, resimulate(pr, slow), rc, rc0)
+    assert why and any("does not settle" in w for w in why)
 
 
 @pytest.mark.parametrize("argv, match", [
@@ -342,9 +425,10 @@ def test_cli_bad_flags_name_the_flag(argv, match, capsys):
 def test_docstring_examples():
     import doctest
 
-    from eha_design.optimise import config, problem
+    from eha_design.cli import optimise as cli_optimise
+    from eha_design.optimise import config, problem, scenarios
 
-    for mod in (config, problem):
+    for mod in (config, problem, scenarios, cli_optimise):
         assert doctest.testmod(mod, raise_on_error=False).failed == 0
 
 
@@ -372,3 +456,37 @@ def test_robust_optimum_respects_the_limits_on_every_plant(model, design):
     t = res.tradeoff["robust optimum"]
     assert t["worst"] == max(res.true_after.J) and t["limits_ok"]
     assert set(res.tradeoff) == {"default design", "nominal optimum", "robust optimum"}
+
+
+# --------------------------------------------------------------------------- substeps
+
+
+def test_nlp_substeps_come_from_the_fastest_mode():
+    # compact_eha with a 20x stiffer oil column: hydraulic mode sqrt(20) * 778 = 3478 rad/s
+    # (the aerospace-EHA case where a fixed 5 substeps made IPOPT stop on NaN). The rule's
+    # count must give a finite rollout that agrees with twice the substeps (RK4 error O(h^4):
+    # measured 4e-9 m apart at the end; tolerance 1 um); the old fixed 5 must blow up, which
+    # shows the bound is the real one.
+    from eha_design.optimise.scenarios import RK4_STEP_LIMIT, fastest_mode, nlp_substeps
+    from eha_design.sim import engine
+    from eha_design.simulate import prepare
+    from eha_design.tuning.defaults import fastest_model_mode
+
+    m = load_model("compact_eha").with_values({"cylinder.bulk_modulus": 2.4e10})
+    d = design_for(m)
+    assert fastest_model_mode(m) > 3400
+    lam = fastest_mode([m], d)
+    n = nlp_substeps([m], d)
+    assert d.sample_time / n * lam <= RK4_STEP_LIMIT < d.sample_time / (n - 1) * lam
+
+    def final(k):
+        p = prepare(m, "dvsmc", 0.01, 0.75, d, n_sub=k)
+        X, _ = engine.casadi_rollout(p.step(), p.xc0, p.ref[:150], p.F_L[:150], p.noise[:150],
+                                     p.p, p.gains, p.cm, p.aux)
+        return X
+
+    assert np.isfinite(final(n)).all()
+    np.testing.assert_allclose(final(n)[-1, 0], final(2 * n)[-1, 0], atol=1e-6)
+    assert not np.isfinite(final(5)).all()
+    with pytest.raises(ParameterError, match=rf"optimise\.n_sub must be >= {n} .*received 5"):
+        nlp_substeps([m], d, 5)

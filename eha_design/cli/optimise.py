@@ -13,7 +13,10 @@ else the defaults (:mod:`eha_design.optimise.config`); the flags below override 
 goes to stderr; ``--json`` prints the result (optimal gains, cost before and after, each
 scenario's overshoot and settling time before and after, limits, checks) on stdout.
 ``--write`` saves the optimised design as a ``[design]`` file that ``simulate --design`` and
-``export`` read.
+``export`` read, only if the result passed its re-check (:func:`eha_design.optimise.solve.
+recheck`: 3x the horizon on the true loop, settled, in the stroke, off the limits, no worse
+than the default design). A failed result prints its reasons on stderr, writes nothing and
+exits with code 1.
 """
 
 from __future__ import annotations
@@ -37,9 +40,11 @@ def add_parser(sub) -> None:
     p.add_argument("--config", default=None, help="TOML file with an [optimise] section")
     p.add_argument("--controller", choices=("dvsmc", "smc"), default=None)
     p.add_argument("--scenarios", default=None, metavar="LIST",
-                   help="comma-separated step sizes [m] (e.g. 0.005,0.015,0.05), optionally "
-                   "with one sine:AMPLITUDE:FREQ_HZ[:DURATION[:X0]] (from rest at X0 [m])")
-    p.add_argument("--horizon", type=float, default=None, help="time per step scenario [s]")
+                   help="comma-separated steps in %% of the stroke (default 5%%,15%%,50%%) or "
+                   "in m (e.g. 0.005,0.015,0.05; 'paper' = those), optionally with one "
+                   "sine:AMPLITUDE:FREQ_HZ[:DURATION[:X0]] (from rest at X0 [m])")
+    p.add_argument("--horizon", type=float, default=None,
+                   help="time per step scenario [s] (default: from the model's time scales)")
     p.add_argument("--load", type=float, default=None, help="load force FL [N]")
     p.add_argument("--weights", default=None, metavar="K=V,...",
                    help="cost weights, e.g. itae=1,overshoot=2,effort=0.1,tracking=1")
@@ -77,17 +82,27 @@ def _float(flag: str, text: str) -> float:
     return v
 
 
+#: The paper's absolute steps [m] (Wang et al. 2021: 5, 15 and 50 mm), ``--scenarios paper``.
+PAPER_STEPS = (0.005, 0.015, 0.05)
+
+
 def parse_scenarios(text: str) -> dict:
-    """``--scenarios`` -> ``{"steps": (...), "sine": Sine | None}``.
+    """``--scenarios`` -> config changes: ``steps`` [m] or ``step_fractions``, and ``sine``.
+
+    Items: ``P%`` (a step of P % of the stroke), a number (a step [m]), ``paper`` (the paper's
+    5, 15 and 50 mm), ``sine:AMPLITUDE:FREQ_HZ[:DURATION[:X0]]``. Percentages and metres cannot
+    be mixed.
 
     Examples
     --------
     >>> parse_scenarios("0.005,0.05")["steps"]
     (0.005, 0.05)
+    >>> parse_scenarios("10%,50%")["step_fractions"]
+    (0.1, 0.5)
     """
     from ..optimise.config import Sine
 
-    steps, sine = [], None
+    steps, fractions, sine = [], [], None
     for item in (s.strip() for s in text.split(",") if s.strip()):
         if item.lower().startswith("sine:"):
             parts = item.split(":")[1:]
@@ -96,10 +111,19 @@ def parse_scenarios(text: str) -> dict:
                                      "[:DURATION[:X0]] (one sine at most)")
             vals = [_float("--scenarios", v) for v in parts]
             sine = Sine(*vals)
+        elif item.lower() == "paper":
+            steps += PAPER_STEPS
+        elif item.endswith("%"):
+            fractions.append(_float("--scenarios", item[:-1].removeprefix("step:")) / 100.0)
         else:
             steps.append(_float("--scenarios", item.removeprefix("step:")))
-    if not steps and sine is None:
+    if steps and fractions:
+        raise ParameterError(f"--scenarios: {text!r} mixes steps in % of the stroke and in m; "
+                             "use one kind")
+    if not steps and not fractions and sine is None:
         raise ParameterError(f"--scenarios: no scenario in {text!r}")
+    if fractions:
+        return {"steps": None, "step_fractions": tuple(fractions), "sine": sine}
     return {"steps": tuple(steps), "sine": sine}
 
 
@@ -185,12 +209,12 @@ class _Display:
         print(msg, file=sys.stderr, flush=True)
 
 
-def _fmt(v) -> str:
-    if isinstance(v, str):
+def _fmt(v, digits: int = 4) -> str:
+    if isinstance(v, str):  # "inf" / "nan" as results.jsonable writes them
         return v
     if v is None:
         return "-"
-    return f"{v:.4g}"
+    return f"{v:.{digits}g}"
 
 
 def run(args) -> int:
@@ -203,15 +227,17 @@ def run(args) -> int:
     design = design_for(model, args.design)
     res = optimise(model, cfg, design, compile=False if args.no_compile else None,
                    progress=_Display(args.quiet))
-    if args.write:
+    if args.write and res.passed:  # a failed result is never written as the design
         res.design_after.write(args.write)
     d = res.to_dict()
     if args.json:
         print(json.dumps(d, indent=2, allow_nan=False))
-        return 0
+        if not res.passed:
+            _failed(res, args)
+        return 0 if res.passed else 1
     print(f"model {model.name}, controller {cfg.controller}: cost (smoothed NLP / true loop)")
-    print(f"  before {d['cost_before']['nlp']:.6g} / {d['cost_before']['true']:.6g}")
-    print(f"  after  {d['cost_after']['nlp']:.6g} / {d['cost_after']['true']:.6g}")
+    print(f"  before {_fmt(d['cost_before']['nlp'], 6)} / {_fmt(d['cost_before']['true'], 6)}")
+    print(f"  after  {_fmt(d['cost_after']['nlp'], 6)} / {_fmt(d['cost_after']['true'], 6)}")
     print("gains (before -> after):")
     for n in res.names:
         print(f"  {n:8s} {res.gains_before[n]:12.6g} -> {res.gains_after[n]:.6g}")
@@ -228,9 +254,9 @@ def run(args) -> int:
     print("design checks: " + ("passed" if d["checks"]["passed"] else
                                "FAILED: " + "; ".join(d["checks"]["failed"])))
     sm = d["smoothing"]
-    print(f"smoothed vs true at the optimum: NLP {sm['nlp_objective_smoothed']:.6g}, exact cost "
-          f"on the NLP rollout {sm['nlp_rollout_exact_cost']:.6g}, true loop "
-          f"{sm['true_loop_exact_cost']:.6g}; max position difference "
+    print(f"smoothed vs true at the optimum: NLP {_fmt(sm['nlp_objective_smoothed'], 6)}, exact "
+          f"cost on the NLP rollout {_fmt(sm['nlp_rollout_exact_cost'], 6)}, true loop "
+          f"{_fmt(sm['true_loop_exact_cost'], 6)}; max position difference "
           f"{sm['max_position_difference_m'] * 1e3:.3g} mm")
     if d["tradeoff"]:
         print("robust trade-off (true cost: nominal / mean / worst over the plant set):")
@@ -247,6 +273,23 @@ def run(args) -> int:
           f"{t['total_s']:.1f} s ({'compiled' if t['compiled'] else 'VM'})")
     for note in d["notes"]:
         print(f"note: {note}")
+    rb, ra = d["recheck_before"], d["recheck_after"]
+    if rb and ra:
+        print(f"re-check over {ra['duration_s']:.4g} s (x{ra['factor']:g} the horizon, true "
+              f"loop): cost default {_fmt(rb['objective'])}, optimised {_fmt(ra['objective'])}")
+    if not res.passed:
+        _failed(res, args)
+        return 1
+    print("result: passed (limits, settling, stroke and cost re-checked)")
     if args.write:
         print(f"wrote {args.write}")
     return 0
+
+
+def _failed(res, args) -> None:
+    """Say on stderr why the result failed (and that nothing was written)."""
+    print("eha-design optimise: the optimised design FAILED the re-check:", file=sys.stderr)
+    for f in res.failures:
+        print(f"  - {f}", file=sys.stderr)
+    if args.write:
+        print(f"  {args.write} was not written", file=sys.stderr)

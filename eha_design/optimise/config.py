@@ -6,11 +6,16 @@ with that section, or from the defaults; command-line flags override it
 
     [optimise]
     controller = "dvsmc"        # "dvsmc" | "smc"
-    horizon = 0.6               # s, simulated time of each step scenario
-    steps = [0.005, 0.015, 0.05]  # m, step sizes from x0 (the paper's 5, 15, 50 mm)
+    step_fractions = [0.05, 0.15, 0.5]  # step sizes from x0 as fractions of the stroke
+    steps = [0.005, 0.015, 0.05]  # m, absolute step sizes instead (here the paper's 5, 15,
+                                # 50 mm); default none: step_fractions of the stroke
+    horizon = 0.6               # s, simulated time of each step scenario; default: from the
+                                # model's time scales (scenarios.horizon_for: travel of the
+                                # largest step at the rated speed + 12 / omega_n)
     x0 = 0.0                    # m, initial position
     load = 5000.0               # N, load force (default: the model's load.force)
-    n_sub = 5                   # RK4 substeps per 5 ms sample inside the NLP
+    n_sub = 5                   # RK4 substeps per sample inside the NLP; default: from the
+                                # fastest mode of the continuous part (scenarios.nlp_substeps)
     law = "continuous"          # "continuous" | "sampled" (the DV-SMC law variant)
     starts = 4                  # multistart: the design's gains + the (starts - 1) best of
                                 # 10 (starts - 1) seeded Latin-hypercube points
@@ -61,6 +66,10 @@ with that section, or from the defaults; command-line flags override it
                                 # sigma[k+1] = (1 - r) sigma[k] contracts without changing
                                 # sign (r < 2 contracts, but r > 1 alternates sample to sample)
     min_damping = 0.1           # xi_min + xi_max >= 0.1 (surface Hurwitz at e = 0)
+    terminal_band = 0.01        # |sigma| at the last sample of each step <= omega_n^2 *
+                                # terminal_band * |S|: at rest (sigma = omega_n^2 e) that is an
+                                # error within the +-1 % settling band; catches slow drifts of
+                                # the estimates that the position does not show in the horizon
 
     [optimise.smoothing]        # smooth stand-ins for |e| and max in the cost only
     abs_eps = 1e-3              # |e| ~ sqrt(e^2 + (abs_eps*step)^2) - abs_eps*step
@@ -130,6 +139,15 @@ def _number(where: str, value: Any, *, positive: bool = False, nonneg: bool = Fa
     return v
 
 
+def _steps(where: str, value: Any, what: str) -> tuple[float, ...]:
+    if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
+        raise ParameterError(f"{where} must be a list of {what}; received {value!r}")
+    out = tuple(_number(f"{where}[]", s) for s in value)
+    if any(s == 0 for s in out):
+        raise ParameterError(f"{where} must be non-zero {what}; received {list(value)!r}")
+    return out
+
+
 def _integer(where: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ParameterError(f"{where} must be an integer >= {minimum}; received {value!r}")
@@ -189,6 +207,7 @@ class Stability:
     min_observer_ratio: float = 2.0
     max_reaching_Ts: float = 1.0
     min_damping: float = 0.1
+    terminal_band: float = 0.01
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -276,12 +295,13 @@ class OptimiseConfig:
     """What to optimise and how; see the module docstring for every key and unit."""
 
     controller: str = "dvsmc"
-    horizon: float = 0.6
-    steps: tuple[float, ...] = (0.005, 0.015, 0.05)
+    horizon: float | None = None
+    steps: tuple[float, ...] | None = None
+    step_fractions: tuple[float, ...] = (0.05, 0.15, 0.5)
     x0: float = 0.0
     load: float | None = None
     sine: Sine | None = None
-    n_sub: int = 5
+    n_sub: int | None = None
     law: str = "continuous"
     starts: int = 4
     seed: int = 0
@@ -303,24 +323,26 @@ class OptimiseConfig:
         _choice("optimise.law", self.law, LAWS)
         _choice("optimise.baseline", self.baseline, BASELINES)
         _choice("optimise.eso_placement", self.eso_placement, ("design", "base", "error"))
-        object.__setattr__(self, "horizon", _number("optimise.horizon", self.horizon,
-                                                    positive=True))
+        if self.horizon is not None:
+            object.__setattr__(self, "horizon", _number("optimise.horizon", self.horizon,
+                                                        positive=True))
         object.__setattr__(self, "x0", _number("optimise.x0", self.x0, nonneg=True))
         if self.load is not None:
             object.__setattr__(self, "load", _number("optimise.load", self.load, nonneg=True))
-        if isinstance(self.steps, str | bytes) or not hasattr(self.steps, "__iter__"):
-            raise ParameterError(f"optimise.steps must be a list of step sizes [m]; received "
-                                 f"{self.steps!r}")
-        steps = tuple(_number("optimise.steps[]", s) for s in self.steps)
-        if any(s == 0 for s in steps):
-            raise ParameterError(f"optimise.steps must be non-zero step sizes [m]; received "
-                                 f"{list(self.steps)!r}")
-        if not steps and self.sine is None:
-            raise ParameterError("optimise needs at least one scenario: optimise.steps is empty "
+        if self.steps is not None:
+            object.__setattr__(self, "steps", _steps("optimise.steps", self.steps,
+                                                     "step sizes [m]"))
+        fr = _steps("optimise.step_fractions", self.step_fractions, "fractions of the stroke")
+        if any(abs(f) > 1 for f in fr):
+            raise ParameterError(f"optimise.step_fractions must lie in [-1, 1] (fractions of "
+                                 f"the stroke); received {list(self.step_fractions)!r}")
+        object.__setattr__(self, "step_fractions", fr)
+        if not (fr if self.steps is None else self.steps) and self.sine is None:
+            raise ParameterError("optimise needs at least one scenario: the steps are empty "
                                  "and there is no optimise.sine")
-        object.__setattr__(self, "steps", steps)
-        for name, lo in (("n_sub", 1), ("starts", 1), ("max_iter", 1),
-                         ("baseline_evaluations", 1)):
+        if self.n_sub is not None:
+            object.__setattr__(self, "n_sub", _integer("optimise.n_sub", self.n_sub, 1))
+        for name, lo in (("starts", 1), ("max_iter", 1), ("baseline_evaluations", 1)):
             object.__setattr__(self, name, _integer(f"optimise.{name}", getattr(self, name), lo))
         object.__setattr__(self, "seed", _integer("optimise.seed", self.seed, 0))
         object.__setattr__(self, "tol", _number("optimise.tol", self.tol, positive=True))
@@ -373,7 +395,8 @@ class OptimiseConfig:
         """Plain dict (JSON-ready), every bound filled in."""
         d = dataclasses.asdict(self)
         d["bounds"] = {n: list(self.bound(n)) for n in VARIABLES[self.controller]}
-        d["steps"] = list(self.steps)
+        d["steps"] = None if self.steps is None else list(self.steps)
+        d["step_fractions"] = list(self.step_fractions)
         d["fix"] = list(self.fix)
         return d
 
@@ -430,7 +453,7 @@ def config_from_dict(data: Mapping[str, Any]) -> OptimiseConfig:
         if not isinstance(b, Mapping):
             raise ParameterError(f"optimise.bounds must be a table; received {b!r}")
         kw["bounds"] = dict(b)
-    for key in ("steps", "fix"):
+    for key in ("steps", "step_fractions", "fix"):
         if key in data:
             v = data.pop(key)
             if not isinstance(v, list):

@@ -76,6 +76,7 @@ from ..sim.graph import IDX, OUT, gain_names
 from ..stability import bandwidth_gains, hurwitz_conditions
 from ..symbolic import to_casadi
 from .config import SCALE, UNITS, OptimiseConfig
+from .scenarios import horizon_for, nlp_substeps, step_sizes
 
 N_TERMS = 4
 TERM_NAMES = ("itae", "overshoot", "effort", "tracking")
@@ -268,6 +269,9 @@ class Problem:
     Attributes
     ----------
     names, lower, upper : decision variables and their bounds [SI]
+    steps : tuple, the step scenarios [m] (:func:`~eha_design.optimise.scenarios.step_sizes`)
+    horizon : float, simulated time of each step scenario [s]
+    n_sub : int, RK4 substeps per sample in the NLP
     runs : list of :class:`Run`
     variations : list of :class:`Variation` (index 0 is the nominal plant)
     P : ndarray, the numeric NLP parameters
@@ -296,6 +300,10 @@ class Problem:
         self.placement = (design.observer.placement if c.eso_placement == "design"
                           else c.eso_placement)
         self.variations = _variations(model, c)
+        self.steps = step_sizes(model, c)
+        self.horizon = (horizon_for(model, design, c.controller, self.steps)
+                        if c.horizon is None else c.horizon)
+        self.n_sub = nlp_substeps([v.model for v in self.variations], design, c.n_sub)
         self.runs = self._runs()
         self.epigraph = c.robust.enabled and c.robust.mode == "worst" and len(self.variations) > 1
         self._build()
@@ -325,7 +333,7 @@ class Problem:
 
         c = self.config
         runs = []
-        scen = [("step", s) for s in c.steps] + ([("sine", c.sine)] if c.sine else [])
+        scen = [("step", s) for s in self.steps] + ([("sine", c.sine)] if c.sine else [])
         stroke = self.model.cylinder.stroke
         for kind, s in scen:
             x0 = c.x0 if kind == "step" else (c.x0 if s.x0 is None else s.x0)
@@ -340,7 +348,7 @@ class Problem:
                 if kind == "step":
                     x0 = c.x0
                     target = x0 + s
-                    ref, dur, size = target, c.horizon, abs(s)
+                    ref, dur, size = target, self.horizon, abs(s)
                     label = f"step {s * 1e3:g} mm"
                 else:
                     x0 = c.x0 if s.x0 is None else s.x0
@@ -348,7 +356,7 @@ class Problem:
                     dur, size, target = s.duration, s.amplitude, x0 + s.amplitude
                     label = f"sine {s.amplitude * 1e3:g} mm {s.frequency_hz:g} Hz"
                 prep = prepare(var.model, c.controller, ref, dur, self.design, x0=x0,
-                               n_sub=c.n_sub, law=c.law,
+                               n_sub=self.n_sub, law=c.law,
                                controller_model=self.variations[0].model)
                 K = len(prep.time) - 1
                 runs.append(Run(label, kind, v, ref, K * self.Ts, K, size, target, prep, x0))
@@ -435,7 +443,8 @@ class Problem:
         weights = pack.view(P, h_w)
         smooth = SmoothOps(c.smoothing.abs_eps, c.smoothing.ks_rho)
         gi = {nm: i for i, nm in enumerate(self.gain_order)}
-        terms, costs, path = [], [[] for _ in self.variations], []
+        terms, costs, path, terminal = [], [[] for _ in self.variations], [], []
+        wn = G[gi["omega_n"]]
         for r, hd in zip(self.runs, run_handles, strict=True):
             if r.K not in rollouts:
                 rollouts[r.K] = engine.rollout_function(step, r.K)
@@ -461,12 +470,20 @@ class Problem:
                 path += [_ks(ca.horzcat(row, -row), c.limits.ks_rho) for row in rows]
             else:
                 path += [ca.vec(row) for row in rows]
+            if r.kind == "step":
+                # at rest on the target sigma = omega_n^2 e: the last sample's sigma must be
+                # that of an error within the settling band (catches slow drifts of the
+                # estimates that the position does not show yet)
+                terminal.append(O[OUT["sigma"], r.K - 1]
+                                / (wn**2 * c.stability.terminal_band * r.size))
         Jv = ca.vertcat(*[sum(cs) / len(cs) for cs in costs])
         terms = ca.horzcat(*terms).T
         path = ca.vertcat(*path)
         self.n_path_rows = path.numel()
-        core = ca.Function("eha_opt_core", [G, P], [Jv, terms, path], ["gains", "P"],
-                           ["J", "terms", "path"])
+        terminal = ca.vertcat(*terminal) if terminal else ca.MX(0, 1)
+        self.n_terminal_rows = terminal.numel()
+        core = ca.Function("eha_opt_core", [G, P], [Jv, terms, ca.vertcat(path, terminal)],
+                           ["gains", "P"], ["J", "terms", "path"])
         Gu, val = self.gains_expr(u, pack.view(P, h_base))
         self._gain_fn = ca.Function("eha_opt_gains", [u, P], [Gu])
         Jv_u, terms_u, path_u = core(Gu, P)
@@ -475,26 +492,29 @@ class Problem:
         g_stab = stab_f(Gu, u, P) if stab_f is not None else ca.MX(0, 1)
         m = c.limits.margin
         nv = len(self.variations)
+        ones = np.ones(self.n_path_rows)
+        pl = np.concatenate([-m * ones, -np.ones(self.n_terminal_rows)])
+        pu = np.concatenate([m * ones, np.ones(self.n_terminal_rows)])
         if self.epigraph:
             tvar = ca.MX.sym("t")
             x_nlp = ca.vertcat(u, tvar)
             f = tvar
             g = ca.vertcat(path_u, g_stab, Jv_u - tvar)
-            lbg = np.concatenate([-m * np.ones(self.n_path_rows), stab_lb, -np.inf * np.ones(nv)])
-            ubg = np.concatenate([m * np.ones(self.n_path_rows), stab_ub, np.zeros(nv)])
+            lbg = np.concatenate([pl, stab_lb, -np.inf * np.ones(nv)])
+            ubg = np.concatenate([pu, stab_ub, np.zeros(nv)])
         else:
             x_nlp = u
             f = ca.sum1(Jv_u) / nv
             g = ca.vertcat(path_u, g_stab)
-            lbg = np.concatenate([-m * np.ones(self.n_path_rows), stab_lb])
-            ubg = np.concatenate([m * np.ones(self.n_path_rows), stab_ub])
+            lbg = np.concatenate([pl, stab_lb])
+            ubg = np.concatenate([pu, stab_ub])
         self.nlp = {"x": x_nlp, "p": P, "f": f, "g": g}
         self.lbg, self.ubg = lbg, ubg
         obj_u = ca.mmax(Jv_u) if self.epigraph else ca.sum1(Jv_u) / nv
         obj_G = ca.mmax(Jv) if self.epigraph else ca.sum1(Jv) / nv
         # Violation of the path and stability rows (0 when feasible), for the baseline.
-        viol_u = _violation(ca.vertcat(path_u, g_stab), lbg[: self.n_path_rows + len(stab_lb)],
-                            ubg[: self.n_path_rows + len(stab_lb)])
+        nrow = self.n_path_rows + self.n_terminal_rows + len(stab_lb)
+        viol_u = _violation(ca.vertcat(path_u, g_stab), lbg[:nrow], ubg[:nrow])
         self.eval_theta = ca.Function("eha_opt_eval", [u, P], [obj_u, viol_u, Jv_u, terms_u],
                                       ["theta", "P"], ["objective", "violation", "J", "terms"])
         self.eval_gains = ca.Function("eha_opt_eval_gains", [G, P], [obj_G, Jv, terms, path],

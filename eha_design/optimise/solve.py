@@ -4,9 +4,10 @@
 (:mod:`eha_design.optimise.compile`), runs IPOPT from the design's gains and from seeded random
 points, and re-simulates the best design with the *true* closed loop (:func:`resimulate`:
 :func:`eha_design.simulate.simulate`, compiled C backend, the default 10 RK4 substeps, no
-smoothing anywhere), taking the best start whose true loop respects every limit. It reports the
-stated cost before and after both in the NLP's smoothed form and exactly on the re-simulation,
-each scenario's overshoot and settling time, the design checks
+smoothing anywhere) and re-checks it over three horizons (:func:`recheck`), taking the best
+start that passes both; a result that no start passes is returned with its ``failures`` (and
+``passed`` False). It reports the stated cost before and after both in the NLP's smoothed form
+and exactly on the re-simulation, each scenario's overshoot and settling time, the design checks
 (:func:`eha_design.checks.check_design`) and, on request, a derivative-free baseline
 (:func:`run_baseline`: SciPy differential evolution or Nelder-Mead on the same compiled cost).
 """
@@ -111,6 +112,18 @@ class OptimisationResult:
     #: With the robust set: nominal / mean / worst true cost of the default design, the
     #: nominal optimum and the robust optimum over the set.
     tradeoff: dict | None = None
+    #: The default and the optimised design over RECHECK_FACTOR horizons (:func:`recheck`).
+    recheck_before: Recheck | None = None
+    recheck_after: Recheck | None = None
+    #: Why the result may not be used as the design (empty: it passed).
+    failures: list[str] = field(default_factory=list)
+    #: The scenarios actually run: step sizes [m], horizon [s], NLP substeps.
+    scenario: dict = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        """The optimised design passed every re-check (:attr:`failures` is empty)."""
+        return not self.failures
 
     @property
     def improved(self) -> bool:
@@ -132,7 +145,14 @@ class OptimisationResult:
             "gains_after": self.gains_after,
             "cost_before": self.cost_before,
             "cost_after": self.cost_after,
+            "ok": self.passed,
+            "failures": self.failures,
             "improved": self.improved,
+            "scenario": self.scenario,
+            "recheck_before": None if self.recheck_before is None
+            else self.recheck_before.to_dict(),
+            "recheck_after": None if self.recheck_after is None
+            else self.recheck_after.to_dict(),
             "limits_violated_after": self.true_after.violations,
             "limits_violated_before": self.true_before.violations,
             "scenarios": scen,
@@ -162,11 +182,13 @@ class OptimisationResult:
 def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     """Re-simulate every run of ``problem`` with ``design`` on the true closed loop.
 
-    :func:`eha_design.simulate.simulate` with its default substeps (10 RK4 per sample) and
-    backend, the law and structure of the NLP, no smoothing; the cost is the NLP's formula
-    with exact ``|e|`` and ``max``. Limits: the drive never saturated the bus voltage nor
-    limited the current reference at any substep, ``|i| <= current_limit``, ``|dp| <=
-    pressure limit``, no end stop, no divergence.
+    :func:`eha_design.simulate.simulate` with its default substeps (10 RK4 per sample, more
+    for a model whose fastest mode needs them:
+    :func:`~eha_design.optimise.scenarios.true_substeps`) and backend, the law and structure
+    of the NLP, no smoothing; the cost is the NLP's formula with exact ``|e|`` and ``max``.
+    Limits: the drive never saturated the bus voltage nor limited the current reference at
+    any substep, ``|i| <= current_limit``, ``|dp| <= pressure limit``, no end stop, no
+    divergence.
     """
     from ..simulate import EndStopWarning, simulate
 
@@ -180,7 +202,7 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
             warnings.simplefilter("always", EndStopWarning)
             res = simulate(var.model, c.controller, r.reference, r.duration, design, x0=r.x0,
                            law=c.law, controller_model=problem.variations[0].model,
-                           on_divergence="return")
+                           on_divergence="return", n_sub=_true_n_sub(problem))
         K = r.K
         bus, ilim = var.model.motor.bus_voltage, var.model.motor.current_limit
         plim = problem._pressure(r)
@@ -214,11 +236,116 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
                      "terms": dict(zip(TERM_NAMES, map(float, terms), strict=True)),
                      "metrics": metrics, "limits": lim, "violations": bad})
         violations += [f"{r.label} ({runs[-1]['variation']}): {b}" for b in bad]
-        costs[r.variation].append(float(np.dot(w, terms)))
+        costs[r.variation].append(_weighted(w, terms))
     J = [float(np.mean(cs)) for cs in costs]
     worst = problem.config.robust.mode == "worst" and len(J) > 1
     obj = max(J) if worst else float(np.mean(J))
     return TrueEvaluation(obj, J, runs, violations, positions)
+
+
+# --------------------------------------------------------------------------- re-check
+
+#: The re-check runs every step scenario for this many times the optimisation horizon.
+RECHECK_FACTOR = 3.0
+
+
+@dataclass
+class Recheck:
+    """A design on the true loop over ``factor`` times the horizon (see :func:`recheck`)."""
+
+    factor: float
+    duration: float
+    objective: float
+    runs: list[dict]
+    failures: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    def to_dict(self) -> dict:
+        return {"factor": self.factor, "duration_s": self.duration, "objective": self.objective,
+                "ok": self.ok, "failures": self.failures, "runs": self.runs}
+
+
+def _weighted(w: np.ndarray, terms) -> float:
+    """``w . terms``; infinite if any term is (a diverged run: 0 * inf would read as NaN)."""
+    t = np.asarray(terms, dtype=float)
+    return float(np.dot(w, t)) if np.isfinite(t).all() else math.inf
+
+
+def _true_n_sub(problem: Problem) -> int | None:
+    if not hasattr(problem, "_true_n_sub"):
+        from .scenarios import true_substeps
+
+        problem._true_n_sub = true_substeps([v.model for v in problem.variations],
+                                            problem.design)
+    return problem._true_n_sub
+
+
+def recheck(problem: Problem, design: Design, factor: float = RECHECK_FACTOR) -> Recheck:
+    """Run every step scenario of ``problem`` (every plant variation) for ``factor`` times the
+    horizon on the true closed loop and say what fails.
+
+    The loop is :func:`eha_design.simulate.simulate` (compiled C, nothing smoothed, substeps
+    as :func:`resimulate`). A run fails if it diverges, leaves the stroke (an end-stop event),
+    does not settle (its last entry into the +-1 % band of the step, ``settling_time_s``, is
+    infinite: it is outside the band at the end), or ends at a limit (the bus voltage, the
+    current limit or the speed-command limit active at the last sample). The objective is
+    the NLP's cost formula, exact, over the long runs (mean over runs, then as the problem
+    aggregates the variations), so designs can be compared on it.
+    """
+    from ..simulate import EndStopWarning, simulate
+
+    c = problem.config
+    w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])
+    runs, failures = [], []
+    costs = [[] for _ in problem.variations]
+    duration = factor * problem.horizon
+    for r in problem.runs:
+        if r.kind != "step":
+            continue
+        var = problem.variations[r.variation]
+        label = f"{r.label} ({var.label})"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", EndStopWarning)
+            res = simulate(var.model, c.controller, r.reference, duration, design, x0=r.x0,
+                           law=c.law, controller_model=problem.variations[0].model,
+                           on_divergence="return", n_sub=_true_n_sub(problem))
+        K = int(round(duration / problem.Ts))
+        bad = []
+        if "diverged" in res.meta or len(res.time) < K + 1:
+            bad.append(f"diverged at t = {res.meta.get('diverged', {}).get('t', math.nan):.4g} s")
+            terms = [math.inf] * 4
+        else:
+            terms = run_terms("step", res.x[1:K + 1], res.reference[1:K + 1],
+                              res.outputs["voltage"][:K], Ts=problem.Ts, size=r.size,
+                              target=r.target, direction=r.direction,
+                              bus=var.model.motor.bus_voltage, ops=ExactOps)
+        if any(issubclass(x.category, EndStopWarning) for x in caught):
+            ev = next(e for e in res.events if e["kind"] == "end_stop")
+            bad.append(f"left the stroke at t = {ev['t']:.4g} s (x = {ev['position']:.4g} m)")
+        m = _metrics(res, r)
+        ts = m.get("settling_time_s", math.inf)
+        if not bad and not math.isfinite(ts):
+            bad.append(f"does not settle within +-1 % of the step in {duration:.4g} s "
+                       f"(final error {abs(res.x[-1] - r.target):.3g} m)")
+        ends = [name for name in ("voltage_saturated", "current_limited", "speed_limited")
+                if name in res.flags and len(res.flags[name]) and bool(res.flags[name][-1])]
+        if ends and "diverged" not in res.meta:
+            bad.append("ends at a limit (" + ", ".join(n.replace("_", " ") for n in ends) + ")")
+        cost = _weighted(w, terms)
+        costs[r.variation].append(cost)
+        runs.append({"label": r.label, "variation": var.label, "cost": cost,
+                     "settling_time_s": ts, "overshoot_m": m.get("overshoot_m"),
+                     "final_error_m": float(abs(res.x[-1] - r.target)), "failures": bad})
+        failures += [f"{label}: {b}" for b in bad]
+    J = [float(np.mean(cs)) for cs in costs if cs]
+    if not J:
+        return Recheck(factor, duration, math.nan, runs, failures)
+    worst = problem.config.robust.mode == "worst" and len(J) > 1
+    obj = max(J) if worst else float(np.mean(J))
+    return Recheck(factor, duration, obj, runs, failures)
 
 
 def _metrics(res, run) -> dict:
@@ -414,8 +541,9 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     Raises
     ------
     DesignError
-        If the design's reaching law is "sign" (discontinuous) or no start converged to a
-        feasible point.
+        If the design's reaching law is "sign" (discontinuous). A result that no start makes
+        pass (no feasible start, limits, the re-check, worse than the default design) is
+        returned with ``passed`` False and its ``failures``, not raised.
 
     Examples
     --------
@@ -452,28 +580,41 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     solve_s = time.perf_counter() - t_solve
     t_ver = time.perf_counter()
     before = resimulate(problem, problem.design)
+    rc_before = recheck(problem, problem.design)
     order = sorted((s for s in starts if s.feasible), key=lambda s: s.objective)
-    notes = []
+    notes, failures = [], []
+    if not rc_before.ok:
+        notes.append(f"the default design fails the re-check too: {rc_before.failures[0]}")
     if not order:
-        raise DesignError("no IPOPT start reached a feasible point (constraint violation "
-                          f"<= {FEASIBILITY_TOL:g}); violations: "
-                          f"{[round(s.violation, 4) for s in starts]}; widen the bounds, "
-                          "raise max_iter or add starts")
-    chosen, after, design_after = None, None, None
+        failures.append("no IPOPT start reached a feasible point (constraint violation <= "
+                        f"{FEASIBILITY_TOL:g}); violations: "
+                        f"{[round(s.violation, 4) for s in starts]}; widen the bounds, raise "
+                        "max_iter or add starts")
+        order = sorted(starts, key=lambda s: s.violation)[:1]
+    from ..checks import check_design
+
+    chosen = None
     for s in order:
         d = problem.to_design(np.array(s.u), source=_source(problem, s))
         ev = resimulate(problem, d)
-        if ev.ok:
-            chosen, after, design_after = s, ev, d
+        rc = recheck(problem, d)
+        why = _verdict(problem, d, ev, rc, rc_before)
+        checks = None
+        if not why:
+            checks = check_design(problem.variations[0].model, d)
+            why = [f"design check failed: {ck.name}" for ck in checks
+                   if ck.required and not ck.passed]
+        if chosen is None or not why:
+            chosen, design_after, after, rc_after, why_after = s, d, ev, rc, why
+            checks_after = checks
+        if not why:
             break
-        notes.append(f"start {s.index + 1} (NLP cost {s.objective:.6g}) rejected: the true "
-                     f"loop violates {ev.violations[0]}")
-    if chosen is None:
-        s = order[0]
-        chosen, design_after = s, problem.to_design(np.array(s.u), source=_source(problem, s))
-        after = resimulate(problem, design_after)
-        notes.append("no start's true loop respects every limit; the best NLP point is "
-                     "returned with its violations listed")
+        notes.append(f"start {s.index + 1} (NLP cost {s.objective:.6g}) rejected: {why[0]}")
+    if why_after and len(order) > 1:
+        notes.append("no start passes the re-check; the best NLP point is reported")
+    failures += why_after
+    if checks_after is None:
+        checks_after = check_design(problem.variations[0].model, design_after)
     tradeoff = None
     if nominal is not None:
         nom_on_set = resimulate(problem, nominal.design_after)
@@ -482,9 +623,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
                                                        ("robust optimum", after))}
     verify_s = time.perf_counter() - t_ver
     notes = problem.notes + notes
-    from ..checks import check_design
-
-    checks = check_design(problem.variations[0].model, design_after)
+    checks = checks_after
     cost_before = {"nlp": float(built.eval_gains(problem.base_gains, problem.P)[0]),
                    "true": before.objective}
     cost_after = {"nlp": chosen.objective, "true": after.objective}
@@ -507,7 +646,21 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
         true_before=before, true_after=after, starts=starts, checks=checks,
         smoothing=smoothing, timing=timing, baseline=baseline, notes=notes,
         variations=[{"label": v.label, "changes": v.changes} for v in problem.variations],
-        tradeoff=tradeoff)
+        tradeoff=tradeoff, recheck_before=rc_before, recheck_after=rc_after,
+        failures=failures, scenario={"steps_m": list(problem.steps), "horizon_s":
+                                     problem.horizon, "nlp_substeps": problem.n_sub})
+
+
+def _verdict(problem: Problem, design: Design, ev: TrueEvaluation, rc: Recheck,
+             rc_before: Recheck) -> list[str]:
+    """Why ``design`` may not be written (empty: it passes): limits over the horizon, the
+    re-check over :data:`RECHECK_FACTOR` horizons, and its cost there against the default's."""
+    why = [f"true loop over the horizon: {v}" for v in ev.violations]
+    why += [f"re-check over {rc.duration:.4g} s: {f}" for f in rc.failures]
+    if not why and not rc.objective <= rc_before.objective:
+        why.append(f"worse than the default design over {rc.duration:.4g} s on the true loop: "
+                   f"cost {rc.objective:.6g} > {rc_before.objective:.6g}")
+    return why
 
 
 def _spread(ev: TrueEvaluation) -> dict:
@@ -519,8 +672,8 @@ def _spread(ev: TrueEvaluation) -> dict:
 def _source(problem: Problem, s: StartResult) -> str:
     c = problem.config
     return (f"eha_design.optimise: {c.controller} gains by IPOPT (start {s.index + 1}, "
-            f"{s.origin}) on steps {[f'{v * 1e3:g} mm' for v in c.steps]}"
-            f"{' + sine' if c.sine else ''}, horizon {c.horizon:g} s, weights "
+            f"{s.origin}) on steps {[f'{v * 1e3:g} mm' for v in problem.steps]}"
+            f"{' + sine' if c.sine else ''}, horizon {problem.horizon:g} s, weights "
             f"itae={c.weights.itae:g} overshoot={c.weights.overshoot:g} "
             f"effort={c.weights.effort:g} tracking={c.weights.tracking:g}"
             f"{', robust ' + c.robust.mode if problem.epigraph or c.robust.enabled else ''}; "
@@ -557,7 +710,7 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
                               ops=ExactOps)
         else:
             terms = [math.inf] * 4
-        costs[r.variation].append(float(np.dot(w, terms)))
+        costs[r.variation].append(_weighted(w, terms))
         if xt is not None and len(xt) == len(x):
             dx = max(dx, float(np.max(np.abs(xt - x))))
     J = [float(np.mean(cs)) for cs in costs]
@@ -568,7 +721,7 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
             "cost_smoothing_effect": nlp_objective - exact_nlp,
             "integration_effect": exact_nlp - true.objective,
             "max_position_difference_m": dx,
-            "nlp_substeps": c.n_sub, "true_substeps": DEFAULT_SUBSTEPS}
+            "nlp_substeps": problem.n_sub, "true_substeps": DEFAULT_SUBSTEPS}
 
 
 # --------------------------------------------------------------------------- baseline
