@@ -359,7 +359,7 @@ def test_cli_json_succeeds_on_a_very_different_model(capsys):
     T = d["recheck_after"]["duration_s"]
     assert T == pytest.approx(3 * 0.645)
     m = load_model("compact_eha")
-    from eha_design.design import design_from_dict
+    from eha_design.controller.design import design_from_dict
 
     def score(des):
         res = simulate(m, "dvsmc", 0.009, T, des)
@@ -469,7 +469,7 @@ def test_nlp_substeps_come_from_the_fastest_mode():
     # shows the bound is the real one.
     from eha_design.optimise.scenarios import RK4_STEP_LIMIT, fastest_mode, nlp_substeps
     from eha_design.sim import engine
-    from eha_design.simulate import prepare
+    from eha_design.sim.run import prepare
     from eha_design.tuning.defaults import fastest_model_mode
 
     m = load_model("compact_eha").with_values({"cylinder.bulk_modulus": 2.4e10})

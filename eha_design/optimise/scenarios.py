@@ -14,7 +14,7 @@ rated speed, the design's outer-loop bandwidth and the fastest mode of the conti
 
 Examples
 --------
->>> from eha_design.params import load_model
+>>> from eha_design.model.params import load_model
 >>> from eha_design.optimise import OptimiseConfig
 >>> m = load_model("compact_eha")                  # 60 mm stroke
 >>> [round(s * 1e3, 3) for s in step_sizes(m, OptimiseConfig())]
@@ -27,9 +27,9 @@ import math
 
 import numpy as np
 
-from ..design import Design
+from ..controller.design import Design
 from ..errors import ParameterError
-from ..params import Model
+from ..model.params import Model
 
 #: Surface time constants ``1/omega_n`` the horizon allows after the travel at rated speed.
 #: A critically damped surface ``s^2 + 2 omega_n s + omega_n^2`` (DV-SMC at e = 0 with
@@ -64,8 +64,8 @@ def horizon_for(model: Model, design: Design, controller: str, steps) -> float:
 
     Examples
     --------
-    >>> from eha_design.params import load_model
-    >>> from eha_design.design import design_for
+    >>> from eha_design.model.params import load_model
+    >>> from eha_design.controller.design import design_for
     >>> m = load_model("wang2021")                  # 0.3 m/s rated, omega_n = 20 rad/s
     >>> round(horizon_for(m, design_for(m), "dvsmc", [0.005, 0.015, 0.05]), 3)
     0.77
@@ -106,7 +106,7 @@ def fastest_mode(models, design: Design) -> float:
 def true_substeps(models, design: Design) -> int | None:
     """RK4 substeps of the true-loop re-simulation: None (the simulator's default, 10) unless
     the fastest mode needs more for ``h |lambda| <=`` :data:`TRUE_STEP_LIMIT`."""
-    from ..simulate import DEFAULT_SUBSTEPS
+    from ..sim.run import DEFAULT_SUBSTEPS
 
     n = _substeps(fastest_mode(models, design), design, TRUE_STEP_LIMIT)
     return None if n <= DEFAULT_SUBSTEPS else n
@@ -114,7 +114,7 @@ def true_substeps(models, design: Design) -> int | None:
 
 def _substeps(lam: float, design: Design, limit: float) -> int:
     """Smallest ``n`` with ``(Ts/n) lam <= limit``, a multiple of the drive-loop updates."""
-    from ..simulate import _inner_updates
+    from ..sim.run import _inner_updates
 
     n = max(1, math.ceil(design.sample_time * lam / limit - 1e-12))
     for m in _inner_updates(design).values():

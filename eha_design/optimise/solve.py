@@ -23,10 +23,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..design import Design
+from ..controller.design import Design
 from ..errors import DesignError
-from ..params import Model
-from ..results import jsonable
+from ..model.params import Model
+from ..sim.results import jsonable
 from .compile import Compiled, build
 from .config import OptimiseConfig, config_for
 from .problem import TERM_NAMES, ExactOps, Problem, run_terms
@@ -190,7 +190,7 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     any substep, ``|i| <= current_limit``, ``|dp| <= pressure limit``, no end stop, no
     divergence.
     """
-    from ..simulate import EndStopWarning, simulate
+    from ..sim.run import EndStopWarning, simulate
 
     c = problem.config
     runs, violations, positions = [], [], []
@@ -295,7 +295,7 @@ def recheck(problem: Problem, design: Design, factor: float = RECHECK_FACTOR) ->
     the NLP's cost formula, exact, over the long runs (mean over runs, then as the problem
     aggregates the variations), so designs can be compared on it.
     """
-    from ..simulate import EndStopWarning, simulate
+    from ..sim.run import EndStopWarning, simulate
 
     c = problem.config
     w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])
@@ -429,7 +429,7 @@ def prepare_problem(model: Model, config: OptimiseConfig | None = None,
                     design: Design | None = None, *, compile: bool | None = None,
                     progress=None) -> tuple[Problem, Compiled, _Progress]:
     """Build and compile the problem (see :func:`optimise`)."""
-    from ..design import design_for
+    from ..controller.design import design_for
 
     config = config_for(model) if config is None else config
     design = design_for(model) if design is None else design
@@ -555,7 +555,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     True
     """
     t_all = time.perf_counter()
-    from ..design import design_for
+    from ..controller.design import design_for
 
     config = config_for(model) if config is None else config
     design = design_for(model) if design is None else design
@@ -591,7 +591,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
                         f"{[round(s.violation, 4) for s in starts]}; widen the bounds, raise "
                         "max_iter or add starts")
         order = sorted(starts, key=lambda s: s.violation)[:1]
-    from ..checks import check_design
+    from ..verify.checks import check_design
 
     chosen = None
     for s in order:
@@ -691,7 +691,7 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
     """
     from ..sim import engine
     from ..sim.graph import OUT
-    from ..simulate import DEFAULT_SUBSTEPS
+    from ..sim.run import DEFAULT_SUBSTEPS
 
     g = problem.full_gains(u)
     c = problem.config
