@@ -27,9 +27,9 @@ from .config import OptimiseConfig, config_for, config_from_dict, load_config
 from .problem import Problem
 from .solve import (
     OptimisationResult,
-    recheck,
     optimise,
     prepare_problem,
+    recheck,
     resimulate,
     run_baseline,
     run_starts,
