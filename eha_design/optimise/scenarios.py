@@ -25,11 +25,14 @@ from __future__ import annotations
 
 import math
 
+import control
 import numpy as np
 
 from ..controller.design import Design
 from ..errors import ParameterError
 from ..model.params import Model
+from ..sim.run import DEFAULT_SUBSTEPS, _inner_updates
+from ..tuning.plants import closed_speed_loop, feedback_filter
 
 #: Surface time constants ``1/omega_n`` the horizon allows after the travel at rated speed.
 #: A critically damped surface ``s^2 + 2 omega_n s + omega_n^2`` (DV-SMC at e = 0 with
@@ -65,7 +68,7 @@ def horizon_for(model: Model, design: Design, controller: str, steps) -> float:
     Examples
     --------
     >>> from eha_design.model.params import load_model
-    >>> from eha_design.controller.design import design_for
+    >>> from eha_design.tuning.resolve import design_for
     >>> m = load_model("wang2021")                  # 0.3 m/s rated, omega_n = 20 rad/s
     >>> round(horizon_for(m, design_for(m), "dvsmc", [0.005, 0.015, 0.05]), 3)
     0.77
@@ -89,10 +92,6 @@ def fastest_mode(models, design: Design) -> float:
     (motor, pump, cylinder, load) with the design's speed and current PI loops closed
     (:func:`eha_design.tuning.plants.closed_speed_loop`); the feedback filter (40 Hz) and the
     ESO (advanced exactly) are slower or not integrated by RK4."""
-    import control
-
-    from ..tuning.plants import closed_speed_loop, feedback_filter
-
     lam = 0.0
     for m in models:
         sys = closed_speed_loop(m, design.current_loop, design.speed_loop)
@@ -106,16 +105,12 @@ def fastest_mode(models, design: Design) -> float:
 def true_substeps(models, design: Design) -> int | None:
     """RK4 substeps of the true-loop re-simulation: None (the simulator's default, 10) unless
     the fastest mode needs more for ``h |lambda| <=`` :data:`TRUE_STEP_LIMIT`."""
-    from ..sim.run import DEFAULT_SUBSTEPS
-
     n = _substeps(fastest_mode(models, design), design, TRUE_STEP_LIMIT)
     return None if n <= DEFAULT_SUBSTEPS else n
 
 
 def _substeps(lam: float, design: Design, limit: float) -> int:
     """Smallest ``n`` with ``(Ts/n) lam <= limit``, a multiple of the drive-loop updates."""
-    from ..sim.run import _inner_updates
-
     n = max(1, math.ceil(design.sample_time * lam / limit - 1e-12))
     for m in _inner_updates(design).values():
         if m:  # discrete drive loops update on whole substeps

@@ -26,10 +26,16 @@ import numpy as np
 from ..controller.design import Design
 from ..errors import DesignError
 from ..model.params import Model
+from ..sim import engine
+from ..sim.graph import OUT
 from ..sim.results import jsonable
+from ..sim.run import DEFAULT_SUBSTEPS, EndStopWarning, simulate
+from ..tuning.resolve import design_for
+from ..verify.checks import check_design
 from .compile import Compiled, build
 from .config import OptimiseConfig, config_for
 from .problem import TERM_NAMES, ExactOps, Problem, run_terms
+from .scenarios import true_substeps
 
 #: A start counts as feasible when its summed constraint violation is below this (the rows are
 #: normalised by their limits, so 1e-4 is 0.01 % of a limit; IPOPT's constr_viol_tol is 1e-4).
@@ -190,8 +196,6 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     any substep, ``|i| <= current_limit``, ``|dp| <= pressure limit``, no end stop, no
     divergence.
     """
-    from ..sim.run import EndStopWarning, simulate
-
     c = problem.config
     runs, violations, positions = [], [], []
     costs = [[] for _ in problem.variations]
@@ -276,8 +280,6 @@ def _weighted(w: np.ndarray, terms) -> float:
 
 def _true_n_sub(problem: Problem) -> int | None:
     if not hasattr(problem, "_true_n_sub"):
-        from .scenarios import true_substeps
-
         problem._true_n_sub = true_substeps([v.model for v in problem.variations],
                                             problem.design)
     return problem._true_n_sub
@@ -295,8 +297,6 @@ def recheck(problem: Problem, design: Design, factor: float = RECHECK_FACTOR) ->
     the NLP's cost formula, exact, over the long runs (mean over runs, then as the problem
     aggregates the variations), so designs can be compared on it.
     """
-    from ..sim.run import EndStopWarning, simulate
-
     c = problem.config
     w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])
     runs, failures = [], []
@@ -429,8 +429,6 @@ def prepare_problem(model: Model, config: OptimiseConfig | None = None,
                     design: Design | None = None, *, compile: bool | None = None,
                     progress=None) -> tuple[Problem, Compiled, _Progress]:
     """Build and compile the problem (see :func:`optimise`)."""
-    from ..controller.design import design_for
-
     config = config_for(model) if config is None else config
     design = design_for(model) if design is None else design
     t0 = time.perf_counter()
@@ -555,8 +553,6 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     True
     """
     t_all = time.perf_counter()
-    from ..controller.design import design_for
-
     config = config_for(model) if config is None else config
     design = design_for(model) if design is None else design
     nominal = None
@@ -591,8 +587,6 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
                         f"{[round(s.violation, 4) for s in starts]}; widen the bounds, raise "
                         "max_iter or add starts")
         order = sorted(starts, key=lambda s: s.violation)[:1]
-    from ..verify.checks import check_design
-
     chosen = None
     for s in order:
         d = problem.to_design(np.array(s.u), source=_source(problem, s))
@@ -689,10 +683,6 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
     the true re-simulation (10 substeps; the difference isolates the integration), plus the
     largest position difference between the NLP rollout and the true loop over every run [m].
     """
-    from ..sim import engine
-    from ..sim.graph import OUT
-    from ..sim.run import DEFAULT_SUBSTEPS
-
     g = problem.full_gains(u)
     c = problem.config
     w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])
