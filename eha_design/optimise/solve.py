@@ -587,7 +587,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
                         f"{[round(s.violation, 4) for s in starts]}; widen the bounds, raise "
                         "max_iter or add starts")
         order = sorted(starts, key=lambda s: s.violation)[:1]
-    chosen = None
+    chosen, default_checks = None, []
     for s in order:
         d = problem.to_design(np.array(s.u), source=_source(problem, s))
         ev = resimulate(problem, d)
@@ -595,9 +595,11 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
         why = _verdict(problem, d, ev, rc, rc_before)
         checks = None
         if not why:
-            checks = check_design(problem.variations[0].model, d)
-            why = [f"design check failed: {ck.name}" for ck in checks
-                   if ck.required and not ck.passed]
+            if not default_checks:
+                default_checks = _design_checks(problem, problem.design)
+            checks = _design_checks(problem, d)
+            why, shared = _check_verdict(checks, default_checks)
+            notes += shared
         if chosen is None or not why:
             chosen, design_after, after, rc_after, why_after = s, d, ev, rc, why
             checks_after = checks
@@ -608,7 +610,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
         notes.append("no start passes the re-check; the best NLP point is reported")
     failures += why_after
     if checks_after is None:
-        checks_after = check_design(problem.variations[0].model, design_after)
+        checks_after = _design_checks(problem, design_after)
     tradeoff = None
     if nominal is not None:
         nom_on_set = resimulate(problem, nominal.design_after)
@@ -643,6 +645,37 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
         tradeoff=tradeoff, recheck_before=rc_before, recheck_after=rc_after,
         failures=failures, scenario={"steps_m": list(problem.steps), "horizon_s":
                                      problem.horizon, "nlp_substeps": problem.n_sub})
+
+
+def _design_checks(problem: Problem, design: Design) -> list:
+    """:func:`eha_design.verify.checks.check_design` of ``design``: the algebraic checks and
+    the closed-loop check (linearised sampled loop, stroke-relative verification runs) of the
+    optimised controller, with the NLP's law."""
+    c = problem.config
+    return check_design(problem.variations[0].model, design, controllers=(c.controller,),
+                        law=c.law)
+
+
+def _check_verdict(checks: list, default_checks: list) -> tuple[list[str], list[str]]:
+    """``(failures, notes)`` of the design checks against the default design's.
+
+    A failed required check fails the result, unless the default design fails the same check
+    (then it is a note: the optimiser is not asked to repair what the starting design lacks,
+    e.g. a sensitivity peak the cost does not contain); a loop whose spectral radius is not
+    below 1 (unstable) always fails.
+    """
+    failed_before = {r.name for r in default_checks if r.required and not r.passed}
+    why, notes = [], []
+    for r in checks:
+        if not r.required or r.passed:
+            continue
+        text = f"design check failed: {r.name}: value {r.value:.4g} ({r.detail})"
+        if r.name in failed_before and "spectral radius" not in r.name:
+            before = next(b for b in default_checks if b.name == r.name)
+            notes.append(f"{text}; the default design fails it too (value {before.value:.4g})")
+        else:
+            why.append(text)
+    return why, notes
 
 
 def _verdict(problem: Problem, design: Design, ev: TrueEvaluation, rc: Recheck,
