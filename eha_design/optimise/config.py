@@ -70,6 +70,13 @@ with that section, or from the defaults; command-line flags override it
                                 # terminal_band * |S|: at rest (sigma = omega_n^2 e) that is an
                                 # error within the +-1 % settling band; catches slow drifts of
                                 # the estimates that the position does not show in the horizon
+    loop_stability = false      # true: the sampled loop linearised at the end of the largest
+                                # step must not grow: log ||A^4096||_F / (4096 Ts) <= 0 1/s, a
+                                # smooth bound on its spectral radius (Problem._loop_rows). Off
+                                # by default: its second derivatives made the NLP's C compile
+                                # take 383 s (compact_eha, one step, loaded 2-core machine)
+                                # against about 10 s without; the closed-loop check of the
+                                # result (spectral radius < 1) rejects an unstable start anyway
 
     [optimise.smoothing]        # smooth stand-ins for |e| and max in the cost only
     abs_eps = 1e-3              # |e| ~ sqrt(e^2 + (abs_eps*step)^2) - abs_eps*step
@@ -208,9 +215,15 @@ class Stability:
     max_reaching_Ts: float = 1.0
     min_damping: float = 0.1
     terminal_band: float = 0.01
+    loop_stability: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.loop_stability, bool):
+            raise ParameterError(f"optimise.stability.loop_stability must be true or false; "
+                                 f"received {self.loop_stability!r}")
         for f in dataclasses.fields(self):
+            if f.name == "loop_stability":
+                continue
             object.__setattr__(self, f.name, _number(f"optimise.stability.{f.name}",
                                                      getattr(self, f.name), positive=True))
         if not self.max_reaching_Ts < 2:

@@ -306,6 +306,7 @@ class Problem:
         self.n_sub = nlp_substeps([v.model for v in self.variations], design, c.n_sub)
         self.runs = self._runs()
         self.epigraph = c.robust.enabled and c.robust.mode == "worst" and len(self.variations) > 1
+        self.loop_row_names: list[str] = []
         self._build()
         self.notes = self._start_notes()
 
@@ -441,7 +442,7 @@ class Problem:
         weights = pack.view(P, h_w)
         smooth = SmoothOps(c.smoothing.abs_eps, c.smoothing.ks_rho)
         gi = {nm: i for i, nm in enumerate(self.gain_order)}
-        terms, costs, path, terminal = [], [[] for _ in self.variations], [], []
+        terms, costs, path, terminal, finals = [], [[] for _ in self.variations], [], [], []
         wn = G[gi["omega_n"]]
         for r, hd in zip(self.runs, run_handles, strict=True):
             if r.K not in rollouts:
@@ -450,6 +451,7 @@ class Problem:
             X, O = rollouts[r.K](pack.view(P, hd["xc0"]), ref, pack.view(P, hd["fl"]),
                                  ca.DM.zeros(1, r.K), pack.view(P, hd["p"]), G,
                                  pack.view(P, hd["cm"]), pack.view(P, hd["aux"]))
+            finals.append(X[:, r.K - 1])
             lim = pack.view(P, hd["lim"])
             x = X[0, :]
             U = O[OUT["voltage"], :]
@@ -474,11 +476,15 @@ class Problem:
                 # estimates that the position does not show yet)
                 terminal.append(O[OUT["sigma"], r.K - 1]
                                 / (wn**2 * c.stability.terminal_band * r.size))
+        loop_rows = self._loop_rows(step, pack, P, run_handles, finals, G)
         Jv = ca.vertcat(*[sum(cs) / len(cs) for cs in costs])
         terms = ca.horzcat(*terms).T
         path = ca.vertcat(*path)
         self.n_path_rows = path.numel()
-        terminal = ca.vertcat(*terminal) if terminal else ca.MX(0, 1)
+        # terminal rows in [-1, 1]; loop-stability rows (growth rate [1/s]) in [-inf, 0]
+        t_lb = [-1.0] * len(terminal) + [-np.inf] * len(loop_rows)
+        t_ub = [1.0] * len(terminal) + [0.0] * len(loop_rows)
+        terminal = ca.vertcat(*(terminal + loop_rows)) if t_lb else ca.MX(0, 1)
         self.n_terminal_rows = terminal.numel()
         core = ca.Function("eha_opt_core", [G, P], [Jv, terms, ca.vertcat(path, terminal)],
                            ["gains", "P"], ["J", "terms", "path"])
@@ -491,8 +497,8 @@ class Problem:
         m = c.limits.margin
         nv = len(self.variations)
         ones = np.ones(self.n_path_rows)
-        pl = np.concatenate([-m * ones, -np.ones(self.n_terminal_rows)])
-        pu = np.concatenate([m * ones, np.ones(self.n_terminal_rows)])
+        pl = np.concatenate([-m * ones, t_lb])
+        pu = np.concatenate([m * ones, t_ub])
         if self.epigraph:
             tvar = ca.MX.sym("t")
             x_nlp = ca.vertcat(u, tvar)
@@ -519,6 +525,55 @@ class Problem:
                                       ["gains", "P"], ["objective", "J", "terms", "path"])
         self.grad_theta = ca.Function("eha_opt_grad", [u, P], [obj_u, ca.gradient(obj_u, u)],
                                       ["theta", "P"], ["objective", "gradient"])
+
+    def _loop_rows(self, step, pack, P, handles, finals, G) -> list:
+        """Loop-stability rows: for each plant variation's largest step, the growth rate
+        ``log(||A^N||_F) / (N Ts)`` [1/s] of the sampled loop linearised at the end of the run
+        (near rest on the target), ``N = 2^LOOP_POWER_LOG2``, over the states the loop uses.
+
+        ``rho(A)^N <= ||A^N||_2 <= ||A^N||_F``, so a rate <= 0 certifies ``rho(A) <= 1`` (the
+        closed-loop check's condition, :mod:`eha_design.verify.closed_loop`) and is smooth in
+        the gains; large ``N`` makes it tight (a transient growth ``g`` of ``A^N`` costs
+        ``log(g) / N`` of the rate). ``A`` is scaled by the state magnitudes of the starting
+        design's run (a similarity: eigenvalues unchanged, less transient growth). Unused
+        states (hold themselves, feed nothing: e.g. the PID terms of an SMC loop, eigenvalue
+        1 by construction) are left out as the closed-loop check does.
+        """
+        from ..verify.closed_loop import _unused_states
+
+        if not self.config.stability.loop_stability:
+            return []
+        n = step.size1_in(0)
+        xs = ca.MX.sym("xs", n)
+        ins = [ca.MX.sym(step.name_in(k), step.sparsity_in(k)) for k in range(1, 8)]
+        nxt = step(xs, *ins)[0]
+        fA = ca.Function("eha_opt_loop_A", [xs, *ins], [ca.jacobian(nxt, xs)])
+        rows = []
+        for v in range(len(self.variations)):
+            cand = [(abs(r.size), k) for k, r in enumerate(self.runs)
+                    if r.variation == v and r.kind == "step"]
+            if not cand:
+                continue
+            k = max(cand)[1]
+            r, hd = self.runs[k], handles[k]
+            p = r.prep
+            X, _ = engine.casadi_rollout(step, p.xc0, p.ref[: r.K], p.F_L[: r.K],
+                                         np.zeros(r.K), p.p, self.base_gains, p.cm, p.aux)
+            xK = X[-1] if np.isfinite(X).all() else p.xc0
+            A0 = np.asarray(fA(xK, p.ref[r.K - 1], p.F_L[r.K - 1], 0.0, p.p, self.base_gains,
+                               p.cm, p.aux), dtype=float)
+            kept, _ = _unused_states(A0, np.zeros(n), np.zeros(n), [str(j) for j in range(n)])
+            scale = np.maximum(np.max(np.abs(X), axis=0) if np.isfinite(X).all()
+                               else np.abs(p.xc0), 1e-12)[kept]
+            ref = pack.view(P, hd["ref"])
+            A = fA(finals[k], ref[:, r.K - 1], pack.view(P, hd["fl"])[0, r.K - 1], 0.0,
+                   pack.view(P, hd["p"]), G, pack.view(P, hd["cm"]), pack.view(P, hd["aux"]))
+            A = A[kept, kept]
+            A = ca.diag(1.0 / scale) @ A @ ca.diag(scale)
+            rows.append(_log_power_norm(A, LOOP_POWER_LOG2) / self.Ts)
+            self.loop_row_names.append(f"loop growth rate at the end of {r.label} "
+                                       f"({self.variations[v].label}) <= 0 1/s")
+        return rows
 
     def _pressure(self, run: Run) -> float:
         lim = self.config.limits.pressure
@@ -575,6 +630,23 @@ class Problem:
         path = np.asarray(r[3]).ravel()
         return {"objective": float(r[0]), "J": np.asarray(r[1]).ravel(),
                 "terms": np.asarray(r[2]), "max_path": float(np.max(np.abs(path)))}
+
+
+#: The loop-stability rows use ``||A^N||_F`` with ``N = 2^LOOP_POWER_LOG2`` (4096 samples,
+#: 20 s at 200 Hz): a transient growth of 1e6 then adds only ln(1e6)/4096 = 0.0034 per sample
+#: to the rate bound, against the ln(0.989) = -0.011 of the default design's slowest mode.
+LOOP_POWER_LOG2 = 12
+
+
+def _log_power_norm(A, k: int):
+    """``log ||A^(2^k)||_F / 2^k`` by k normalised squarings (no overflow, smooth)."""
+    s = ca.norm_fro(A)
+    B, acc = A / s, ca.log(s)
+    for _ in range(k):
+        B = B @ B
+        s = ca.norm_fro(B)
+        B, acc = B / s, 2 * acc + ca.log(s)
+    return acc / 2**k
 
 
 def _ks(y, rho):

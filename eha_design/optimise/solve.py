@@ -593,22 +593,22 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
         ev = resimulate(problem, d)
         rc = recheck(problem, d)
         why = _verdict(problem, d, ev, rc, rc_before)
-        checks = None
+        checks, shared = None, []
         if not why:
             if not default_checks:
                 default_checks = _design_checks(problem, problem.design)
             checks = _design_checks(problem, d)
             why, shared = _check_verdict(checks, default_checks)
-            notes += shared
         if chosen is None or not why:
             chosen, design_after, after, rc_after, why_after = s, d, ev, rc, why
-            checks_after = checks
+            checks_after, shared_after = checks, shared
         if not why:
             break
         notes.append(f"start {s.index + 1} (NLP cost {s.objective:.6g}) rejected: {why[0]}")
     if why_after and len(order) > 1:
         notes.append("no start passes the re-check; the best NLP point is reported")
     failures += why_after
+    notes += shared_after
     if checks_after is None:
         checks_after = _design_checks(problem, design_after)
     tradeoff = None
