@@ -474,21 +474,21 @@ def test_robust_optimum_respects_the_limits_on_every_plant(model, design):
 
 def test_nlp_substeps_come_from_the_fastest_mode():
     # compact_eha with a 20x stiffer oil column: hydraulic mode sqrt(20) * 778 = 3478 rad/s
-    # (the aerospace-EHA case where a fixed 5 substeps made IPOPT stop on NaN). The rule's
-    # count must give a finite rollout that agrees with twice the substeps (RK4 error O(h^4):
-    # measured 4e-9 m apart at the end; tolerance 1 um); the old fixed 5 must blow up, which
-    # shows the bound is the real one.
-    from eha_design.optimise.scenarios import RK4_STEP_LIMIT, fastest_mode, nlp_substeps
+    # (the aerospace-EHA case where a fixed 5 substeps made IPOPT stop on NaN). The NLP's
+    # count (the simulator's rule at |lambda| h <= 2) must give a finite rollout that agrees
+    # with twice the substeps (RK4 error O(h^4); tolerance 1 um at the end of the run); the
+    # old fixed 5 (|lambda| h = 3.6, outside RK4's stability region) must be refused.
+    from eha_design.optimise.scenarios import NLP_STEP_BOUND, nlp_substeps
     from eha_design.sim import engine
-    from eha_design.sim.run import prepare
+    from eha_design.sim.run import continuous_eigenvalues, prepare
     from eha_design.tuning.defaults import fastest_model_mode
 
     m = load_model("compact_eha").with_values({"cylinder.bulk_modulus": 2.4e10})
     d = design_for(m)
     assert fastest_model_mode(m) > 3400
-    lam = fastest_mode([m], d)
+    lam = float(np.abs(continuous_eigenvalues(m, d)).max())
     n = nlp_substeps([m], d)
-    assert d.sample_time / n * lam <= RK4_STEP_LIMIT < d.sample_time / (n - 1) * lam
+    assert d.sample_time / n * lam <= NLP_STEP_BOUND < d.sample_time / (n - 1) * lam
 
     def final(k):
         p = prepare(m, "dvsmc", 0.01, 0.75, d, n_sub=k)
@@ -498,6 +498,5 @@ def test_nlp_substeps_come_from_the_fastest_mode():
 
     assert np.isfinite(final(n)).all()
     np.testing.assert_allclose(final(n)[-1, 0], final(2 * n)[-1, 0], atol=1e-6)
-    assert not np.isfinite(final(5)).all()
-    with pytest.raises(ParameterError, match=rf"optimise\.n_sub must be >= {n} .*received 5"):
+    with pytest.raises(ParameterError, match=r"n_sub = 5 is unstable for RK4"):
         nlp_substeps([m], d, 5)

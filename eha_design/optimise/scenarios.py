@@ -8,9 +8,9 @@ rated speed, the design's outer-loop bandwidth and the fastest mode of the conti
   of ``model.cylinder.stroke``.
 - :func:`horizon_for`: ``config.horizon`` when given, else the rule
   ``T = max|S| / v_rated + SETTLE_PERIODS / omega_n`` (:data:`SETTLE_PERIODS`).
-- :func:`nlp_substeps`: ``config.n_sub`` when given (checked against the stability bound), else
-  the smallest RK4 substep count that keeps the fastest continuous mode inside RK4's stability
-  region with margin (:data:`RK4_STEP_LIMIT`).
+- :func:`nlp_substeps`: ``config.n_sub`` when given (checked for RK4 stability), else the
+  simulator's substep rule from the fastest continuous mode
+  (:func:`eha_design.sim.run.substeps_for`) at the bound :data:`NLP_STEP_BOUND`.
 
 Examples
 --------
@@ -25,29 +25,23 @@ from __future__ import annotations
 
 import math
 
-import control
-import numpy as np
-
 from ..controller.design import Design
 from ..errors import ParameterError
 from ..model.params import Model
-from ..sim.run import DEFAULT_SUBSTEPS, _inner_updates
-from ..tuning.plants import closed_speed_loop, feedback_filter
+from ..sim.run import check_substeps, substeps_for
 
 #: Surface time constants ``1/omega_n`` the horizon allows after the travel at rated speed.
 #: A critically damped surface ``s^2 + 2 omega_n s + omega_n^2`` (DV-SMC at e = 0 with
 #: xi_max = 1) enters the 1 % band at ``6.6/omega_n``, the SMC surface at xi = 0.707 at
 #: ``6.5/omega_n``; 12 leaves about as long again for the reaching phase and the observer.
 SETTLE_PERIODS = 12.0
-#: Largest ``h |lambda|`` allowed in the NLP's RK4 substeps: RK4 is stable on the negative real
-#: axis up to 2.785 and on the imaginary axis up to 2.828; 2.0 keeps every mode of the linearised
-#: continuous part well inside (``h = Ts / n_sub``). Accuracy is not promised by this bound: the
-#: optimised design is re-checked on the true loop (:func:`eha_design.optimise.solve.recheck`).
-RK4_STEP_LIMIT = 2.0
-#: ``h |lambda|`` of the true-loop re-simulation: wang2021's fastest mode (1878 rad/s) at the
-#: simulator's default 10 substeps has h |lambda| = 0.94 and stays within 0.155 um of the LSODA
-#: reference (benchmarks/README.md); a faster model gets more substeps at the same h |lambda|.
-TRUE_STEP_LIMIT = 0.94
+#: Bound on ``|lambda_max| h`` of the NLP's RK4 substeps (:func:`nlp_substeps`): RK4 is stable
+#: up to 2.6 in every left-half-plane direction (:data:`eha_design.sim.run.RK4_STABILITY_RADIUS`);
+#: 2 keeps a margin of 1.3 and halves the substeps of the true loop's bound 1 (the NLP's cost
+#: and derivatives scale with them). The optimised design is re-checked on the true loop
+#: (:func:`eha_design.optimise.solve.recheck`, the simulator's own substeps), and the position
+#: difference between the two is reported (``smoothing_gap``).
+NLP_STEP_BOUND = 2.0
 
 
 def step_sizes(model: Model, config) -> tuple[float, ...]:
@@ -87,55 +81,20 @@ def horizon_for(model: Model, design: Design, controller: str, steps) -> float:
     return math.ceil(T / Ts - 1e-9) * Ts
 
 
-def fastest_mode(models, design: Design) -> float:
-    """Largest ``|lambda|`` [rad/s] of the linearised continuous part over ``models``: the plant
-    (motor, pump, cylinder, load) with the design's speed and current PI loops closed
-    (:func:`eha_design.tuning.plants.closed_speed_loop`); the feedback filter (40 Hz) and the
-    ESO (advanced exactly) are slower or not integrated by RK4."""
-    lam = 0.0
-    for m in models:
-        sys = closed_speed_loop(m, design.current_loop, design.speed_loop)
-        lam = max(lam, float(np.max(np.abs(control.poles(sys)))))
-    if design.feedback_filter_hz:
-        lam = max(lam, float(np.max(np.abs(control.poles(feedback_filter(
-            design.feedback_filter_hz))))))
-    return lam
-
-
-def true_substeps(models, design: Design) -> int | None:
-    """RK4 substeps of the true-loop re-simulation: None (the simulator's default, 10) unless
-    the fastest mode needs more for ``h |lambda| <=`` :data:`TRUE_STEP_LIMIT`."""
-    n = _substeps(fastest_mode(models, design), design, TRUE_STEP_LIMIT)
-    return None if n <= DEFAULT_SUBSTEPS else n
-
-
-def _substeps(lam: float, design: Design, limit: float) -> int:
-    """Smallest ``n`` with ``(Ts/n) lam <= limit``, a multiple of the drive-loop updates."""
-    n = max(1, math.ceil(design.sample_time * lam / limit - 1e-12))
-    for m in _inner_updates(design).values():
-        if m:  # discrete drive loops update on whole substeps
-            n = math.ceil(n / m) * m
-    return n
-
-
 def nlp_substeps(models, design: Design, requested: int | None = None) -> int:
-    """RK4 substeps per sample in the NLP: the smallest ``n`` with ``(Ts/n) |lambda|max <=``
-    :data:`RK4_STEP_LIMIT` over ``models`` (:func:`fastest_mode`), or ``requested`` after
-    checking it against that bound.
+    """RK4 substeps per sample in the NLP: the simulator's rule
+    :func:`eha_design.sim.run.substeps_for` at the looser bound :data:`NLP_STEP_BOUND` (the
+    largest count over ``models``), or ``requested`` validated by
+    :func:`eha_design.sim.run.check_substeps` (stable for RK4 on every model).
 
     Raises
     ------
     ParameterError
-        If ``requested`` is below the bound (the NLP's rollout would diverge to NaN).
+        If ``requested`` is not an integer in range or too few for RK4 to stay stable on one
+        of ``models`` (the NLP's rollout would diverge to NaN).
     """
-    lam = fastest_mode(models, design)
-    Ts = design.sample_time
-    need = _substeps(lam, design, RK4_STEP_LIMIT)
     if requested is None:
-        return need
-    if requested < need:
-        raise ParameterError(
-            f"optimise.n_sub must be >= {need} for this model: its fastest continuous mode "
-            f"|lambda| = {lam:.4g} rad/s needs (Ts/n_sub) |lambda| <= {RK4_STEP_LIMIT:g} with "
-            f"Ts = {Ts:g} s; received {requested!r}")
+        return max(substeps_for(m, design, bound=NLP_STEP_BOUND) for m in models)
+    for m in models:
+        check_substeps(requested, m, design)
     return int(requested)

@@ -3,7 +3,7 @@
 :func:`optimise` builds the :class:`~eha_design.optimise.problem.Problem`, compiles it
 (:mod:`eha_design.optimise.compile`), runs IPOPT from the design's gains and from seeded random
 points, and re-simulates the best design with the *true* closed loop (:func:`resimulate`:
-:func:`eha_design.simulate.simulate`, compiled C backend, the default 10 RK4 substeps, no
+:func:`eha_design.simulate.simulate`, compiled C backend, its default RK4 substeps, no
 smoothing anywhere) and re-checks it over three horizons (:func:`recheck`), taking the best
 start that passes both; a result that no start passes is returned with its ``failures`` (and
 ``passed`` False). It reports the stated cost before and after both in the NLP's smoothed form
@@ -29,13 +29,12 @@ from ..model.params import Model
 from ..sim import engine
 from ..sim.graph import OUT
 from ..sim.results import jsonable
-from ..sim.run import DEFAULT_SUBSTEPS, EndStopWarning, simulate
+from ..sim.run import EndStopWarning, simulate, substeps_for
 from ..tuning.resolve import design_for
 from ..verify.checks import check_design
 from .compile import Compiled, build
 from .config import OptimiseConfig, config_for
 from .problem import TERM_NAMES, ExactOps, Problem, run_terms
-from .scenarios import true_substeps
 
 #: A start counts as feasible when its summed constraint violation is below this (the rows are
 #: normalised by their limits, so 1e-4 is 0.01 % of a limit; IPOPT's constr_viol_tol is 1e-4).
@@ -188,9 +187,9 @@ class OptimisationResult:
 def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     """Re-simulate every run of ``problem`` with ``design`` on the true closed loop.
 
-    :func:`eha_design.simulate.simulate` with its default substeps (10 RK4 per sample, more
-    for a model whose fastest mode needs them:
-    :func:`~eha_design.optimise.scenarios.true_substeps`) and backend, the law and structure
+    :func:`eha_design.simulate.simulate` with its default substeps
+    (:func:`eha_design.sim.run.substeps_for`: the fastest continuous mode at ``|lambda| h <=
+    1``) and backend, the law and structure
     of the NLP, no smoothing; the cost is the NLP's formula with exact ``|e|`` and ``max``.
     Limits: the drive never saturated the bus voltage nor limited the current reference at
     any substep, ``|i| <= current_limit``, ``|dp| <= pressure limit``, no end stop, no
@@ -206,7 +205,7 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
             warnings.simplefilter("always", EndStopWarning)
             res = simulate(var.model, c.controller, r.reference, r.duration, design, x0=r.x0,
                            law=c.law, controller_model=problem.variations[0].model,
-                           on_divergence="return", n_sub=_true_n_sub(problem))
+                           on_divergence="return")
         K = r.K
         bus, ilim = var.model.motor.bus_voltage, var.model.motor.current_limit
         plim = problem._pressure(r)
@@ -278,13 +277,6 @@ def _weighted(w: np.ndarray, terms) -> float:
     return float(np.dot(w, t)) if np.isfinite(t).all() else math.inf
 
 
-def _true_n_sub(problem: Problem) -> int | None:
-    if not hasattr(problem, "_true_n_sub"):
-        problem._true_n_sub = true_substeps([v.model for v in problem.variations],
-                                            problem.design)
-    return problem._true_n_sub
-
-
 def recheck(problem: Problem, design: Design, factor: float = RECHECK_FACTOR) -> Recheck:
     """Run every step scenario of ``problem`` (every plant variation) for ``factor`` times the
     horizon on the true closed loop and say what fails.
@@ -311,7 +303,7 @@ def recheck(problem: Problem, design: Design, factor: float = RECHECK_FACTOR) ->
             warnings.simplefilter("always", EndStopWarning)
             res = simulate(var.model, c.controller, r.reference, duration, design, x0=r.x0,
                            law=c.law, controller_model=problem.variations[0].model,
-                           on_divergence="return", n_sub=_true_n_sub(problem))
+                           on_divergence="return")
         K = int(round(duration / problem.Ts))
         bad = []
         if "diverged" in res.meta or len(res.time) < K + 1:
@@ -713,7 +705,8 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
 
     Three costs: the NLP objective (smoothed |e| and max, ``n_sub`` substeps), the exact cost
     on the NLP's own rollout (the difference isolates the cost smoothing) and the exact cost of
-    the true re-simulation (10 substeps; the difference isolates the integration), plus the
+    the true re-simulation (the simulator's substeps; the difference isolates the
+    integration), plus the
     largest position difference between the NLP rollout and the true loop over every run [m].
     """
     g = problem.full_gains(u)
@@ -744,7 +737,9 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
             "cost_smoothing_effect": nlp_objective - exact_nlp,
             "integration_effect": exact_nlp - true.objective,
             "max_position_difference_m": dx,
-            "nlp_substeps": problem.n_sub, "true_substeps": DEFAULT_SUBSTEPS}
+            "nlp_substeps": problem.n_sub,
+            "true_substeps": max(substeps_for(v.model, problem.design)
+                                 for v in problem.variations)}
 
 
 # --------------------------------------------------------------------------- baseline
