@@ -32,6 +32,7 @@ from eha_design.optimise.problem import (
 from eha_design.params import load_model
 from eha_design.simulate import EndStopWarning, gain_vector, model_coefficients, simulate
 from eha_design.tuning.defaults import paper_design
+from eha_design.tuning.resolve import design_for
 
 #: The short problem of the optimisation tests: one 15 mm step under the 5 kN load, 0.3 s.
 SHORT = dict(steps=(0.015,), horizon=0.3, starts=1, max_iter=25)
