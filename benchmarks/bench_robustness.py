@@ -6,8 +6,8 @@ what the model assumes. Scenarios on each plant:
 
 - steps of 5, 15 and 50 % of the stroke (the paper's 5/15/50 mm on wang2021), 1.5 s, from rest
   at 0: overshoot [% of the step] and settling (last entry into ±1 %) [s];
-- a sine of 20 % of the stroke peak to peak at 0.5 Hz (the paper's 20 mm amplitude on
-  wang2021: ``sine:0.02:0.5`` from 0), 4 s: max |error| after the first second [mm];
+- a sine of amplitude 10 % of the stroke at 0.5 Hz from rest at 0 (10 mm on wang2021), 4 s:
+  max |error| after the first second [mm];
 - a load step of +60 % of the plant's load (5 -> 8 kN on wang2021) at 0.5 s while holding
   half the stroke: peak deviation [mm] and recovery (last time the deviation exceeds 5 % of its
   peak, after the step) [s].

@@ -157,9 +157,10 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       (:func:`eha_design.controller.cascade_design.loop_analysis`: plant, inner loops, filter,
       ZOH, Kalman,
       law), among those whose loop is stable and whose linear step response overshoots at
-      most :data:`CASCADE_LINEAR_OVERSHOOT` (the penalty slows the command: on wang2021
-      lambda = 3 gives Ms 1.67 but 10.7 % overshoot, lambda = 1 Ms 2.06 and 0.45 %, lambda =
-      0.3 Ms 2.80 and none). No pole of the observer is then slower than ``min(kd) * omega_n``.
+      most :data:`CASCADE_LINEAR_OVERSHOOT` (the penalty slows the command: on wang2021 with
+      kd = 2, lambda = 3 gives Ms 1.67 but 10.7 % overshoot, lambda = 1 Ms 2.06 and 0.45 %,
+      lambda = 0.3 Ms 3.04 and none). No pole of the observer is then slower than
+      ``min(kd) * omega_n``.
     """
     from ..controller.cascade_design import loop_analysis, noise_levels
     from ..model.derived import derived_quantities
@@ -212,8 +213,11 @@ def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
 
 
 #: The grid of the default design's move penalty lambda [-] and disturbance-rate factor kd.
-CASCADE_MOVE_WEIGHTS = (0.0, 0.3, 0.6, 1.0)
-CASCADE_DISTURBANCE_FACTORS = (1.0, 1.5, 2.0)
+CASCADE_MOVE_WEIGHTS = (0.0, 0.3, 0.6, 0.8)
+#: (Ms is not monotonic in kd: on wang2021 with lambda = 0.6, kd = 1.75 / 1.9 / 2.0 give Ms
+#: 1.94 / 1.85 / 2.46, the peak moving between 80 rad/s and the Nyquist frequency; hence the
+#: fine grid near 2.)
+CASCADE_DISTURBANCE_FACTORS = (1.0, 1.25, 1.5, 1.75, 1.9, 2.0)
 #: Largest overshoot of the linear loop's step response the default design accepts [-].
 CASCADE_LINEAR_OVERSHOOT = 1e-3
 #: omega_n times the loop delay of :func:`loop_delay` for the cascade law's default.
