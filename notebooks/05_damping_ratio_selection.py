@@ -44,12 +44,12 @@ from IPython.display import Markdown, display
 from eha_design import laws as L
 from eha_design import plots
 from eha_design.design import DVSMCGains
-from eha_design.tuning.defaults import paper_design
 from eha_design.metrics import step_metrics
 from eha_design.params import load_model
 from eha_design.report import fmt, markdown_table
 from eha_design.sim.graph import OUT, gain_names
 from eha_design.simulate import gain_vector, simulate, simulate_batch
+from eha_design.tuning.defaults import paper_design
 
 EHA_QUICK = os.environ.get("EHA_QUICK") == "1"
 DURATION = 1.5 if EHA_QUICK else 3.0  # [s] per run
