@@ -215,3 +215,23 @@ def test_controller_function_is_casadi(model, design):
     assert isinstance(f, ca.Function)
     assert f.name_in() == ["ref", "y", "x_prev", "u_prev", "data", "gains", "move_weight",
                            "limits", "kp_speed", "voltage_limit", "kp_current"]
+
+
+def test_check_reports_and_judges_the_kalman_error_poles(model, design):
+    """The default design's Kalman filter passes; a filter whose disturbance estimate is ten
+    times slower than the surface fails the "slowest error mode" row, naming the rates."""
+    from dataclasses import replace
+
+    from eha_design.verify.checks import check_all
+
+    def kalman_rows(d):
+        rows, _ = check_all(model, d, closed_loop=False)
+        return {r.name: r for r in rows if r.name.startswith("Kalman filter")}
+
+    good = kalman_rows(design)
+    assert good and all(r.passed for r in good.values())
+    slow = design.replace(cascade=replace(design.cascade,
+                                          disturbance_rate=0.1 * design.dvsmc.omega_n))
+    bad = kalman_rows(slow)
+    row = bad["Kalman filter: slowest error mode >= 1 omega_n"]
+    assert not row.passed and row.value < design.dvsmc.omega_n and "decay rates" in row.detail

@@ -36,6 +36,7 @@ import numpy as np
 import sympy as sp
 
 from ..controller import laws as L
+from ..controller.cascade_design import cascade_model, kalman_design
 from ..controller.observer import (
     LG,
     bandwidth_L,
@@ -55,6 +56,10 @@ TAU = sp.Symbol("tau", positive=True)
 #: Rule-of-thumb limits (advisory checks).
 OMEGA_TS_MAX = 0.6
 ESO_POLE_TS_MAX = 1.0
+#: The cascade law's Kalman filter: no estimation-error mode may decay slower than this
+#: fraction of the surface bandwidth omega_n (an estimate that looks good only because one
+#: error mode is slow is not a design; the default design's grid starts at 1.0).
+KALMAN_MIN_RATE_FRACTION = 1.0
 
 
 @dataclass(frozen=True)
@@ -232,6 +237,29 @@ def _lyapunov_checks(model, design, *, disturbance_rate=None, envelope=None, err
     return out
 
 
+def _kalman_checks(model, design) -> list[CheckResult]:
+    """The cascade law's Kalman filter: its error poles, stable and not slow (law "cascade")."""
+    if design.law != "cascade":
+        return []
+    kb = design.cascade
+    kal = kalman_design(model, cascade_model(model, design), kb.disturbance_rate,
+                        (kb.position_noise, kb.speed_noise, kb.current_noise))
+    zmax = float(np.max(np.abs(kal.error_poles)))
+    rates = np.sort(kal.rates)
+    wn = design.dvsmc.omega_n
+    limit = KALMAN_MIN_RATE_FRACTION * wn
+    listed = ", ".join(f"{r:.4g}" for r in rates)
+    return [
+        CheckResult("Kalman filter: error poles inside the unit circle", zmax, zmax < 1,
+                    f"max |z| of (I - M C) Phi = {zmax:.6g}"),
+        CheckResult(f"Kalman filter: slowest error mode >= {KALMAN_MIN_RATE_FRACTION:g} omega_n",
+                    kal.slowest_rate, kal.slowest_rate >= limit * (1 - 1e-9),
+                    f"decay rates -ln|z|/Ts [1/s]: {listed}; limit {limit:.4g} 1/s "
+                    f"(omega_n = {wn:g} rad/s); target disturbance rate "
+                    f"{kb.disturbance_rate:g} 1/s"),
+    ]
+
+
 def check_all(model, design, *, disturbance_rate: float | None = None, envelope=None,
               error_bounds=None, closed_loop: bool = True, controllers=None, limits=None,
               runs: bool = True, **options) -> tuple[list[CheckResult], dict]:
@@ -252,7 +280,8 @@ def check_all(model, design, *, disturbance_rate: float | None = None, envelope=
         loop_rows, data = closed_loop_checks(
             model, design, DEFAULT_CONTROLLERS if controllers is None else controllers,
             limits=limits, runs=runs, keep_runs=kept, **options)
-    rows = [*_surface_checks(design), *_eso_checks(model, design, cm), *_sampling_checks(design),
+    rows = [*_surface_checks(design), *_eso_checks(model, design, cm),
+            *_kalman_checks(model, design), *_sampling_checks(design),
             *_lyapunov_checks(model, design, disturbance_rate=disturbance_rate,
                               envelope=envelope, error_bounds=error_bounds, runs=kept),
             *loop_rows]
