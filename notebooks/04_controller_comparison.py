@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -48,6 +48,7 @@ from eha_design.design import design_for
 from eha_design.params import load_model
 from eha_design.report import markdown_table
 from eha_design.simulate import EndStopWarning, simulate
+from eha_design.study.paper import paper_value
 
 EHA_QUICK = os.environ.get("EHA_QUICK") == "1"
 DURATION = 2.0 if EHA_QUICK else 3.0  # [s] per step run (the slowest settles in < 1.5 s)
@@ -119,26 +120,19 @@ show_table(["step", "controller", "overshoot [mm]", "overshoot [%]", "settling, 
 # The paper reports **experimental** overshoot (Fig. 8, mm) and settling time (Fig. 9, ±1 %
 # band, its first-entry definition), and **simulated** overshoot (Fig. 4, %; SMC only, DV-SMC
 # "none"). The paper's gains are unknown, so agreement in the numbers is not expected; the
-# comparison is of the ranking and of the orders of magnitude.
+# comparison is of the ranking and of the orders of magnitude. The published values come from
+# `eha_design.study.paper` (the one place they are written; "–": the paper gives none).
 
 # %%
-PAPER_EXP_OVERSHOOT_MM = {"DV-SMC": {5: 0.0, 15: 0.0, 50: 0.0},
-                          "SMC": {5: 0.1, 15: 0.23, 50: 1.45},
-                          "PID": {5: 0.12, 15: 0.37, 50: 1.44}}
-PAPER_EXP_SETTLING_S = {"DV-SMC": {5: "0.72", 15: "0.5", 50: "0.71"},
-                        "SMC": {5: "> 1", 15: "1.16", 50: "1.46"},
-                        "PID": {5: "> 1", 15: "1.415", 50: "1.45"}}
-PAPER_SIM_OVERSHOOT_PCT = {"DV-SMC": {5: "none", 15: "none", 50: "none"},
-                           "SMC": {5: "6.7", 15: "6.7", 50: "12"},
-                           "PID": {5: "–", 15: "–", 50: "–"}}
 rows = []
 for step_mm in STEPS_MM:
     for label in CONTROLLERS:
         m = metrics[label, step_mm]
+        c, step = CONTROLLERS[label], step_mm / 1000  # m, the keys of the paper values
         rows.append([f"{step_mm} mm", label, 1e3 * m.overshoot_m,
-                     PAPER_EXP_OVERSHOOT_MM[label][step_mm], m.overshoot_pct,
-                     PAPER_SIM_OVERSHOOT_PCT[label][step_mm], m.settling_time_first_entry_s,
-                     PAPER_EXP_SETTLING_S[label][step_mm]])
+                     paper_value("exp_overshoot_mm", c, step), m.overshoot_pct,
+                     paper_value("sim_overshoot_pct", c, step), m.settling_time_first_entry_s,
+                     paper_value("exp_settling_first_s", c, step)])
 show_table(["step", "controller", "overshoot here [mm]", "paper, experiment [mm]",
             "overshoot here [%]", "paper, simulation [%]", "settling here, first entry [s]",
             "paper, experiment [s]"], rows)

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -229,7 +229,7 @@ for delta in grid_delta:
         G.append(g)
 G = np.array(G)
 BATCH_STEP = 0.015
-t, X, O = simulate_batch(model, "dvsmc", BATCH_STEP, DURATION, design, gains=G)
+t, X, O = simulate_batch(model, "dvsmc", BATCH_STEP, DURATION, design, gains=G, raw=True)
 print(f"{len(G)} runs, {len(t)} samples each")
 
 over = np.full((len(grid_delta), len(grid_xi)), np.nan)

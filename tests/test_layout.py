@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import eha_design
-from eha_design._moved import MOVED, MOVED_NAMES
+from eha_design._moved import CALLABLE, MOVED, MOVED_NAMES
 
 PKG = Path(eha_design.__file__).resolve().parent
 
@@ -146,12 +146,47 @@ def test_no_module_imports_the_facade_or_an_old_path():
 @pytest.mark.parametrize("old", sorted(MOVED))
 def test_old_import_path_is_the_moved_module(old):
     module, new = importlib.import_module(old), importlib.import_module(MOVED[old])
-    if old not in MOVED_NAMES:
+    if old not in MOVED_NAMES and old not in CALLABLE:
         assert module is new
         return
     # A forwarding module: every name of the new module, and the names that moved elsewhere.
     assert module is not new
     for name in [n for n in dir(new) if not n.startswith("__")]:
         assert getattr(module, name) is getattr(new, name)
-    for name, source in MOVED_NAMES[old].items():
+    for name, source in MOVED_NAMES.get(old, {}).items():
         assert getattr(module, name) is getattr(importlib.import_module(source), name)
+
+
+def test_package_api_is_lazy_and_survives_the_old_module_path():
+    import subprocess
+    import sys
+
+    # `import eha_design` loads no heavy dependency; the everyday names load on first use.
+    code = ("import sys, eha_design; heavy = [m for m in ('casadi', 'sympy', 'control', "
+            "'matplotlib') if m in sys.modules]; print(heavy); "
+            "from eha_design import load_model, Design, simulate, check_design, tuning, optimise; "
+            "print(simulate.__module__, tuning.__name__, optimise.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split("\n")[:2] == ["[]", "eha_design.sim.run eha_design.tuning "
+                                                  "eha_design.optimise"]
+    # The old module path eha_design.simulate binds a module on the package; it is callable
+    # as the function, so `from eha_design import simulate` works whichever was imported first.
+    import eha_design.simulate as old
+    from eha_design import simulate
+    from eha_design.sim.run import simulate as function
+
+    assert callable(simulate) and old.simulate is function and old.prepare is not None
+    assert eha_design.__getattr__("simulate") is function
+
+
+def test_the_global_state_check_can_fail():
+    # conftest.global_state_unchanged compares these snapshots; a leaked filter shows.
+    import warnings
+
+    import conftest
+
+    before = conftest._global_state()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert conftest._global_state() != before
+    assert conftest._global_state() == before

@@ -200,7 +200,8 @@ def test_backends_and_batch_agree(model, design):
     np.testing.assert_allclose(a.states, b.states, rtol=1e-11, atol=1e-9)
     loads = [3000.0, 5000.0, 7000.0]
     models = [model.with_values({"load.force": f}) for f in loads]
-    t, X, _ = simulate_batch(model, "dvsmc", 0.015, 0.3, design, models=models, threads=2)
+    t, X, _ = simulate_batch(model, "dvsmc", 0.015, 0.3, design, models=models, threads=2,
+                             raw=True)
     for k, m in enumerate(models):
         one = simulate(m, "dvsmc", 0.015, 0.3, design)
         np.testing.assert_allclose(X[k, :, :5], one.states, rtol=1e-12, atol=1e-12)

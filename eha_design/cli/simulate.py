@@ -14,7 +14,6 @@ the cascade (see that function; the design's ``source`` field, printed here, say
 from __future__ import annotations
 
 import json
-import math
 import warnings
 
 from ..choices import Backend, Controller, Law
@@ -54,14 +53,9 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _num(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return v
-
-
 def run(args) -> int:
     from ..model.params import load_model
+    from ..sim.results import jsonable
     from ..sim.run import EndStopWarning, simulate
     from ..tuning.resolve import design_for
 
@@ -83,7 +77,7 @@ def run(args) -> int:
                        max_voltage_V=float(abs(res.outputs["voltage"]).max()),
                        max_pressure_Pa=float(abs(res.dp).max()))
     else:
-        metrics = {k: _num(v) for k, v in res.metrics().to_dict().items()}
+        metrics = jsonable(res.metrics().to_dict())
     final = {name: float(res.state(name)[-1]) for name in res.state_names}
     if args.csv:
         res.to_csv(args.csv)

@@ -61,21 +61,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _num(v):
-    """JSON-safe float: nan -> null, +-inf -> "inf"/"-inf" (as ``simulate --json``)."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return v
-
-
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return _num(float(obj)) if isinstance(obj, float) else obj
-
-
 def _targets(args):
     """CascadeTargets from the command-line overrides (None if there are none)."""
     from dataclasses import replace
@@ -112,6 +97,7 @@ def _targets(args):
 
 def run(args) -> int:
     from ..model.params import load_model
+    from ..sim.results import jsonable
     from ..tuning import design_from_tuning, tune_cascade
 
     model = load_model(args.model)
@@ -142,7 +128,7 @@ def run(args) -> int:
         out = tuning.to_dict()
         out.update(model=model.name, outer=outer, sample_time=design.sample_time,
                    design_source=design.source, written=args.write, figures=figures)
-        print(json.dumps(_clean(out), indent=2))
+        print(json.dumps(jsonable(out), indent=2))
         return 0
     print(f"model {model.name}: cascade PID tuning (margins by control.stability_margins)")
     head = (f"{'loop':9s} {'kp':>11s} {'ki':>11s} {'kd':>9s} {'wc [rad/s]':>11s} "

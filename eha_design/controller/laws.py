@@ -41,7 +41,7 @@ import sympy as sp
 
 from ..choices import ObserverVariant, Reaching
 from ..errors import DesignError
-from ..model.plant import reduced_form
+from ..model.plant import coefficient_function, parameter_vector
 from ..model.symbolic import casadi_function, to_casadi
 from .zoh import zoh, zoh_casadi
 
@@ -326,8 +326,10 @@ def law_expressions(kind: str, reaching: str = "sat", variant: str = "model"
     return u_expr, _to_estimates(surface.sigma.subs(ERRORS))
 
 
-def model_coefficients(model) -> np.ndarray:
-    """``[g3, A1, A2, A3]`` of the reduced form for ``model`` (:data:`MODEL_COEFFS` order).
+def model_coefficients(model, p: np.ndarray | None = None) -> np.ndarray:
+    """``[g3, A1, A2, A3]`` of the reduced form for ``model`` (:data:`MODEL_COEFFS` order),
+    evaluated by :func:`eha_design.model.plant.coefficient_function` (``p``: the model's
+    :func:`~eha_design.model.plant.parameter_vector`, if already at hand).
 
     Examples
     --------
@@ -335,11 +337,11 @@ def model_coefficients(model) -> np.ndarray:
     >>> np.round(model_coefficients(load_model("wang2021")), 2).tolist()
     [12.74, 0.0, -37008.88, -175.62]
     """
-    num = reduced_form().numeric(model)
-    return np.array([float(num[k]) for k in ("g3", "A1", "A2", "A3")])
+    p = parameter_vector(model) if p is None else p
+    return np.asarray(coefficient_function()(p), dtype=float).ravel()
 
 
-def controller_coefficients(model, design=None) -> np.ndarray:
+def controller_coefficients(model, design=None, p: np.ndarray | None = None) -> np.ndarray:
     """``[g3, A1, A2, A3]`` of the controller's model: the plant's, time-scaled by
     ``design.controller_time_scale`` k (g3*k^2, A1*k^3, A2*k^2, A3*k; k = 1: the plant).
 
@@ -350,7 +352,7 @@ def controller_coefficients(model, design=None) -> np.ndarray:
     [12.74, 0.0, -37008.88, -175.62]
     """
     k = 1.0 if design is None else float(design.controller_time_scale)
-    return model_coefficients(model) * np.array([k**2, k**3, k**2, k])
+    return model_coefficients(model, p) * np.array([k**2, k**3, k**2, k])
 
 
 def _block(design, kind: str):

@@ -210,6 +210,15 @@ def parameter_vector(model: Model) -> np.ndarray:
 
 
 @cache
+def coefficient_function() -> ca.Function:
+    """``cm(p[15]) -> [g3, A1, A2, A3]``, the reduced form of :func:`reduced_form` as a CasADi
+    function of the plant parameters (order :data:`DYNAMIC_KEYS`, :func:`parameter_vector`)."""
+    red = reduced_form()
+    return casadi_function("model_coeffs", [("p", [P[k] for k in DYNAMIC_KEYS])],
+                           [("cm", [red.g3, red.A1, red.A2, red.A3])])
+
+
+@cache
 def plant_function() -> ca.Function:
     """CasADi ``f(x[5], U, p[15], FL, Ff, Qun) -> (dx[5], jac_x[5x5], jac_U[5])``.
 

@@ -43,8 +43,7 @@ import casadi as ca
 from ..choices import Controller, Law, ObserverVariant, Reaching
 from ..controller import laws, observer
 from ..errors import DesignError
-from ..model.plant import DYNAMIC_KEYS, plant_function
-from ..model.symbolic import casadi_function
+from ..model.plant import DYNAMIC_KEYS, coefficient_function, plant_function
 
 CONTROLLERS = Controller.values()
 LAWS = Law.values()
@@ -535,12 +534,5 @@ def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sa
     return sample, rhs
 
 
-@cache
-def model_coefficient_function() -> ca.Function:
-    """``cm(p[15]) -> [g3, A1, A2, A3]``, the reduced form of :func:`eha_design.plant.reduced_form`
-    as a CasADi function of the plant parameters (order DYNAMIC_KEYS)."""
-    from ..model.plant import P, reduced_form
-
-    red = reduced_form()
-    return casadi_function("model_coeffs", [("p", [P[k] for k in DYNAMIC_KEYS])],
-                           [("cm", [red.g3, red.A1, red.A2, red.A3])])
+#: 0.1.0 name of :func:`eha_design.model.plant.coefficient_function`.
+model_coefficient_function = coefficient_function

@@ -27,8 +27,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import operator
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,7 @@ import numpy as np
 from ..errors import ParameterError
 from .metrics import StepMetrics, TrackingMetrics, step_metrics, tracking_metrics
 
-__all__ = ["STATE_NAMES", "UNITS", "SimResult"]
+__all__ = ["STATE_NAMES", "UNITS", "BatchResult", "SimResult"]
 
 #: Names of the plant states, in the order of the model's state vector.
 STATE_NAMES: tuple[str, ...] = ("x", "v", "dp", "omega", "i")
@@ -498,3 +499,59 @@ class SimResult:
         from . import plots
 
         return plots.plot_response(self, signals=signals, axes=axes, **kwargs)
+
+
+class BatchResult(Sequence):
+    """The runs of :func:`~eha_design.sim.run.simulate_batch`: a sequence of :class:`SimResult`
+    (``batch[k]``, built on first access), with metrics and a plot of all runs, and the raw
+    arrays of the batch for fast paths (no per-run objects are made unless asked for).
+
+    Attributes
+    ----------
+    time : ndarray (K+1,)
+        Sample instants [s].
+    states : ndarray (B, K+1, N_STATE)
+        Closed-loop states at the samples (plant states in ``states[..., :5]``); a run that
+        diverged is NaN from its first non-finite sample.
+    outputs : ndarray (B, K+1, n_out)
+        The graph outputs (order :data:`eha_design.sim.graph.OUT_NAMES`).
+    """
+
+    def __init__(self, time: np.ndarray, states: np.ndarray, outputs: np.ndarray,
+                 build: Callable[[int], SimResult]) -> None:
+        self.time, self.states, self.outputs = time, states, outputs
+        self._build = build
+        self._runs: dict[int, SimResult] = {}
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[k] for k in range(*index.indices(len(self)))]
+        k = operator.index(index)
+        k = k + len(self) if k < 0 else k
+        if not 0 <= k < len(self):
+            raise IndexError(f"batch index {index} out of range for {len(self)} runs")
+        if k not in self._runs:
+            self._runs[k] = self._build(k)
+        return self._runs[k]
+
+    def __repr__(self) -> str:
+        return f"<BatchResult: {len(self)} runs of {len(self.time)} samples>"
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(time, states, outputs)``: what ``simulate_batch(..., raw=True)`` returns."""
+        return self.time, self.states, self.outputs
+
+    def metrics(self, step: bool | None = None, **kwargs: Any) -> list:
+        """:meth:`SimResult.metrics` of every run, in order."""
+        return [run.metrics(step, **kwargs) for run in self]
+
+    def plot(self, signals: Any = None, *, labels: Sequence[str] | None = None, **kwargs: Any):
+        """Every run in one figure (:func:`eha_design.sim.plots.plot_response`); ``labels``
+        default to ``run 0``, ``run 1``, ..."""
+        from . import plots  # matplotlib is imported only when a plot is asked for
+
+        labels = [f"run {k}" for k in range(len(self))] if labels is None else labels
+        return plots.plot_response(list(self), labels=labels, signals=signals, **kwargs)

@@ -52,6 +52,9 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import inspect
 import math
 import time as _time
 import warnings
@@ -62,13 +65,14 @@ import numpy as np
 from ..choices import Backend, Controller
 from ..controller import laws, observer
 from ..controller.design import Design
+from ..controller.laws import controller_coefficients, model_coefficients
 from ..errors import DesignError, ParameterError, SimulationError
 from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
 from .graph import IDX, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
-from .results import SimResult
+from .results import BatchResult, SimResult
 
 __all__ = ["BACKENDS", "EndStopWarning", "Prepared", "divergence_limits", "gain_vector",
            "initial_state", "prepare", "simulate", "simulate_batch"]
@@ -137,23 +141,6 @@ def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarra
                           "on the controller's model; pass model_coeffs=[g3, A1, A2, A3]")
     L = observer.observer_gains(obs, model_coeffs)
     return np.array([*law, *L, *inner], dtype=float)
-
-
-_CM_CACHE: dict[tuple, np.ndarray] = {}
-
-
-def model_coefficients(model: Model, p: np.ndarray | None = None) -> np.ndarray:
-    """``[g3, A1, A2, A3]`` of ``model`` (same values as
-    :func:`eha_design.laws.model_coefficients`, evaluated by a cached CasADi function;
-    ``p`` = :func:`eha_design.plant.parameter_vector` if already at hand)."""
-    p = parameter_vector(model) if p is None else p
-    key = tuple(p.tolist())
-    if key not in _CM_CACHE:
-        if len(_CM_CACHE) > 10000:
-            _CM_CACHE.clear()
-        cm = graph.model_coefficient_function()(p)
-        _CM_CACHE[key] = np.asarray(cm, dtype=float).ravel()
-    return _CM_CACHE[key].copy()
 
 
 def divergence_limits(model: Model) -> dict[int, float]:
@@ -319,9 +306,9 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         nz = np.random.default_rng(seed).normal(0.0, noise_std, K + 1) if noise_std > 0 \
             else np.zeros(K + 1)
     p = parameter_vector(model)
-    k = design.controller_time_scale  # the controller's model, slowed by k (1: the plant)
-    cm = (model_coefficients(model, p) if controller_model is None else
-          model_coefficients(controller_model)) * np.array([k**2, k**3, k**2, k])
+    # the controller's model, slowed by design.controller_time_scale (1: the plant)
+    cm = (controller_coefficients(model, design, p) if controller_model is None else
+          controller_coefficients(controller_model, design))
     updates = _inner_updates(design)
     if n_sub is None:
         # the default substep count, raised to a multiple of the discrete drive-loop rates
@@ -382,6 +369,23 @@ def _rollout(prep: Prepared, backend: str):
     raise Backend.error("backend", backend)
 
 
+#: The keyword options of a run (:func:`prepare`'s keyword-only parameters), which
+#: :func:`simulate` and :func:`simulate_batch` pass on.
+RUN_OPTIONS = tuple(name for name, par in inspect.signature(prepare).parameters.items()
+                    if par.kind is par.KEYWORD_ONLY)
+
+
+def check_options(function: str, options) -> None:
+    """Raise TypeError for a keyword that is not one of :data:`RUN_OPTIONS`, before any work
+    (naming it, the closest known one, and all of them)."""
+    unknown = [name for name in options if name not in RUN_OPTIONS]
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], RUN_OPTIONS, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise TypeError(f"{function}() got an unexpected keyword argument {unknown[0]!r}{hint} "
+                        f"(run options: {', '.join(RUN_OPTIONS)})")
+
+
 def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
              design: Design | None = None, *, backend: str = "c",
              on_divergence: str = "raise", end_stops: str = "warn",
@@ -407,6 +411,7 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
     stroke_tolerance : float
         Excursion beyond [0, stroke] tolerated before an end-stop event [m].
     **options
+        The run options :data:`RUN_OPTIONS` (an unknown one raises TypeError at once):
         load (N or profile; default model.load.force), x0 [m], plant_state (5 plant
         states), noise_std [m] and seed, or noise (array [m]), n_sub (RK4 substeps per
         sample), law ("continuous" | "printed" | "sampled"), observer_input ("omega" |
@@ -444,6 +449,7 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
                              f"{on_divergence!r}")
     if end_stops not in ("warn", "raise"):
         raise ParameterError(f"end_stops must be 'warn' or 'raise'; received {end_stops!r}")
+    check_options("simulate", options)
     Controller.parse(controller, "controller")
     if design is None:  # python-control (0.9 s of import) is loaded only for a default design
         from ..tuning.resolve import design_for
@@ -524,7 +530,7 @@ def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
 def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
                    duration: float = 1.0, design: Design | None = None, *,
                    models: list[Model] | None = None, gains: np.ndarray | None = None,
-                   threads: int | None = None, **options):
+                   threads: int | None = None, raw: bool = False, **options):
     """Many runs of one structure in one compiled call (C backend, threaded).
 
     Parameters
@@ -535,15 +541,21 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
         Gain variations (order :func:`eha_design.sim.graph.gain_names`).
     threads : int, optional
         Default: the CPUs available.
+    raw : bool
+        Return the arrays ``(t, X, OUT)`` only (the 0.1.0 return value).
+    **options
+        The run options of :func:`simulate` (:data:`RUN_OPTIONS`).
 
     Returns
     -------
-    t : ndarray (K+1,)
-    X : ndarray (B, K+1, N_STATE)
-        Closed-loop states at the samples (plant states in ``X[..., :5]``); a run that
-        diverged is NaN from the first non-finite sample.
-    OUT : ndarray (B, K+1, len(OUT_NAMES))
+    BatchResult
+        ``batch[k]`` the :class:`~eha_design.sim.results.SimResult` of run ``k`` (divergence
+        and end stops recorded in its events, not raised), ``batch.metrics()``,
+        ``batch.plot()``; ``batch.time`` (K+1,), ``batch.states`` (B, K+1, N_STATE: a run that
+        diverged is NaN from its first non-finite sample), ``batch.outputs``
+        (B, K+1, len(OUT_NAMES)). With ``raw=True`` the tuple ``(t, X, OUT)`` of those arrays.
     """
+    check_options("simulate_batch", options)
     models = [model] if models is None else list(models)
     preps = [prepare(m, controller, reference, duration, design, **options) for m in models]
     B = max(len(preps), 1 if gains is None else len(gains))
@@ -563,5 +575,15 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
     xc0 = stack(lambda p: p.xc0)
     xc0 = np.broadcast_to(xc0, (B, N_STATE))
     X = np.concatenate([xc0[:, None, :], X[:, :-1]], axis=1)
-    return preps[0].time, X, O
+    if raw:
+        return preps[0].time, X, O
+
+    def build(k: int) -> SimResult:
+        prep = dataclasses.replace(preps[k if len(preps) > 1 else 0], gains=g[k])
+        # assemble reads the states after each sample but the last: X[k] shifted by one
+        after = np.vstack([X[k, 1:], X[k, -1:]])
+        return assemble(models[k if len(models) > 1 else 0], design, prep, after, O[k],
+                        on_divergence="return")
+
+    return BatchResult(preps[0].time, X, O, build)
 

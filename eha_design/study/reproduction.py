@@ -34,6 +34,7 @@ from ..sim.run import simulate
 from ..tuning.resolve import design_for
 from ..verify import errata
 from ..verify.checks import check_design
+from .paper import PAPER
 from .report import Report, fmt
 
 #: Step sizes of the paper [m].
@@ -45,19 +46,6 @@ DELTA_SWEEP = (1.0, 1e2, 1e3, 1e4, 1e5, 1e6)
 #: Sinusoidal tracking: 20 mm amplitude at 0.5 Hz from rest at 0 (the paper gives no values).
 SINE = (0.02, 0.5)
 
-#: Published values (SPEC §8), the only numbers not computed here.
-PAPER = {
-    "sim_overshoot_pct": {"smc": {0.05: 12.0, 0.015: 6.7, 0.005: 6.7},
-                          "dvsmc": {0.05: 0.0, 0.015: 0.0, 0.005: 0.0}},
-    "exp_overshoot_mm": {"dvsmc": {0.005: 0.0, 0.015: 0.0, 0.05: 0.0},
-                         "smc": {0.005: 0.1, 0.015: 0.23, 0.05: 1.45},
-                         "pid": {0.005: 0.12, 0.015: 0.37, 0.05: 1.44}},
-    # Fig. 9, settling "first time within ±1 %" [s]; None: "> 1 s" (longer than the record).
-    "exp_settling_first_s": {"dvsmc": {0.005: 0.72, 0.015: 0.5, 0.05: 0.71},
-                             "smc": {0.005: None, 0.015: 1.16, 0.05: 1.46},
-                             "pid": {0.005: None, 0.015: 1.415, 0.05: 1.45}},
-    "fig5_settling_s": {0.5: 0.8, 1.0: 0.3},
-}
 
 
 class _Progress:
@@ -94,12 +82,23 @@ def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reprodu
     model = load_model(model) if not isinstance(model, Model) else model
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # findings are reported in the report, not as warnings
-        return _reproduce(model, out, quick, progress)
+    # Recorded, not silenced: every warning of the runs goes into the report and results.json.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        return _reproduce(model, out, quick, progress, caught)
 
 
-def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
+def _warning_summary(caught: list) -> list[dict]:
+    """The recorded warnings, one entry per (category, message) with its count."""
+    counts: dict[tuple[str, str], int] = {}
+    for w in caught:
+        key = (w.category.__name__, str(w.message))
+        counts[key] = counts.get(key, 0) + 1
+    return [{"category": c, "message": m, "count": n} for (c, m), n in counts.items()]
+
+
+def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
+               caught: list | None = None) -> dict:
     t_step, t_sine = (1.2, 2.0) if quick else (2.0, 4.0)
     xi_sweep = XI_MAX_SWEEP[::2] if quick else XI_MAX_SWEEP
     delta_sweep = DELTA_SWEEP[::2] if quick else DELTA_SWEEP
@@ -270,6 +269,11 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
 
     # 9. Report.
     _comparison(doc, steps, sweep, track, extra)
+    results["warnings"] = _warning_summary(caught or [])
+    doc.paragraph(f"Warnings raised during the study: {len(results['warnings']) or 'none'}"
+                  + ("." if not results["warnings"] else " (also in results.json):"))
+    doc.bullets([f"{w['category']} (x{w['count']}): {w['message']}"
+                 for w in results["warnings"]])
     results["wall_s"] = time.perf_counter() - tick.t0
     (out / "results.json").write_text(json.dumps(jsonable(results), indent=1))
     doc.write(out)
