@@ -122,10 +122,19 @@ def compiler_available() -> bool:
 
 
 class CompiledRollout:
-    """A compiled step function rolled in C; call :meth:`run`."""
+    """A compiled step function rolled in C; call :meth:`run`.
 
-    def __init__(self, path: Path):
+    It pickles as its library path plus the generated C source, so it can be sent to another
+    process (a Dask worker): there it loads the library from the same path if that file
+    exists (same machine or shared file system), else compiles the source into that
+    process's cache directory (:func:`cache_dir`). No CasADi graph is rebuilt.
+    """
+
+    def __init__(self, path: Path, source: str | None = None,
+                 flags: tuple[str, ...] = CFLAGS):
         self.path = path
+        self.source = source
+        self.flags = flags
         self._lib = ctypes.CDLL(str(path))
         fn = self._lib.eha_rollout
         dp = ctypes.POINTER(ctypes.c_double)
@@ -133,6 +142,9 @@ class CompiledRollout:
         fn.argtypes = [ll, ll] + [dp, ll] * 8 + [dp, dp, ctypes.POINTER(ll)]
         fn.restype = ctypes.c_int
         self._fn = fn
+
+    def __reduce__(self):
+        return _restore_rollout, (str(self.path), self.source, self.flags)
 
     def run(self, xc0, ref, fl, noise, p, g, cm, aux, *, threads: int = 1):
         """Roll ``B`` runs of ``K`` samples.
@@ -215,7 +227,30 @@ def compiled(step: ca.Function, eso_zoh: ca.Function, flags: tuple[str, ...] = C
             (path,) = cc.libraries("sim", [job], what="the step function")
         except SimulationError as exc:
             raise SimulationError(f"{exc}; use backend='casadi'") from None
-        runner = CompiledRollout(path)
+        runner = CompiledRollout(path, source, tuple(flags))
+        _LOADED[key] = runner
+        while len(_LOADED) > MAX_LOADED:
+            _LOADED.popitem(last=False)
+        return runner
+
+
+def _restore_rollout(path: str, source: str | None, flags: tuple[str, ...]) -> CompiledRollout:
+    """Unpickle a :class:`CompiledRollout` (see its docstring): the library at ``path`` if it
+    is the one its source compiles to here and unchanged (:func:`eha_design.codegen.compile.
+    verified`), else compiled from ``source`` into this process's cache."""
+    name, key = Path(path).stem.rsplit("_", 1)
+    with _LOCK:
+        if key in _LOADED:
+            return _LOADED[key]
+        if source is None:
+            if not cc.verified(Path(path), key):
+                raise SimulationError(f"compiled rollout {path} is not on this machine (or not "
+                                      "intact) and carries no source to rebuild it")
+            so = Path(path)
+        else:
+            (so,) = cc.libraries("sim", [cc.Job(name, source, tuple(flags))],
+                                 what="the step function")
+        runner = CompiledRollout(so, source, tuple(flags))
         _LOADED[key] = runner
         while len(_LOADED) > MAX_LOADED:
             _LOADED.popitem(last=False)
