@@ -4,4 +4,7 @@ import sys
 
 from .cli import main
 
+__all__ = [
+]
+
 sys.exit(main())

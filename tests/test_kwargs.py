@@ -56,14 +56,45 @@ CALLS = {
     "eha_design.sim.run.simulate_batch": lambda m: run.simulate_batch(m, "pid", 0.01, nope=1),
     "eha_design.sim.results.SimResult.metrics": lambda m: _result(m).metrics(nope=1),
     "eha_design.sim.results.SimResult.plot": lambda m: _result(m).plot(nope=1),
-    "eha_design.verify.checks.require_valid": lambda m: __import__(
-        "eha_design.verify.checks", fromlist=["x"]).require_valid(m, None, nope=1),
+    "eha_design.verify.checks.require_valid": lambda m: _checks().require_valid(m, _design(),
+                                                                                nope=1),
     "eha_design.controller.design.Design.replace": lambda m: _design().replace(nope=1),
     "eha_design.tuning.cascade.CascadeTargets.replace": lambda m: __import__(
         "eha_design.tuning.cascade", fromlist=["x"]).CascadeTargets().replace(nope=1),
     "eha_design.optimise.config.OptimiseConfig.replace": lambda m: __import__(
         "eha_design.optimise.config", fromlist=["x"]).config_for(m).replace(nope=1),
+    "eha_design.sim.results.BatchResult.metrics": lambda m: _batch().metrics(nope=1),
+    "eha_design.sim.results.BatchResult.plot": lambda m: _batch().plot(nope=1),
+    "eha_design.verify.checks.check_all": lambda m: _checks().check_all(m, _design(), nope=1),
+    "eha_design.verify.checks.check_design": lambda m: _checks().check_design(m, _design(),
+                                                                              nope=1),
+    "eha_design.verify.closed_loop.closed_loop_checks": lambda m: _loop().closed_loop_checks(
+        m, _design(), nope=1),
+    "eha_design.verify.closed_loop.linearise_loop": lambda m: _loop().linearise_loop(
+        m, _design(), "dvsmc", nope=1),
+    "eha_design.verify.closed_loop.loop_step": lambda m: _loop().loop_step(
+        m, _design(), "dvsmc", 0.05, nope=1),
+    "eha_design.verify.closed_loop.verification_runs": lambda m: _loop().verification_runs(
+        m, _design(), "dvsmc", nope=1),
+    "eha_design.sweep.run.SweepResult.design_yields": lambda m: __import__(
+        "eha_design.sweep.run", fromlist=["x"]).SweepResult(
+        spec=None, columns={}, wall_s=0.0, workers=1, grid_points=[0]).design_yields(nope=1),
 }
+
+
+def _checks():
+    return importlib.import_module("eha_design.verify.checks")
+
+
+def _loop():
+    return importlib.import_module("eha_design.verify.closed_loop")
+
+
+def _batch():
+    from eha_design.sim.results import BatchResult
+
+    return BatchResult(np.zeros(2), np.zeros((1, 2, 3)), np.zeros((1, 2, 3)),
+                       lambda k: _result(None))
 
 
 def _design():

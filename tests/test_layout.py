@@ -190,3 +190,22 @@ def test_the_global_state_check_can_fail():
         warnings.simplefilter("ignore")
         assert conftest._global_state() != before
     assert conftest._global_state() == before
+
+
+#: Modules whose __all__ is left to their owner's rewrite in progress (the closed-loop graph's
+#: named inputs and outputs).
+ALL_PENDING = {"eha_design.sim.graph"}
+
+
+def test_every_module_declares_its_public_names():
+    missing, wrong = [], []
+    for path in sorted(PKG.rglob("*.py")):
+        name = _module_name(path)
+        if name in ALL_PENDING or name == "eha_design.__main__":
+            continue
+        module = importlib.import_module(name)
+        if "__all__" not in vars(module):
+            missing.append(name)
+            continue
+        wrong += [f"{name}.{n}" for n in module.__all__ if not hasattr(module, n)]
+    assert missing == [] and wrong == []

@@ -150,3 +150,19 @@ def test_choices_are_strings_and_defined_once():
     assert tuple(by_dest["law"]) == Law.values()
     assert all(isinstance(c, type) and issubclass(c, choices.Choice)
                for c in (Backend, Controller, Law, ObserverVariant, Placement, Reaching))
+
+
+def test_eso_gain_rule_default_is_the_designs():
+    # 0.1.0: observer_gains fell back to placement "error" for a block without one, while the
+    # design's default is "base"; with the model variant the two give different gains.
+    from types import SimpleNamespace
+
+    cm = np.array([12.74, 0.0, -37008.9, -175.6])  # wang2021's g3, A1..A3 (rounded)
+    block = ObserverGains(omega0=80.0, variant="model")
+    duck = SimpleNamespace(**{k: getattr(block, k) for k in ("omega0", "tau", "l", "variant")},
+                           gains=block.gains, scaled_gains=block.scaled_gains)
+    np.testing.assert_array_equal(observer.observer_gains(duck, cm),
+                                  observer.observer_gains(block, cm))
+    error = observer.observer_gains(ObserverGains(omega0=80.0, variant="model",
+                                                  placement="error"), cm)
+    assert not np.allclose(error, observer.observer_gains(block, cm))

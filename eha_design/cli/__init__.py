@@ -24,6 +24,12 @@ import os
 import sys
 import warnings
 
+__all__ = [
+    "COMMANDS",
+    "build_parser",
+    "main",
+]
+
 #: Sub-command name -> module in ``eha_design.cli``.
 COMMANDS = {
     "info": "info",

@@ -18,6 +18,12 @@ from __future__ import annotations
 import json
 import sys
 
+__all__ = [
+    "add_parser",
+    "resolve_design",
+    "run",
+]
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("check", help="Stability checks of a design (Routh-Hurwitz, Lyapunov)",

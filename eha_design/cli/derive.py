@@ -13,6 +13,14 @@ from __future__ import annotations
 import json
 import textwrap
 
+__all__ = [
+    "NAMES",
+    "add_parser",
+    "derive_dict",
+    "format_derive",
+    "run",
+]
+
 NAMES = ("g3", "A1", "A2", "A3", "fd")
 
 

@@ -10,6 +10,11 @@ Examples
 
 from __future__ import annotations
 
+__all__ = [
+    "add_parser",
+    "run",
+]
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("export", help="Export the control laws and the ESO to Python or C",

@@ -14,6 +14,14 @@ import json
 import math
 import textwrap
 
+__all__ = [
+    "LABELS",
+    "add_parser",
+    "format_info",
+    "info_dict",
+    "run",
+]
+
 #: Human labels of the derived quantities, in display order.
 LABELS = {
     "hydraulic_stiffness_N_m": "hydraulic stiffness 4*beta_e*A^2/V0",

@@ -24,6 +24,16 @@ import sys
 
 from ..errors import ParameterError
 
+__all__ = [
+    "BASELINES",
+    "add_parser",
+    "build_config",
+    "parse_bound",
+    "parse_pairs",
+    "parse_scenarios",
+    "run",
+]
+
 BASELINES = ("none", "differential-evolution", "nelder-mead")
 
 
@@ -85,7 +95,7 @@ def parse_scenarios(text: str) -> dict:
     >>> parse_scenarios("0.005,0.05")["steps"]
     (0.005, 0.05)
     """
-    from ..optimise.config import Sine
+    from ..optimise.config import SineScenario as Sine
 
     steps, sine = [], None
     for item in (s.strip() for s in text.split(",") if s.strip()):

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+__all__ = [
+    "add_parser",
+    "run",
+]
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("reproduce", help="Reproduce the paper's comparison and write a report")

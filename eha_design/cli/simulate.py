@@ -18,6 +18,13 @@ import warnings
 
 from ..choices import Backend, Controller, Law
 
+__all__ = [
+    "CONTROLLER_CHOICES",
+    "JSON_METRICS",
+    "add_parser",
+    "run",
+]
+
 CONTROLLER_CHOICES = Controller.values()
 #: The metrics every --json output carries (SI units in the names).
 JSON_METRICS = ("overshoot_m", "overshoot_pct", "settling_time_s", "settling_time_first_entry_s",
@@ -92,7 +99,7 @@ def run(args) -> int:
                "metrics": metrics, "final": final, "events": res.events,
                "saturation": {k: bool(v.any()) for k, v in res.flags.items()},
                "warnings": notes}
-        print(json.dumps(out, indent=2, allow_nan=False))
+        print(json.dumps(jsonable(out), indent=2, allow_nan=False))
         return 0
     print(f"model {model.name}, controller {args.controller}, reference {args.reference}, "
           f"{args.duration:g} s at Ts = {design.sample_time:g} s")

@@ -18,6 +18,12 @@ from __future__ import annotations
 
 import json
 
+__all__ = [
+    "add_parser",
+    "build_spec",
+    "run",
+]
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("sweep", help="Monte Carlo / design-grid sweep on Dask",

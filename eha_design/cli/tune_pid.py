@@ -21,6 +21,11 @@ import json
 import math
 from pathlib import Path
 
+__all__ = [
+    "add_parser",
+    "run",
+]
+
 _TARGET_OPTIONS = ("current_wc", "speed_wc", "position_wc", "pm", "current_pm", "speed_pm",
                    "position_pm", "position_structure", "sample_time", "filter_hz",
                    "min_separation")  # fmt: skip

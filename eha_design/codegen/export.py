@@ -62,6 +62,21 @@ from ..errors import DesignError
 from ..model.symbolic import to_casadi
 from ..sanitize import c_comment_text, docstring_text, identifier
 
+__all__ = [
+    "BASENAME",
+    "LANGS",
+    "build_functions",
+    "c_source",
+    "Constant",
+    "export",
+    "ExportedFunction",
+    "make_test_vectors",
+    "manifest",
+    "Port",
+    "python_functions",
+    "python_source",
+]
+
 LANGS = ("c", "python")
 BASENAME = "eha_controller"
 #: Typical magnitudes of the inputs, used for the seeded random test vectors.

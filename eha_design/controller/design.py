@@ -62,6 +62,19 @@ from ..validate import expression as _expr
 if TYPE_CHECKING:
     import sympy as sp
 
+__all__ = [
+    "OBSERVER_VARIANTS",
+    "REACHING_LAWS",
+    "bandwidth_gains",
+    "Design",
+    "design_from_dict",
+    "DVSMCGains",
+    "load_design",
+    "ObserverGains",
+    "PIDGains",
+    "SMCGains",
+]
+
 REACHING_LAWS = Reaching.values()
 OBSERVER_VARIANTS = ObserverVariant.values()
 
@@ -138,7 +151,7 @@ class ObserverGains(_Block):
     #: polynomial s^4 + l1 s^3 + l2 s^2 + l3 s + l4 at -omega0 (the paper's reading, for both
     #: variants; with the model variant the error poles then differ and the checks report
     #: them); "error" puts the poles of the estimation-error dynamics at -omega0/tau.
-    placement: str = "base"
+    placement: str = Placement.BASE.value
 
     def __post_init__(self) -> None:
         super().__post_init__()

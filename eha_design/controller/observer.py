@@ -39,11 +39,33 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from ..choices import ObserverVariant
+from ..choices import ObserverVariant, Placement
 from ..errors import DesignError
 from ..model.symbolic import casadi_function, to_casadi
+from .design import ObserverGains
 from .laws import A1, A2, A3, g3, zh1, zh2, zh3, zh4
 from .zoh import SQUARINGS, TAYLOR_ORDER, zoh, zoh_casadi
+
+__all__ = [
+    "L_UNITS",
+    "LG",
+    "MODEL_COEFFS",
+    "VARIANTS",
+    "ZH",
+    "ZH_UNITS",
+    "bandwidth_L",
+    "DiscreteESO",
+    "error_matrix",
+    "error_matrix_numeric",
+    "error_polynomial",
+    "eso_casadi",
+    "eso_discrete",
+    "eso_matrices",
+    "eso_rhs",
+    "eso_step_casadi",
+    "numeric_matrices",
+    "observer_gains",
+]
 
 #: Observer state (estimates of position m, velocity m/s, acceleration m/s^2, disturbance m/s^3).
 ZH = (zh1, zh2, zh3, zh4)
@@ -177,7 +199,9 @@ def observer_gains(observer_block, model_coeffs=None, variant: str | None = None
     [40.0, 600.0, 4000.0, 10000.0]
     """
     variant = _check_variant(variant or observer_block.variant)
-    if observer_block.l is not None or getattr(observer_block, "placement", "error") == "base":
+    # a block without a placement (a duck-typed one) gets the design's default, "base"
+    placement = getattr(observer_block, "placement", ObserverGains.placement)
+    if observer_block.l is not None or placement == Placement.BASE:
         return np.array(observer_block.scaled_gains(), dtype=float)
     w0 = observer_block.omega0 / observer_block.tau
     subs = {omega0: w0}

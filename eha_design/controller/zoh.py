@@ -30,6 +30,14 @@ from scipy.linalg import expm
 
 from ..errors import DesignError
 
+__all__ = [
+    "SQUARINGS",
+    "TAYLOR_ORDER",
+    "expm_casadi",
+    "zoh",
+    "zoh_casadi",
+]
+
 #: Default Taylor degree and number of squarings of :func:`expm_casadi`. With them the CasADi
 #: ZOH matrices agree with scipy's to 1.2e-14 of the largest entry, measured for the wang2021
 #: ESO (both variants, bandwidth omega0 = 20..600 rad/s, Ts = 5 ms: spectral radius * Ts from

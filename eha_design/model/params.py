@@ -28,6 +28,27 @@ from ..errors import ParameterError
 from ..sanitize import one_line, shorten
 from ..validate import CheckedFields
 
+__all__ = [
+    "DEFAULT_MODEL",
+    "MAGNITUDE_RANGE",
+    "MAX_NAME_CHARS",
+    "MAX_SOURCE_CHARS",
+    "MODELS_DIR",
+    "Cylinder",
+    "Load",
+    "load_model",
+    "Model",
+    "model_from_dict",
+    "Motor",
+    "parameter_keys",
+    "parameter_unit",
+    "Pump",
+    "Ratings",
+    "read_toml",
+    "read_toml_section",
+    "resolve_model_path",
+]
+
 #: Folder of the model files shipped with the package (package data; ``models/`` at the root of
 #: the source tree links here).
 MODELS_DIR = Path(__file__).resolve().parent / "files"

@@ -39,6 +39,32 @@ from ..sanitize import system_name
 from .params import Model, parameter_keys
 from .symbolic import casadi_function
 
+__all__ = [
+    "DYNAMIC_KEYS",
+    "F_L",
+    "P",
+    "STATE_NAMES",
+    "STATE_UNITS",
+    "U",
+    "X",
+    "Z",
+    "coefficient_function",
+    "equilibrium",
+    "F_f",
+    "hydraulic_gain",
+    "linearize",
+    "OperatingPoint",
+    "parameter_subs",
+    "parameter_vector",
+    "plant_function",
+    "printed_reduced_form",
+    "Q_un",
+    "reduced_form",
+    "ReducedForm",
+    "rhs",
+    "rhs_numeric",
+]
+
 #: SymPy symbol of every physical parameter, keyed ``"section.key"`` (all positive except
 #: where zero is physical; SymPy's assumptions only help simplification).
 _SYMBOL_NAMES = {

@@ -23,6 +23,11 @@ import sympy as sp
 
 from ..errors import EhaDesignError
 
+__all__ = [
+    "casadi_function",
+    "to_casadi",
+]
+
 _UNARY = {
     sp.sin: ca.sin,
     sp.cos: ca.cos,

@@ -21,6 +21,16 @@ import casadi as ca
 
 from ..codegen import compile as cc
 
+__all__ = [
+    "EVAL_CFLAGS",
+    "NLP_CFLAGS",
+    "build",
+    "cache_dir",
+    "Compiled",
+    "ipopt_options",
+    "nlp_source",
+]
+
 #: Compiler flags of both libraries. -O0: the NLP library of the default problem (objective,
 #: 31 constraints, gradient, forward-mode constraint Jacobian: 2.55 MB of C) compiles with
 #: gcc 12 in 6.4-6.5 s at -O0, 23-24 s at -O1 and 44-59 s at -O2, and one IPOPT start from the

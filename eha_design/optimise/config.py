@@ -99,6 +99,28 @@ from ..validate import choice as _choice
 from ..validate import integer as _integer
 from ..validate import number as _number
 
+__all__ = [
+    "BASELINES",
+    "CONTROLLERS",
+    "DEFAULT_BOUNDS",
+    "LAWS",
+    "ROBUST_KEYS",
+    "SCALE",
+    "UNITS",
+    "VARIABLES",
+    "config_for",
+    "config_from_dict",
+    "Limits",
+    "load_config",
+    "OptimiseConfig",
+    "Robust",
+    "Sine",
+    "SineScenario",
+    "Smoothing",
+    "Stability",
+    "Weights",
+]
+
 #: The controllers whose gains the optimiser knows (:data:`VARIABLES`).
 CONTROLLERS = (Controller.DVSMC.value, Controller.SMC.value)
 #: Decision variables of each controller (order of the NLP's x).
@@ -143,9 +165,10 @@ class Weights:
 
 
 @dataclass(frozen=True)
-class Sine:
-    """Sinusoidal tracking scenario: ``x0 + A (1 - cos 2 pi f t)`` over ``duration`` [s], from
-    rest at ``x0`` [m] (None: the configuration's x0)."""
+class SineScenario:
+    """Sinusoidal tracking scenario: the reference :class:`eha_design.sim.references.Sine`
+    ``(amplitude, frequency_hz)`` from rest at ``x0`` [m] (``x0 + A (1 - cos 2 pi f t)``; None:
+    the configuration's x0), over ``duration`` [s]. A scenario, not a second signal class."""
 
     amplitude: float
     frequency_hz: float
@@ -158,6 +181,10 @@ class Sine:
                                                    positive=True))
         if self.x0 is not None:
             object.__setattr__(self, "x0", _number("optimise.sine.x0", self.x0, nonneg=True))
+
+
+#: 0.1.0 name of :class:`SineScenario`.
+Sine = SineScenario
 
 
 @dataclass(frozen=True)
@@ -257,7 +284,7 @@ class OptimiseConfig:
     steps: tuple[float, ...] = (0.005, 0.015, 0.05)
     x0: float = 0.0
     load: float | None = None
-    sine: Sine | None = None
+    sine: SineScenario | None = None
     n_sub: int = 5
     law: str = "continuous"
     starts: int = 4
@@ -355,7 +382,7 @@ class OptimiseConfig:
         return d
 
 
-_SUB = {"weights": Weights, "sine": Sine, "limits": Limits, "stability": Stability,
+_SUB = {"weights": Weights, "sine": SineScenario, "limits": Limits, "stability": Stability,
         "smoothing": Smoothing}
 
 

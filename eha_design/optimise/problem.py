@@ -79,6 +79,20 @@ from ..sim.run import gain_vector, prepare
 from ..verify.stability import hurwitz_conditions
 from .config import SCALE, UNITS, OptimiseConfig
 
+__all__ = [
+    "CONSTRAINT_NAMES",
+    "N_TERMS",
+    "TERM_NAMES",
+    "eso_gain_expressions",
+    "eso_hurwitz_conditions",
+    "ExactOps",
+    "Problem",
+    "Run",
+    "run_terms",
+    "SmoothOps",
+    "Variation",
+]
+
 N_TERMS = 4
 TERM_NAMES = ("itae", "overshoot", "effort", "tracking")
 CONSTRAINT_NAMES = ("voltage demand", "speed-loop output", "voltage peak", "current-reference peak",

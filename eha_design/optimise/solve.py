@@ -35,6 +35,22 @@ from .compile import Compiled, build
 from .config import OptimiseConfig, config_for
 from .problem import TERM_NAMES, ExactOps, Problem, run_terms
 
+__all__ = [
+    "BASELINE_PENALTY",
+    "FEASIBILITY_TOL",
+    "SCREEN_FACTOR",
+    "BaselineResult",
+    "OptimisationResult",
+    "optimise",
+    "prepare_problem",
+    "resimulate",
+    "run_baseline",
+    "run_starts",
+    "smoothing_gap",
+    "StartResult",
+    "TrueEvaluation",
+]
+
 #: A start counts as feasible when its summed constraint violation is below this (the rows are
 #: normalised by their limits, so 1e-4 is 0.01 % of a limit; IPOPT's constr_viol_tol is 1e-4).
 FEASIBILITY_TOL = 1e-4

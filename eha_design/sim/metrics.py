@@ -39,6 +39,25 @@ from scipy.integrate import trapezoid as _trapezoid
 
 from ..errors import ParameterError
 
+__all__ = [
+    "chattering",
+    "control_effort",
+    "iae",
+    "itae",
+    "mae",
+    "mse",
+    "overshoot",
+    "peak_abs",
+    "rise_time",
+    "settling_time_first_entry",
+    "settling_time_last_entry",
+    "steady_state_error",
+    "step_metrics",
+    "StepMetrics",
+    "tracking_metrics",
+    "TrackingMetrics",
+]
+
 # --------------------------------------------------------------------------- validation
 
 

@@ -44,6 +44,18 @@ import numpy as np
 from ..errors import ParameterError
 from ..validate import number as _finite
 
+__all__ = [
+    "PROFILE_FORMS",
+    "as_profile",
+    "Constant",
+    "Profile",
+    "Samples",
+    "Sine",
+    "SmoothStep",
+    "Step",
+    "Trapezoid",
+]
+
 
 class Profile:
     """A signal of time with three analytic derivatives; see the module docstring."""

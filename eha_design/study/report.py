@@ -21,6 +21,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+__all__ = [
+    "fmt",
+    "markdown_table",
+    "Report",
+]
+
 
 def fmt(value, digits: int = 3) -> str:
     """A number for a table: ``digits`` significant digits, ``inf`` as ∞, None as –."""

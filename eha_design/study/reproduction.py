@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
+from ..choices import Controller
 from ..controller import laws
 from ..model.derived import derived_quantities, plausibility
 from ..model.params import DEFAULT_MODEL, Model, load_model
@@ -37,9 +38,20 @@ from ..verify.checks import check_design
 from .paper import PAPER
 from .report import Report, fmt
 
+__all__ = [
+    "CONTROLLERS",
+    "DELTA_SWEEP",
+    "LABELS",
+    "SINE",
+    "STEPS",
+    "XI_MAX_SWEEP",
+    "reproduce",
+]
+
 #: Step sizes of the paper [m].
 STEPS = (0.005, 0.015, 0.05)
-CONTROLLERS = ("pid", "smc", "dvsmc")
+#: The paper's three controllers, in its order.
+CONTROLLERS = (Controller.PID.value, Controller.SMC.value, Controller.DVSMC.value)
 LABELS = {"pid": "PID (3 loops)", "smc": "SMC ξ=0.707", "dvsmc": "DV-SMC"}
 XI_MAX_SWEEP = (0.5, 0.65, 0.8, 0.9, 1.0)
 DELTA_SWEEP = (1.0, 1e2, 1e3, 1e4, 1e5, 1e6)

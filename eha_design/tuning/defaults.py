@@ -253,7 +253,10 @@ def design_from_tuning(model: Model, tuning: CascadeTuning) -> Design:
     )  # fmt: skip
 
 
+#: Default designs computed in this process, keyed by the model's values (content, not
+#: identity); at most :data:`MAX_CACHED_DESIGNS`, the oldest dropped first.
 _DEFAULT_CACHE: dict[tuple, Design] = {}
+MAX_CACHED_DESIGNS = 32
 
 
 def _model_key(model: Model) -> tuple:
@@ -277,5 +280,7 @@ def default_design(model: Model) -> Design:
     key = _model_key(model)
     if key not in _DEFAULT_CACHE:
         _DEFAULT_CACHE[key] = design_from_tuning(model, tune_cascade(model, adapt=True))
+        while len(_DEFAULT_CACHE) > MAX_CACHED_DESIGNS:
+            del _DEFAULT_CACHE[next(iter(_DEFAULT_CACHE))]
     return _DEFAULT_CACHE[key]
 

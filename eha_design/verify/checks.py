@@ -49,6 +49,18 @@ from ..errors import DesignError
 from .lyapunov import epsilon_bound, measured_error_bounds, mismatch_rate_bound
 from .stability import hurwitz_conditions, is_hurwitz
 
+__all__ = [
+    "ESO_POLE_TS_MAX",
+    "L_SYM",
+    "OMEGA_TS_MAX",
+    "TAU",
+    "check_all",
+    "check_design",
+    "CheckResult",
+    "failures",
+    "require_valid",
+]
+
 #: Symbols of the ESO design parameters (for the conditions shown in ``detail``).
 L_SYM = sp.symbols("l1:5", real=True)
 TAU = sp.Symbol("tau", positive=True)

@@ -55,6 +55,24 @@ import numpy as np
 from ..errors import DesignError, ParameterError
 from ..sim import graph
 
+__all__ = [
+    "DEFAULT_CONTROLLERS",
+    "LIMIT_FLAGS",
+    "STEP_FRACTIONS",
+    "closed_loop_checks",
+    "command_speed",
+    "linearise_loop",
+    "loop_margins",
+    "loop_step",
+    "LoopLimits",
+    "LoopLinearisation",
+    "LoopMargins",
+    "margins_from_loop",
+    "run_horizon",
+    "StepRun",
+    "verification_runs",
+]
+
 #: Controllers the check runs on by default (every closed-loop controller of the design).
 DEFAULT_CONTROLLERS = ("pid", "smc", "dvsmc")
 #: Default steps of the verification runs, fractions of the stroke.

@@ -43,6 +43,27 @@ from ..controller.observer import error_matrix_numeric, observer_gains
 from ..errors import DesignError
 from ..model.plant import F_L, F_f, Q_un, dF_f, dF_L, parameter_subs, reduced_form
 
+__all__ = [
+    "EZ",
+    "H_DRIFT",
+    "Counterexample",
+    "default_envelope",
+    "disturbance_rate_bound",
+    "Envelope",
+    "epsilon_bound",
+    "EpsilonBound",
+    "estimation_residual",
+    "EstimationResidual",
+    "l1_norms",
+    "measured_error_bounds",
+    "mismatch_rate_bound",
+    "printed_law_counterexample",
+    "reaching_rate",
+    "ReachingRate",
+    "surface_lyapunov",
+    "true_reduced_states",
+]
+
 #: Estimation errors z_i - zh_i [m, m/s, m/s^2] and of the disturbance state [m/s^3].
 EZ = sp.symbols("ez1:5", real=True)
 #: The drift h = A3 z3 + A2 z2 + A1 z1 + fd that the bare-chain ESO estimates [m/s^3].
