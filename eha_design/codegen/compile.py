@@ -76,9 +76,20 @@ def cache_dir(kind: str) -> Path:
     return cache_root() / kind
 
 
+#: :func:`compiler`'s answer per ``($CC, $PATH)`` (a PATH search costs ~0.1 ms a call).
+_COMPILER_SEEN: dict[tuple[str | None, str | None], str | None] = {}
+
+
 def compiler() -> str | None:
-    """The C compiler: ``$CC`` if it is on the PATH, else ``gcc``, ``cc`` or ``clang``."""
-    cc = os.environ.get("CC")
+    """The C compiler: ``$CC`` if it is on the PATH, else ``gcc``, ``cc`` or ``clang``
+    (looked up once per ``$CC`` and ``$PATH``)."""
+    env = (os.environ.get("CC"), os.environ.get("PATH"))
+    if env not in _COMPILER_SEEN:
+        _COMPILER_SEEN[env] = _find_compiler(env[0])
+    return _COMPILER_SEEN[env]
+
+
+def _find_compiler(cc: str | None) -> str | None:
     if cc and shutil.which(cc):
         return cc
     for name in ("gcc", "cc", "clang"):

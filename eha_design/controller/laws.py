@@ -40,6 +40,7 @@ import numpy as np
 import sympy as sp
 
 from ..choices import ObserverVariant, Reaching
+from ..diskcache import cached
 from ..errors import DesignError
 from ..model.plant import coefficient_function, parameter_vector
 from ..model.symbolic import casadi_function, to_casadi
@@ -397,7 +398,9 @@ def model_coefficients(model, p: np.ndarray | None = None) -> np.ndarray:
     [12.74, 0.0, -37008.88, -175.62]
     """
     p = parameter_vector(model) if p is None else p
-    return np.asarray(coefficient_function()(p), dtype=float).ravel()
+    # cached on disk by the parameters: a new process then needs no SymPy derivation
+    return np.array(cached("model_coefficients", tuple(p.tolist()), lambda: np.asarray(
+        coefficient_function()(p), dtype=float).ravel()))
 
 
 def controller_coefficients(model, design=None, p: np.ndarray | None = None) -> np.ndarray:

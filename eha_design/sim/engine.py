@@ -121,6 +121,12 @@ def compiler_available() -> bool:
     return cc.compiler_available()
 
 
+def compiler_name() -> str | None:
+    """The C compiler the backend would use (``$CC``, gcc, cc or clang), or None
+    (:func:`eha_design.codegen.compile.compiler`, looked up once per ``$CC`` and ``$PATH``)."""
+    return cc.compiler()
+
+
 class CompiledRollout:
     """A compiled step function rolled in C; call :meth:`run`.
 
@@ -137,9 +143,11 @@ class CompiledRollout:
         self.flags = flags
         self._lib = ctypes.CDLL(str(path))
         fn = self._lib.eha_rollout
-        dp = ctypes.POINTER(ctypes.c_double)
+        # raw addresses (c_void_p): no per-call pointer objects, the arrays are kept alive
+        # by run() for the duration of the call
+        vp = ctypes.c_void_p
         ll = ctypes.c_longlong
-        fn.argtypes = [ll, ll] + [dp, ll] * 8 + [dp, dp, ctypes.POINTER(ll)]
+        fn.argtypes = [ll, ll] + [vp, ll] * 8 + [vp, vp, vp]
         fn.restype = ctypes.c_int
         self._fn = fn
 
@@ -173,22 +181,17 @@ class CompiledRollout:
         OUT = np.empty((B, K, N_OUT))
         done = np.zeros(B, dtype=np.int64)
         threads = max(1, min(int(threads), B))
-        chunks = np.array_split(np.arange(B), threads)
+        chunks = [np.arange(B)] if threads == 1 else np.array_split(np.arange(B), threads)
 
         def work(idx):
             if idx.size == 0:
                 return 0
             b0 = int(idx[0])
             cargs = []
-            for a, stride in arrays:
-                view = a.reshape(-1)[b0 * stride:] if stride else a.reshape(-1)
-                cargs += [view.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), stride]
-            xs = X.reshape(-1)[b0 * K * N_STATE:]
-            os_ = OUT.reshape(-1)[b0 * K * N_OUT:]
-            return self._fn(idx.size, K, *cargs,
-                            xs.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
-                            os_.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
-                            done[b0:].ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)))
+            for a, stride in arrays:  # contiguous float64: run b starts 8 * b * stride bytes in
+                cargs += [a.ctypes.data + 8 * b0 * stride, stride]
+            return self._fn(idx.size, K, *cargs, X.ctypes.data + 8 * b0 * K * N_STATE,
+                            OUT.ctypes.data + 8 * b0 * K * N_OUT, done.ctypes.data + 8 * b0)
 
         if threads == 1:
             codes = [work(chunks[0])]
@@ -327,14 +330,15 @@ def reference_rollout(sample: ca.Function, rhs: ca.Function, Ts: float, xc0, ref
 
 def first_bad(X: np.ndarray, limits: dict[int, float]) -> tuple[int, int] | None:
     """``(sample, state index)`` of the first non-finite state or one beyond its limit."""
+    idx = list(limits)
+    lim = np.array(list(limits.values()))
+    # fast path: every state finite and within its limit (NaN fails both tests)
+    if np.isfinite(X).all() and (np.abs(X[:, idx]) <= lim).all():
+        return None
     bad = ~np.isfinite(X)
-    idx = np.fromiter(limits, dtype=int)
-    lim = np.fromiter(limits.values(), dtype=float)
     with np.errstate(invalid="ignore"):
         bad[:, idx] |= np.abs(X[:, idx]) > lim
     rows = bad.any(axis=1)
-    if not rows.any():
-        return None
     k = int(np.argmax(rows))
     return k, int(np.argmax(bad[k]))
 
@@ -348,4 +352,5 @@ def default_threads() -> int:
 
 
 __all__ = ["CompiledRollout", "cache_dir", "casadi_rollout", "compiled", "compiler_available",
+           "compiler_name",
            "default_threads", "first_bad", "reference_rollout", "rollout_function"]
