@@ -30,6 +30,14 @@ from ..errors import ParameterError
 from ..model.params import Model
 from ..sim.run import check_substeps, substeps_for
 
+__all__ = [
+    "NLP_STEP_BOUND",
+    "SETTLE_PERIODS",
+    "horizon_for",
+    "nlp_substeps",
+    "step_sizes",
+]
+
 #: Surface time constants ``1/omega_n`` the horizon allows after the travel at rated speed.
 #: A critically damped surface ``s^2 + 2 omega_n s + omega_n^2`` (DV-SMC at e = 0 with
 #: xi_max = 1) enters the 1 % band at ``6.6/omega_n``, the SMC surface at xi = 0.707 at
