@@ -232,7 +232,7 @@ for delta in grid_delta:
         G.append(g)
 G = np.array(G)
 BATCH_STEP = 0.015
-t, X, O = simulate_batch(model, "dvsmc", BATCH_STEP, DURATION, design, gains=G)
+t, X, O = simulate_batch(model, "dvsmc", BATCH_STEP, DURATION, design, gains=G, raw=True)
 print(f"{len(G)} runs, {len(t)} samples each")
 
 over = np.full((len(grid_delta), len(grid_xi)), np.nan)
