@@ -177,6 +177,7 @@ def _loop_verdict(model, design, controller):
 
 def _bad_and_good_designs(model):
     d0 = design_for(model)
+    dp = paper_design(model)
     pl = d0.position_loop
     return {
         ("pid", "default"): d0,
@@ -185,11 +186,12 @@ def _bad_and_good_designs(model):
         ("pid", "kp x8: unstable"): d0.replace(position_loop=dc.replace(pl, kp=8 * pl.kp)),
         ("smc", "default"): d0,
         ("dvsmc", "default"): d0,
-        ("smc", "ESO omega0 = 320 rad/s, omega_n = 10 rad/s"): d0.replace(
-            observer=dc.replace(d0.observer, omega0=320.0),
-            smc=dc.replace(d0.smc, omega_n=10.0)),
-        ("dvsmc", "ESO error placement at 40 rad/s: unstable"): d0.replace(
-            observer=dc.replace(d0.observer, omega0=40.0, placement="error")),
+        # the paper's laws with the ESO (paper_design), made bad through the observer
+        ("smc", "paper law, ESO omega0 = 320 rad/s, omega_n = 10 rad/s"): dp.replace(
+            observer=dc.replace(dp.observer, omega0=320.0),
+            smc=dc.replace(dp.smc, omega_n=10.0)),
+        ("dvsmc", "paper law, ESO error placement at 40 rad/s: unstable"): dp.replace(
+            observer=dc.replace(dp.observer, omega0=40.0, placement="error")),
     }
 
 
