@@ -1,11 +1,15 @@
 """The default design of a model reaches every step: a regression guard on the whole flow.
 
 Truth: the step targets themselves. Each model's 5/15/50 %-of-stroke steps under its own load
-(200 Hz, 40 Hz filter, 2.5 s) must end within 10 um of the target with a finite settling time,
-and DV-SMC must not overshoot more than the classical SMC (xi = 0.707). 20 um bounds the residual
-creep of the ESO's slow disturbance pole: `python benchmarks/bench_defaults.py` measured at most
-9.6 um (wang2021, 50 mm DV-SMC) and 5.0 um (compact_eha); a failed design misses by mm.
+(200 Hz, 40 Hz filter, 2.5 s) must end within 20 um of the target with a finite settling time,
+and DV-SMC must not overshoot more than the classical SMC with the paper's xi = 0.707 (the
+default SMC has xi = 1, the DV surface's value at e = 0; far from the target the DV surface is
+less damped, xi_min = 0.7, by design). 20 um was the bound of the paper laws' residual creep
+(ESO slow pole, 9.6 um measured); the default cascade law ends within 1e-14 m (measured), so
+the bound is loose for it: a failed design misses by mm.
 """
+
+import dataclasses
 
 import pytest
 
@@ -24,7 +28,9 @@ def test_default_design_reaches_every_step(name):
         for c, res in m.items():
             assert abs(res.x[-1] - step) < 20e-6, (name, c, step, res.x[-1])
             assert res.metrics().settling_time_s < 2.5, (name, c, step)
-        assert m["dvsmc"].metrics().overshoot_m <= m["smc"].metrics().overshoot_m + 1e-6
+        paper_smc = design.replace(smc=dataclasses.replace(design.smc, xi=0.707))
+        smc707 = simulate(model, "smc", step, duration=2.5, design=paper_smc)
+        assert m["dvsmc"].metrics().overshoot_m <= smc707.metrics().overshoot_m + 1e-6
 
 
 def test_fast_hydraulics_get_a_slowed_controller_model():
