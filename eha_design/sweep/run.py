@@ -37,7 +37,7 @@ from ..sim.engine import default_threads
 from ..sim.graph import OUT
 from ..sim.metrics import trapezoid
 from ..sim.references import Sine
-from ..sim.run import divergence_limits, gain_vector, prepare, prepare_variant
+from ..sim.run import divergence_limits, prepare, prepare_variant
 from . import metrics as bm
 from .spec import METRICS, Scenario, SweepSpec, apply_grid_point, sample_values, vary_model
 from .stats import YieldEstimate, binomial_interval, rank_drivers
@@ -140,7 +140,7 @@ def _build_job(spec: SweepSpec) -> _Job:
                                      "only")
             gains.append(p.gains)
         else:
-            gains.append(gain_vector(design, spec.controller, base.cm))
+            gains.append(base.gains.copy())  # prepare's gains (the cascade law's data too)
     return _Job(model, tuple(spec.parameters), spec.seed, spec.runs, np.array(gains),
                 scen_jobs, runner, spec.noise_std, divergence_limits(model),
                 model.cylinder.stroke)

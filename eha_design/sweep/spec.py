@@ -381,7 +381,8 @@ class SweepSpec:
     seed: int = 0
     duration: float | None = None
     noise_std: float = 0.0
-    law: str = "continuous"
+    #: SMC / DV-SMC law (None: the design's own, e.g. "cascade" for a default design).
+    law: str | None = None
     options: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
