@@ -381,8 +381,10 @@ def test_cli_json_succeeds_on_a_very_different_model(capsys):
         return (metrics.itae(res.time, res.x, ref) / (0.009 * T**2 / 2)
                 + metrics.overshoot(res.time, res.x, 0.0, 0.009)[0] / 0.009), res
 
-    before, _ = score(design_for(m))
-    after, res = score(design_from_dict(d["design"], design_for(m)))
+    # the optimiser tunes the paper laws from the paper design (the default cascade law is
+    # not what it optimises): it must beat its own start
+    before, _ = score(paper_design(m))
+    after, res = score(design_from_dict(d["design"], paper_design(m)))
     assert after < before
     assert metrics.settling_time_last_entry(res.time, res.x, 0.009, 0.01, 0.009) < T
 

@@ -70,9 +70,9 @@ def horizon_for(model: Model, design: Design, controller: str, steps) -> float:
     Examples
     --------
     >>> from eha_design.model.params import load_model
-    >>> from eha_design.tuning.resolve import design_for
+    >>> from eha_design.tuning.defaults import paper_design
     >>> m = load_model("wang2021")                  # 0.3 m/s rated, omega_n = 20 rad/s
-    >>> round(horizon_for(m, design_for(m), "dvsmc", [0.005, 0.015, 0.05]), 3)
+    >>> round(horizon_for(m, paper_design(m), "dvsmc", [0.005, 0.015, 0.05]), 3)
     0.77
     """
     omega_n = float(getattr(design, controller).omega_n)
