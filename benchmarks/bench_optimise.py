@@ -1,26 +1,31 @@
-"""Gain optimisation: IPOPT with AD gradients vs a derivative-free baseline, in one run.
+"""Gain optimisation over every model: IPOPT with AD gradients vs a derivative-free baseline.
 
 Run::
 
-    python benchmarks/bench_optimise.py [MODEL] [--baseline differential-evolution|nelder-mead]
+    python benchmarks/bench_optimise.py [MODEL ...] [--baseline differential-evolution|nelder-mead]
                                         [--evaluations N] [--cold] [--robust]
 
-One call of :func:`eha_design.optimise.optimise` with the default configuration (5, 15 and
-50 mm steps under the model's load, 0.6 s each at 200 Hz, ITAE + overshoot, 4 IPOPT starts of
-at most 60 iterations, limited-memory Hessian, compiled C) and the baseline on the *same*
-compiled, smoothed cost (SciPy differential evolution by default, ``--evaluations`` cost
-evaluations, population 10 n, the design's gains in the initial population, no gradient
-polish). Every design is re-simulated on the true closed loop (10 RK4 substeps, nothing
-smoothed) and scored with the same cost formula. ``--cold`` uses an empty temporary cache, so
-the time includes generating and compiling the C code (the first run on a machine); without it
-the compiled libraries of an earlier run are reused. ``--robust`` optimises the worst case
-over the robust set instead (nominal first, then 9 plants) and prints the trade-off.
+For each model in ``models/`` (or the ones named; ``wang2021_as_printed`` is skipped with its
+reason: no controller can reach a step on it) one call of :func:`eha_design.optimise.optimise`
+with the default configuration (steps of 5, 15 and 50 % of the stroke under the model's load,
+horizon and NLP substeps from the model's time scales, ITAE + overshoot, compiled C) and the
+baseline on the *same* compiled, smoothed cost (SciPy differential evolution by default,
+``--evaluations`` cost evaluations, population 10 n, the design's gains in the initial
+population, no gradient polish). Every design is re-simulated on the true closed loop (nothing
+smoothed) and scored with the same cost formula; the optimiser's result is also re-checked
+(3x the horizon, the closed-loop check) and counts as ``ok`` only if it passed.
 
-Prints the per-start results, a table (wall time, NLP cost, true cost, limits) and ends with
-one line ``opt_wall_s=N opt_cost=N baseline_wall_s=N baseline_cost=N default_cost=N``: the
-optimiser's wall time for the whole default optimisation (problem set-up, compilation if cold,
-multistart, true-loop verification; the baseline excluded), the baseline's wall time (its
-search only: it reuses the problem the optimiser built), and the true-loop costs.
+Per model it prints the wall times and costs; the summary line is::
+
+    models=N opt_ok=N worst_opt_wall_s=X ad_vs_baseline_speed=X ad_vs_baseline_cost=X
+
+``opt_ok``: results that passed every re-check; ``worst_opt_wall_s``: the slowest whole
+optimisation (problem set-up, compilation if not cached, IPOPT, verification and re-checks;
+the baseline excluded); ``ad_vs_baseline_speed``: the smallest over the models of the baseline's
+search time over IPOPT's search time (the starts it ran), both on the same compiled problem,
+neither counting the shared set-up or the verification of its result; ``ad_vs_baseline_cost``:
+the largest over the models of the AD result's true cost over the baseline's (<= 1: no worse).
+``--cold`` uses an empty temporary cache, so the times include generating and compiling C.
 """
 
 import argparse
@@ -28,13 +33,19 @@ import os
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 T_START = time.perf_counter()
+MODELS = Path(__file__).resolve().parent.parent / "models"
+#: Models the benchmark does not optimise, with the reason it prints.
+SKIP = {"wang2021_as_printed": "the paper's printed Ks = 8e8 N/m holds the piston within ~9 um "
+        "under the rated pressure: no controller can reach a step (eha-design info "
+        "wang2021_as_printed)"}
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("model", nargs="?", default="wang2021")
+    ap.add_argument("models", nargs="*", help="model names (default: every file in models/)")
     ap.add_argument("--baseline", default="differential-evolution",
                     choices=("differential-evolution", "nelder-mead"))
     ap.add_argument("--evaluations", type=int, default=3000)
@@ -44,69 +55,70 @@ def main(argv: list[str] | None = None) -> None:
                     help="only: compile the default NLP at -O0/-O1/-O2 and time one start each")
     args = ap.parse_args(argv)
     if args.compare_flags:
-        compare_flags(args.model)
+        compare_flags((args.models or ["wang2021"])[0])
         return
     if args.cold:
         os.environ["EHA_DESIGN_CACHE"] = tempfile.mkdtemp(prefix="eha_bench_opt_")
 
+    from eha_design.model.params import load_model
     from eha_design.optimise import OptimiseConfig, optimise
-    from eha_design.params import load_model
 
-    t_import = time.perf_counter() - T_START
-    model = load_model(args.model)
-    cfg = OptimiseConfig(baseline=args.baseline, baseline_evaluations=args.evaluations)
-    if args.robust:
-        cfg = cfg.replace(robust={"enabled": True})
+    names = args.models or sorted(p.stem for p in MODELS.glob("*.toml"))
+    print(f"cache {'cold (temporary)' if args.cold else 'warm'}; cores available: "
+          f"{len(os.sched_getaffinity(0))}; imports {time.perf_counter() - T_START:.2f} s")
+    rows = []
+    for name in names:
+        if name in SKIP:
+            print(f"\n{name}: skipped: {SKIP[name]}")
+            continue
+        model = load_model(name)
+        cfg = OptimiseConfig(baseline=args.baseline, baseline_evaluations=args.evaluations)
+        if args.robust:
+            cfg = cfg.replace(robust={"enabled": True})
+        print(f"\n{name}: stroke {model.cylinder.stroke:g} m, load {model.load.force:g} N",
+              flush=True)
 
-    def progress(msg, final):
-        if final:
-            print(f"  {msg}", flush=True)
+        def progress(msg, final):
+            if final:
+                print(f"  {msg}", flush=True)
 
-    print(f"model {model.name}; cache {'cold (temporary)' if args.cold else 'warm'}; "
-          f"cores available: {len(os.sched_getaffinity(0))}")
-    t0 = time.perf_counter()
-    res = optimise(model, cfg, progress=progress)
-    total = time.perf_counter() - t0
-    b = res.baseline
-    d = res.to_dict()
-    # The optimiser's wall time: everything but the baseline segment (its search and the
-    # re-simulation of its design), measured inside optimise().
-    opt_wall = total - d["timing"]["baseline_s"]
+        t0 = time.perf_counter()
+        res = optimise(model, cfg, progress=progress)
+        total = time.perf_counter() - t0
+        d = res.to_dict()
+        b = res.baseline
+        opt_wall = total - d["timing"]["baseline_s"]
+        ipopt_s = sum(s.wall_s for s in res.starts)
+        sc = d["scenario"]
+        print(f"  steps {[round(s * 1e3, 3) for s in sc['steps_m']]} mm, horizon "
+              f"{sc['horizon_s']:g} s, NLP substeps {sc['nlp_substeps']}, "
+              f"{len(res.starts)} IPOPT start(s)")
+        print(f"  {'':30s}{'search [s]':>11s}{'NLP cost':>12s}{'true cost':>12s}")
+        print(f"  {'default design':30s}{'':>11s}{_g(d['cost_before']['nlp'])}"
+              f"{_g(d['cost_before']['true'])}")
+        print(f"  {'IPOPT + AD':30s}{ipopt_s:11.2f}{_g(d['cost_after']['nlp'])}"
+              f"{_g(d['cost_after']['true'])}  {'passed' if res.passed else 'FAILED'}")
+        print(f"  {b.method + f' ({b.evaluations} ev.)':30s}{b.wall_s:11.2f}{_g(b.objective)}"
+              f"{_g(b.true.objective)}")
+        t = d["timing"]
+        print(f"  optimiser wall {opt_wall:.2f} s: build {t['build_s']:.2f} s, IPOPT "
+              f"{t['solve_s']:.2f} s, verification and re-checks {t['verify_s']:.2f} s")
+        for f in res.failures:
+            print(f"  failure: {f}")
+        rc_b, rc_a = d["recheck_before"], d["recheck_after"]
+        print(f"  re-check over {rc_a['duration_s']:.4g} s: default {_g(rc_b['objective'])}, "
+              f"optimised {_g(rc_a['objective'])}")
+        rows.append({"name": name, "ok": res.passed, "wall": opt_wall,
+                     "speed": b.wall_s / ipopt_s if ipopt_s > 0 else float("inf"),
+                     "cost": d["cost_after"]["true"] / b.true.objective})
     print()
-    print(f"{'':28s}{'wall [s]':>10s}{'NLP cost':>12s}{'true cost':>12s}  limits (true loop)")
-    print(f"{'default design':28s}{'':>10s}{d['cost_before']['nlp']:12.6g}"
-          f"{d['cost_before']['true']:12.6g}  "
-          f"{'ok' if not d['limits_violated_before'] else 'violated'}")
-    print(f"{'IPOPT + AD, multistart':28s}{opt_wall:10.2f}{d['cost_after']['nlp']:12.6g}"
-          f"{d['cost_after']['true']:12.6g}  "
-          f"{'ok' if not d['limits_violated_after'] else 'violated'}")
-    print(f"{b.method + f' ({b.evaluations} ev.)':28s}{b.wall_s:10.2f}{b.objective:12.6g}"
-          f"{b.true.objective:12.6g}  {'ok' if b.true.ok else 'violated'}")
-    t = d["timing"]
-    print(f"optimiser breakdown: build {t['build_s']:.2f} s (compile "
-          f"{'included' if args.cold else 'cached'}), IPOPT starts {t['solve_s']:.2f} s, "
-          f"verification {t['verify_s']:.2f} s; imports before the call {t_import:.2f} s")
-    best = min((s for s in res.starts if s.feasible), key=lambda s: s.objective)
-    to_best = sum(s.wall_s for s in res.starts[: best.index + 1])
-    print(f"IPOPT reached its best cost at start {best.index + 1} ({best.origin}), "
-          f"{to_best:.2f} s of IPOPT time after the build")
-    sm = d["smoothing"]
-    print(f"smoothed vs true at the optimum: NLP {sm['nlp_objective_smoothed']:.6g} "
-          f"(|e|, max smoothed; {sm['nlp_substeps']} substeps), exact cost on the NLP rollout "
-          f"{sm['nlp_rollout_exact_cost']:.6g}, true loop ({sm['true_substeps']} substeps) "
-          f"{sm['true_loop_exact_cost']:.6g}; max |x_NLP - x_true| = "
-          f"{sm['max_position_difference_m'] * 1e6:.3g} um")
-    for s in d["scenarios"]:
-        print(f"  {s['label']:12s} {s['variation']:18s} overshoot "
-              f"{_mm(s['before'])} -> {_mm(s['after'])} mm, settling "
-              f"{_s(s['before'])} -> {_s(s['after'])} s")
-    if d["tradeoff"]:
-        for k, v in d["tradeoff"].items():
-            print(f"  trade-off {k:16s} nominal {v['nominal']:.6g}  mean {v['mean']:.6g}  "
-                  f"worst {v['worst']:.6g}  limits {'ok' if v['limits_ok'] else 'violated'}")
-    print(f"opt_wall_s={opt_wall:.2f} opt_cost={d['cost_after']['true']:.6g} "
-          f"baseline_wall_s={b.wall_s:.2f} baseline_cost={b.true.objective:.6g} "
-          f"default_cost={d['cost_before']['true']:.6g}")
+    for r in rows:
+        print(f"{r['name']:24s} ok={r['ok']} opt_wall_s={r['wall']:.2f} "
+              f"speed={r['speed']:.3g} cost_ratio={r['cost']:.4g}")
+    print(f"models={len(rows)} opt_ok={sum(r['ok'] for r in rows)} "
+          f"worst_opt_wall_s={max(r['wall'] for r in rows):.2f} "
+          f"ad_vs_baseline_speed={min(r['speed'] for r in rows):.3g} "
+          f"ad_vs_baseline_cost={max(r['cost'] for r in rows):.4g}")
     sys.stdout.flush()
 
 
@@ -117,11 +129,11 @@ def compare_flags(model_name: str) -> None:
 
     import casadi as ca
 
-    from eha_design.design import design_for
+    from eha_design.model.params import load_model
     from eha_design.optimise import OptimiseConfig, Problem
     from eha_design.optimise.compile import ipopt_options
-    from eha_design.params import load_model
     from eha_design.sim.engine import _compiler
+    from eha_design.tuning.resolve import design_for
 
     model = load_model(model_name)
     pr = Problem(model, OptimiseConfig(), design_for(model))
@@ -152,14 +164,8 @@ def compare_flags(model_name: str) -> None:
           "iterations)")
 
 
-def _mm(m) -> str:
-    v = m.get("overshoot_m")
-    return "-" if v is None else f"{v * 1e3:.3g}"
-
-
-def _s(m) -> str:
-    v = m.get("settling_time_s")
-    return "-" if v is None else (v if isinstance(v, str) else f"{v:.3g}")
+def _g(v) -> str:
+    return f"{v:12.6g}" if isinstance(v, float) else f"{v!s:>12s}"
 
 
 if __name__ == "__main__":

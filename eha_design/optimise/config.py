@@ -17,8 +17,9 @@ with that section, or from the defaults; command-line flags override it
     n_sub = 5                   # RK4 substeps per sample inside the NLP; default: from the
                                 # fastest mode of the continuous part (scenarios.nlp_substeps)
     law = "continuous"          # "continuous" | "sampled" (the DV-SMC law variant)
-    starts = 4                  # multistart: the design's gains + the (starts - 1) best of
-                                # 10 (starts - 1) seeded Latin-hypercube points
+    starts = 4                  # multistart, at most: the design's gains, then the
+                                # (starts - 1) best of 10 (starts - 1) seeded Latin-hypercube
+                                # points, run in order until one passes every re-check
     seed = 0
     max_iter = 60               # IPOPT iterations per start
     tol = 1e-6                  # IPOPT tolerance (on the scaled problem)

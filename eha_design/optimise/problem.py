@@ -305,7 +305,8 @@ class Problem:
                         if c.horizon is None else c.horizon)
         self.n_sub = nlp_substeps([v.model for v in self.variations], design, c.n_sub)
         self.runs = self._runs()
-        self.epigraph = c.robust.enabled and c.robust.mode == "worst" and len(self.variations) > 1
+        self.worst = c.robust.enabled and c.robust.mode == "worst" and len(self.variations) > 1
+        self.epigraph = EPIGRAPH or self.worst
         self.loop_row_names: list[str] = []
         self._build()
         self.notes = self._start_notes()
@@ -503,9 +504,10 @@ class Problem:
             tvar = ca.MX.sym("t")
             x_nlp = ca.vertcat(u, tvar)
             f = tvar
-            g = ca.vertcat(path_u, g_stab, Jv_u - tvar)
-            lbg = np.concatenate([pl, stab_lb, -np.inf * np.ones(nv)])
-            ubg = np.concatenate([pu, stab_ub, np.zeros(nv)])
+            top = Jv_u if self.worst else ca.sum1(Jv_u) / nv  # t >= each J_v, or the mean
+            g = ca.vertcat(path_u, g_stab, top - tvar)
+            lbg = np.concatenate([pl, stab_lb, -np.inf * np.ones(top.numel())])
+            ubg = np.concatenate([pu, stab_ub, np.zeros(top.numel())])
         else:
             x_nlp = u
             f = ca.sum1(Jv_u) / nv
@@ -514,8 +516,8 @@ class Problem:
             ubg = np.concatenate([pu, stab_ub])
         self.nlp = {"x": x_nlp, "p": P, "f": f, "g": g}
         self.lbg, self.ubg = lbg, ubg
-        obj_u = ca.mmax(Jv_u) if self.epigraph else ca.sum1(Jv_u) / nv
-        obj_G = ca.mmax(Jv) if self.epigraph else ca.sum1(Jv) / nv
+        obj_u = ca.mmax(Jv_u) if self.worst else ca.sum1(Jv_u) / nv
+        obj_G = ca.mmax(Jv) if self.worst else ca.sum1(Jv) / nv
         # Violation of the path and stability rows (0 when feasible), for the baseline.
         nrow = self.n_path_rows + self.n_terminal_rows + len(stab_lb)
         viol_u = _violation(ca.vertcat(path_u, g_stab), lbg[:nrow], ubg[:nrow])
@@ -631,6 +633,13 @@ class Problem:
         return {"objective": float(r[0]), "J": np.asarray(r[1]).ravel(),
                 "terms": np.asarray(r[2]), "max_path": float(np.max(np.abs(path)))}
 
+
+#: Epigraph form for the nominal problem too (minimise ``t`` subject to ``J <= t``; the
+#: worst case over the robust set always uses it). It saves IPOPT the reverse-mode gradient of
+#: the rollouts, but converges worse: measured on wang2021 (one 15 mm step, 0.3 s, one start
+#: from the default design, 60 iterations): 0.77 s instead of 1.00 s, but true cost 0.272
+#: instead of 0.0835 (the iterates keep t below J, so the best feasible iterate stays early).
+EPIGRAPH = False
 
 #: The loop-stability rows use ``||A^N||_F`` with ``N = 2^LOOP_POWER_LOG2`` (4096 samples,
 #: 20 s at 200 Hz): a transient growth of 1e6 then adds only ln(1e6)/4096 = 0.0034 per sample

@@ -458,47 +458,48 @@ def _draw_starts(problem: Problem, built: Compiled, n: int, seed: int,
     return starts
 
 
+def _solve_start(problem: Problem, built: Compiled, cb: _Progress, k: int, origin: str, u0,
+                 total: int, progress=None) -> StartResult:
+    """One IPOPT solve from the scaled point ``u0`` (start ``k`` of ``total``)."""
+    n = len(problem.names)
+    x0, lbx, ubx = list(u0), [0.0] * n, [1.0] * n
+    if problem.epigraph:
+        t0 = float(built.eval_theta(u0, problem.P)[0])  # the start's objective
+        x0, lbx, ubx = x0 + [t0 if math.isfinite(t0) else 1e3], lbx + [0.0], ubx + [np.inf]
+    cb.reset()
+
+    def report(it, f):
+        _say(progress, f"start {k + 1}/{total}: iteration {it:3d}  cost {f:.6g}", final=False)
+
+    cb.report = report
+    t = time.perf_counter()
+    sol = built.solver(x0=x0, p=problem.P, lbx=lbx, ubx=ubx, lbg=problem.lbg, ubg=problem.ubg)
+    wall = time.perf_counter() - t
+    st = built.solver.stats()
+    u = np.clip(np.asarray(sol["x"]).ravel()[:n], 0.0, 1.0)
+    ev = built.eval_theta(u, problem.P)
+    status = str(st["return_status"])
+    if cb.best_x is not None:
+        ub = np.clip(cb.best_x[:n], 0.0, 1.0)
+        eb = built.eval_theta(ub, problem.P)
+        if float(eb[1]) <= FEASIBILITY_TOL and (float(eb[0]) < float(ev[0])
+                                               or float(ev[1]) > FEASIBILITY_TOL):
+            u, ev, status = ub, eb, status + " (best feasible iterate)"
+    res = StartResult(k, origin, [float(v) for v in u0], [float(v) for v in u],
+                      float(ev[0]), float(ev[1]), status, int(st["iter_count"]), wall)
+    _say(progress, f"start {k + 1}/{total} ({origin}): cost {res.objective:.6g}, violation "
+         f"{res.violation:.2g}, {res.iterations} iterations, {wall:.1f} s, {res.status}")
+    return res
+
+
 def run_starts(problem: Problem, built: Compiled, cb: _Progress, *, progress=None,
                first: tuple | None = None, count: int | None = None) -> list[StartResult]:
     """IPOPT from each multistart point: ``first`` = ``(label, u)`` (default the design's
     gains), then seeded screened draws, ``count`` in all (default ``config.starts``)."""
     c = problem.config
-    n = len(problem.names)
-    results = []
     starts = _draw_starts(problem, built, c.starts if count is None else count, c.seed, first)
-    for k, (origin, u0) in enumerate(starts):
-        x0, lbx, ubx = list(u0), [0.0] * n, [1.0] * n
-        if problem.epigraph:
-            J0 = np.asarray(built.eval_theta(u0, problem.P)[2]).ravel()
-            x0, lbx, ubx = x0 + [float(np.max(J0))], lbx + [0.0], ubx + [np.inf]
-        cb.reset()
-
-        def report(it, f, k=k):
-            _say(progress, f"start {k + 1}/{len(starts)}: iteration {it:3d}  cost {f:.6g}",
-                 final=False)
-
-        cb.report = report
-        t = time.perf_counter()
-        sol = built.solver(x0=x0, p=problem.P, lbx=lbx, ubx=ubx, lbg=problem.lbg,
-                           ubg=problem.ubg)
-        wall = time.perf_counter() - t
-        st = built.solver.stats()
-        u = np.clip(np.asarray(sol["x"]).ravel()[:n], 0.0, 1.0)
-        ev = built.eval_theta(u, problem.P)
-        status = str(st["return_status"])
-        if cb.best_x is not None:
-            ub = np.clip(cb.best_x[:n], 0.0, 1.0)
-            eb = built.eval_theta(ub, problem.P)
-            if float(eb[1]) <= FEASIBILITY_TOL and (float(eb[0]) < float(ev[0])
-                                                   or float(ev[1]) > FEASIBILITY_TOL):
-                u, ev, status = ub, eb, status + " (best feasible iterate)"
-        res = StartResult(k, origin, [float(v) for v in u0], [float(v) for v in u],
-                          float(ev[0]), float(ev[1]), status, int(st["iter_count"]), wall)
-        results.append(res)
-        _say(progress, f"start {k + 1}/{len(starts)} ({origin}): cost {res.objective:.6g}, "
-             f"violation {res.violation:.2g}, {res.iterations} iterations, {wall:.1f} s, "
-             f"{res.status}")
-    return results
+    return [_solve_start(problem, built, cb, k, origin, u0, len(starts), progress)
+            for k, (origin, u0) in enumerate(starts)]
 
 
 def optimise(model: Model, config: OptimiseConfig | None = None, design: Design | None = None,
@@ -522,11 +523,14 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     Returns
     -------
     OptimisationResult
-        The best feasible start whose true (re-simulated) loop respects every limit, with
-        costs and metrics before and after. With ``config.robust.enabled`` the nominal
-        problem is optimised first; its optimum is the first of ``robust.starts`` starts of
-        the robust problem, and ``result.tradeoff`` holds the nominal, mean and worst true
-        cost over the plant set of the default design, the nominal and the robust optimum.
+        The first start (in order: the design's gains, then the screened points; at most
+        ``config.starts``) whose result passes every re-check (limits on the true loop over
+        the horizon, :func:`recheck`, the design checks); if none does, the feasible start of
+        lowest NLP cost with its ``failures``. With costs and metrics before and after. With
+        ``config.robust.enabled`` the nominal problem is optimised first; its optimum is the
+        first of ``robust.starts`` starts of the robust problem, and ``result.tradeoff``
+        holds the nominal, mean and worst true cost over the plant set of the default design,
+        the nominal and the robust optimum.
 
     Raises
     ------
@@ -562,25 +566,28 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
         first = ("nominal optimum", problem.unit(nominal.gains_after))
         _say(progress, f"robust ({c.robust.mode} of {len(problem.variations)} plants): "
              f"{c.robust.starts} starts")
-    t_solve = time.perf_counter()
-    starts = run_starts(problem, built, cb, progress=progress, first=first,
-                        count=c.robust.starts if nominal is not None else None)
-    solve_s = time.perf_counter() - t_solve
     t_ver = time.perf_counter()
     before = resimulate(problem, problem.design)
     rc_before = recheck(problem, problem.design)
-    order = sorted((s for s in starts if s.feasible), key=lambda s: s.objective)
     notes, failures = [], []
     if not rc_before.ok:
         notes.append(f"the default design fails the re-check too: {rc_before.failures[0]}")
-    if not order:
-        failures.append("no IPOPT start reached a feasible point (constraint violation <= "
-                        f"{FEASIBILITY_TOL:g}); violations: "
-                        f"{[round(s.violation, 4) for s in starts]}; widen the bounds, raise "
-                        "max_iter or add starts")
-        order = sorted(starts, key=lambda s: s.violation)[:1]
-    chosen, default_checks = None, []
-    for s in order:
+    t_screen = time.perf_counter()
+    points = _draw_starts(problem, built, c.robust.starts if nominal is not None else c.starts,
+                          c.seed, first)
+    # Starts in order until one passes every re-check: the first start is the design's gains
+    # (or the nominal optimum), the others the best screened random points. The search time
+    # (solve_s) is the screening plus the IPOPT solves; the rest is verification.
+    solve_s = time.perf_counter() - t_screen
+    starts, chosen, default_checks, why_after = [], None, [], []
+    for k, (origin, u0) in enumerate(points):
+        s = _solve_start(problem, built, cb, k, origin, u0, len(points), progress)
+        starts.append(s)
+        solve_s += s.wall_s
+        if not s.feasible:
+            notes.append(f"start {k + 1} ({origin}) ended infeasible (violation "
+                         f"{s.violation:.3g})")
+            continue
         d = problem.to_design(np.array(s.u), source=_source(problem, s))
         ev = resimulate(problem, d)
         rc = recheck(problem, d)
@@ -591,14 +598,24 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
                 default_checks = _design_checks(problem, problem.design)
             checks = _design_checks(problem, d)
             why, shared = _check_verdict(checks, default_checks)
-        if chosen is None or not why:
+        if chosen is None or not why or s.objective < chosen.objective and why_after:
             chosen, design_after, after, rc_after, why_after = s, d, ev, rc, why
             checks_after, shared_after = checks, shared
         if not why:
             break
-        notes.append(f"start {s.index + 1} (NLP cost {s.objective:.6g}) rejected: {why[0]}")
-    if why_after and len(order) > 1:
-        notes.append("no start passes the re-check; the best NLP point is reported")
+        notes.append(f"start {k + 1} (NLP cost {s.objective:.6g}) rejected: {why[0]}")
+    if chosen is None:
+        failures.append("no IPOPT start reached a feasible point (constraint violation <= "
+                        f"{FEASIBILITY_TOL:g}); violations: "
+                        f"{[round(s.violation, 4) for s in starts]}; widen the bounds, raise "
+                        "max_iter or add starts")
+        s = min(starts, key=lambda s: s.violation)
+        chosen, design_after = s, problem.to_design(np.array(s.u), source=_source(problem, s))
+        after, rc_after = resimulate(problem, design_after), recheck(problem, design_after)
+        why_after = _verdict(problem, design_after, after, rc_after, rc_before)
+        checks_after, shared_after = None, []
+    if why_after and len(starts) > 1:
+        notes.append("no start passes the re-check; the best feasible NLP point is reported")
     failures += why_after
     notes += shared_after
     if checks_after is None:
@@ -609,7 +626,7 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
         tradeoff = {name: _spread(ev) for name, ev in (("default design", before),
                                                        ("nominal optimum", nom_on_set),
                                                        ("robust optimum", after))}
-    verify_s = time.perf_counter() - t_ver
+    verify_s = time.perf_counter() - t_ver - solve_s
     notes = problem.notes + notes
     checks = checks_after
     cost_before = {"nlp": float(built.eval_gains(problem.base_gains, problem.P)[0]),
@@ -695,7 +712,7 @@ def _source(problem: Problem, s: StartResult) -> str:
             f"{' + sine' if c.sine else ''}, horizon {problem.horizon:g} s, weights "
             f"itae={c.weights.itae:g} overshoot={c.weights.overshoot:g} "
             f"effort={c.weights.effort:g} tracking={c.weights.tracking:g}"
-            f"{', robust ' + c.robust.mode if problem.epigraph or c.robust.enabled else ''}; "
+            f"{', robust ' + c.robust.mode if c.robust.enabled else ''}; "
             f"NLP cost {s.objective:.6g}")
 
 
@@ -730,7 +747,7 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
         if xt is not None and len(xt) == len(x):
             dx = max(dx, float(np.max(np.abs(xt - x))))
     J = [float(np.mean(cs)) for cs in costs]
-    exact_nlp = max(J) if problem.epigraph else float(np.mean(J))
+    exact_nlp = max(J) if problem.worst else float(np.mean(J))
     return {"nlp_objective_smoothed": nlp_objective,
             "nlp_rollout_exact_cost": exact_nlp,
             "true_loop_exact_cost": true.objective,
