@@ -298,3 +298,34 @@ def test_cli_sweep_writes_table_and_summary(model, tmp_path, capsys):
     assert out["runs"] == 6 and out["yield"]["method"] == "clopper-pearson"
     assert (tmp_path / "runs.csv").is_file() and (tmp_path / "summary.json").is_file()
     assert math.isclose(out["pass_rate_per_check"]["no divergence"], 1.0)
+
+
+def test_sensor_noise_is_per_run_and_chunk_invariant(model):
+    # noise only: each sample draws its own noise sequence from its index, so the runs differ
+    # from one another and the table does not depend on the chunking
+    spec = SweepSpec(model, None, runs=4, seed=3, noise_std=2e-5, duration=0.3,
+                     scenarios=(parse_scenario("step:0.1"),))
+    a = run_sweep(spec, inline=True, chunk_size=1)
+    b = run_sweep(spec, inline=True)
+    _same(a, b)
+    iae = a.metric("iae_m_s")
+    assert len(set(iae.tolist())) == 4
+    with pytest.raises(ParameterError, match="every run would be the same"):
+        SweepSpec(model, None, runs=4, scenarios=(parse_scenario("step:0.1"),))
+
+
+def test_sweep_toml_section(model, tmp_path):
+    from eha_design.sweep import load_sweep
+
+    f = tmp_path / "sweep.toml"
+    f.write_text('[sweep]\nruns = 5\nseed = 2\nscenarios = ["step:0.2", "sine:0.1:0.5"]\n'
+                 'specs = ["overshoot_pct<=1"]\n[sweep.parameters]\n'
+                 '"load.mass" = "pct:10"\n"cylinder.leakage" = {dist = "uniform", low = 1e-11,'
+                 ' high = 3e-11}\n[sweep.grid]\n"dvsmc.xi_max" = [0.5, 1.0]\n')
+    spec = SweepSpec(model, None, **load_sweep(f))
+    assert spec.runs == 5 and spec.total_runs == 10
+    assert [d.kind for d in spec.parameters] == ["pct", "uniform"]
+    assert [s.kind for s in spec.scenarios] == ["step", "sine"]
+    f.write_text("[sweep]\nrunz = 5\n")
+    with pytest.raises(ParameterError, match="unknown key 'runz'"):
+        load_sweep(f)

@@ -29,7 +29,8 @@ def add_parser(sub) -> None:
                    help="TOML file with a [sweep] section (command-line options add to it)")
     p.add_argument("--design", default=None, help="design TOML file (its [design] section)")
     p.add_argument("--controller", choices=("pid", "smc", "dvsmc"), default=None)
-    p.add_argument("--runs", type=int, default=None, help="Monte Carlo samples (default 1)")
+    p.add_argument("--runs", type=int, default=None,
+                   help="Monte Carlo samples (default 100 with --param, else 1)")
     p.add_argument("--seed", type=int, default=None, help="seed of the samples (default 0)")
     p.add_argument("--param", action="append", default=[], metavar="KEY=DIST",
                    help="e.g. load.mass=uniform:200:300, cylinder.leakage=pct:20, "

@@ -408,9 +408,9 @@ class SweepSpec:
                                      f"({names})")
         if not self.scenarios:
             object.__setattr__(self, "scenarios", (parse_scenario("step:0.1"),))
-        if not self.parameters and self.runs != 1:
-            raise ParameterError(f"runs = {self.runs} without any parameter distribution: "
-                                 "every run would be the nominal plant")
+        if not self.parameters and self.noise_std == 0 and self.runs != 1:
+            raise ParameterError(f"runs = {self.runs} without any parameter distribution or "
+                                 "sensor noise: every run would be the same")
 
     @property
     def grid_points(self) -> list[dict[str, float]]:
