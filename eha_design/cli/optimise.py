@@ -27,6 +27,16 @@ import sys
 
 from ..errors import ParameterError
 
+__all__ = [
+    "BASELINES",
+    "add_parser",
+    "build_config",
+    "parse_bound",
+    "parse_pairs",
+    "parse_scenarios",
+    "run",
+]
+
 BASELINES = ("none", "differential-evolution", "nelder-mead")
 
 
@@ -100,7 +110,7 @@ def parse_scenarios(text: str) -> dict:
     >>> parse_scenarios("10%,50%")["step_fractions"]
     (0.1, 0.5)
     """
-    from ..optimise.config import Sine
+    from ..optimise.config import SineScenario as Sine
 
     steps, fractions, sine = [], [], None
     for item in (s.strip() for s in text.split(",") if s.strip()):
