@@ -40,10 +40,70 @@ import numpy as np
 import sympy as sp
 
 from ..choices import ObserverVariant, Reaching
+from ..diskcache import cached
 from ..errors import DesignError
-from ..model.plant import reduced_form
+from ..model.plant import coefficient_function, parameter_vector
 from ..model.symbolic import casadi_function, to_casadi
 from .zoh import zoh, zoh_casadi
+
+__all__ = [
+    "A1",
+    "A2",
+    "A3",
+    "E0",
+    "E1",
+    "E2",
+    "ERRORS",
+    "ESTIMATES",
+    "GAIN_UNITS",
+    "GAINS",
+    "GAM",
+    "GAMD",
+    "LAW_INPUT_MEANINGS",
+    "LAW_INPUT_NAMES",
+    "LAW_INPUT_UNITS",
+    "LAW_INPUTS",
+    "LAW_KINDS",
+    "LAW_OUTPUT_MEANINGS",
+    "LAW_OUTPUT_NAMES",
+    "LAW_OUTPUT_UNITS",
+    "MODEL_COEFF_UNITS",
+    "MODEL_COEFFS",
+    "PHI",
+    "REFERENCE",
+    "TS",
+    "ZOH_SYMBOLS",
+    "classical_surface",
+    "controller_coefficients",
+    "derive_law",
+    "dv_surface",
+    "dvsmc_law",
+    "gain_vector",
+    "gamma",
+    "Law",
+    "law_casadi",
+    "law_expressions",
+    "law_for_observer",
+    "law_numeric",
+    "model_coefficients",
+    "printed_eq14",
+    "printed_eq21",
+    "reaching_law",
+    "ReachingLaw",
+    "reduced_model_matrices",
+    "reduced_model_rhs",
+    "reference_prediction",
+    "sampled_law",
+    "sampled_law_casadi",
+    "SampledLaw",
+    "sat",
+    "smc_law",
+    "Surface",
+    "surface_parts",
+    "surface_rate",
+    "zoh_reduced",
+    "zoh_vector",
+]
 
 # Reference and its derivatives [m, m/s, m/s^2, m/s^3].
 xd, xd1, xd2, xd3 = sp.symbols("x_d xd_1 xd_2 xd_3", real=True)
@@ -326,8 +386,10 @@ def law_expressions(kind: str, reaching: str = "sat", variant: str = "model"
     return u_expr, _to_estimates(surface.sigma.subs(ERRORS))
 
 
-def model_coefficients(model) -> np.ndarray:
-    """``[g3, A1, A2, A3]`` of the reduced form for ``model`` (:data:`MODEL_COEFFS` order).
+def model_coefficients(model, p: np.ndarray | None = None) -> np.ndarray:
+    """``[g3, A1, A2, A3]`` of the reduced form for ``model`` (:data:`MODEL_COEFFS` order),
+    evaluated by :func:`eha_design.model.plant.coefficient_function` (``p``: the model's
+    :func:`~eha_design.model.plant.parameter_vector`, if already at hand).
 
     Examples
     --------
@@ -335,11 +397,13 @@ def model_coefficients(model) -> np.ndarray:
     >>> np.round(model_coefficients(load_model("wang2021")), 2).tolist()
     [12.74, 0.0, -37008.88, -175.62]
     """
-    num = reduced_form().numeric(model)
-    return np.array([float(num[k]) for k in ("g3", "A1", "A2", "A3")])
+    p = parameter_vector(model) if p is None else p
+    # cached on disk by the parameters: a new process then needs no SymPy derivation
+    return np.array(cached("model_coefficients", tuple(p.tolist()), lambda: np.asarray(
+        coefficient_function()(p), dtype=float).ravel()))
 
 
-def controller_coefficients(model, design=None) -> np.ndarray:
+def controller_coefficients(model, design=None, p: np.ndarray | None = None) -> np.ndarray:
     """``[g3, A1, A2, A3]`` of the controller's model: the plant's, time-scaled by
     ``design.controller_time_scale`` k (g3*k^2, A1*k^3, A2*k^2, A3*k; k = 1: the plant).
 
@@ -350,7 +414,7 @@ def controller_coefficients(model, design=None) -> np.ndarray:
     [12.74, 0.0, -37008.88, -175.62]
     """
     k = 1.0 if design is None else float(design.controller_time_scale)
-    return model_coefficients(model) * np.array([k**2, k**3, k**2, k])
+    return model_coefficients(model, p) * np.array([k**2, k**3, k**2, k])
 
 
 def _block(design, kind: str):

@@ -39,6 +39,32 @@ from ..sanitize import system_name
 from .params import Model, parameter_keys
 from .symbolic import casadi_function
 
+__all__ = [
+    "DYNAMIC_KEYS",
+    "F_L",
+    "P",
+    "STATE_NAMES",
+    "STATE_UNITS",
+    "U",
+    "X",
+    "Z",
+    "coefficient_function",
+    "equilibrium",
+    "F_f",
+    "hydraulic_gain",
+    "linearize",
+    "OperatingPoint",
+    "parameter_subs",
+    "parameter_vector",
+    "plant_function",
+    "printed_reduced_form",
+    "Q_un",
+    "reduced_form",
+    "ReducedForm",
+    "rhs",
+    "rhs_numeric",
+]
+
 #: SymPy symbol of every physical parameter, keyed ``"section.key"`` (all positive except
 #: where zero is physical; SymPy's assumptions only help simplification).
 _SYMBOL_NAMES = {
@@ -210,6 +236,15 @@ def parameter_subs(model: Model) -> dict[sp.Symbol, float]:
 def parameter_vector(model: Model) -> np.ndarray:
     """The model's values in the order :data:`DYNAMIC_KEYS` (the CasADi input ``p``)."""
     return np.array([getattr(getattr(model, s), n) for s, n in _DYNAMIC_PATHS], dtype=float)
+
+
+@cache
+def coefficient_function() -> ca.Function:
+    """``cm(p[15]) -> [g3, A1, A2, A3]``, the reduced form of :func:`reduced_form` as a CasADi
+    function of the plant parameters (order :data:`DYNAMIC_KEYS`, :func:`parameter_vector`)."""
+    red = reduced_form()
+    return casadi_function("model_coeffs", [("p", [P[k] for k in DYNAMIC_KEYS])],
+                           [("cm", [red.g3, red.A1, red.A2, red.A3])])
 
 
 @cache

@@ -256,7 +256,10 @@ def design_from_tuning(model: Model, tuning: CascadeTuning) -> Design:
     )  # fmt: skip
 
 
+#: Default designs computed in this process, keyed by the model's values (content, not
+#: identity); at most :data:`MAX_CACHED_DESIGNS`, the oldest dropped first.
 _DEFAULT_CACHE: dict[tuple, Design] = {}
+MAX_CACHED_DESIGNS = 32
 
 
 def _tuned_default(model: Model) -> Design:
@@ -287,5 +290,7 @@ def default_design(model: Model) -> Design:
     if key not in _DEFAULT_CACHE:
         # on disk too: tuning takes seconds and every command-line call would redo it
         _DEFAULT_CACHE[key] = cached("default_design", key, lambda: _tuned_default(model))
+        while len(_DEFAULT_CACHE) > MAX_CACHED_DESIGNS:
+            del _DEFAULT_CACHE[next(iter(_DEFAULT_CACHE))]
     return _DEFAULT_CACHE[key]
 
