@@ -5,9 +5,10 @@ For each model (except those whose steps are physically unreachable), controller
 where the deviation is made; ``w_c`` as in ``benchmarks/scenarios.py``), runs the compiled C
 loop with the rule's ``n_sub`` (:func:`eha_design.sim.run.substeps_for`) and with the old
 fixed 10, and the ``backend="reference"`` loop (SciPy LSODA, rtol 1e-10), and prints
-max |x - x_ref| [um]. Runs whose reference run ends more than 0.5 % off target (still moving,
-or in a limit cycle, where any perturbation grows) are marked, and the summary gives the
-worst deviation over all runs and over the runs that end on target.
+max |x - x_ref| [um]. A run is "clean" when its reference run ends with no drive limit active
+(``bench_controllers.at_limit_at_end``); the others end in a limit cycle at the drive limits,
+where each switching instant amplifies any perturbation. The summary gives the worst
+deviation over all runs and over the clean ones.
 
     python benchmarks/bench_substeps.py [--models a,b] [--controllers pid,smc,dvsmc]
 
@@ -25,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from bench_controllers import at_limit_at_end  # noqa: E402
 from scenarios import position_bandwidth, scenarios  # noqa: E402
 
 from eha_design.model.derived import plausibility  # noqa: E402
@@ -43,7 +45,7 @@ def main(argv=None) -> None:
     worst_rule = worst_rule_ok = worst_10 = 0.0
     runs = 0
     print(f"{'model':24s} {'ctrl':6s} {'scenario':9s} {'n_sub':>5s} {'dev_rule_um':>11s} "
-          f"{'dev_n10_um':>10s} settled")
+          f"{'dev_n10_um':>10s} clean")
     for name in names:
         model = load_model(name)
         bad = [f for f in plausibility(model) if f.code in ("stroke_unreachable",
@@ -66,14 +68,14 @@ def main(argv=None) -> None:
                 k = min(len(ref.x), len(rule.x), len(ten.x))
                 d_rule = float(np.abs(rule.x[:k] - ref.x[:k]).max()) * 1e6
                 d_10 = float(np.abs(ten.x[:k] - ref.x[:k]).max()) * 1e6
-                settled = abs(ref.x[-1] - sc.target) <= 0.005 * sc.target
+                settled = not at_limit_at_end(ref)
                 runs += 1
                 worst_rule, worst_10 = max(worst_rule, d_rule), max(worst_10, d_10)
                 if settled:
                     worst_rule_ok = max(worst_rule_ok, d_rule)
                 print(f"{name:24s} {ctrl:6s} {sc.name:9s} {n:5d} {d_rule:11.4f} {d_10:10.4f} "
                       f"{'yes' if settled else 'NO'}", flush=True)
-    print(f"runs={runs} max_dev_rule_um={worst_rule:.4g} max_dev_rule_settled_um="
+    print(f"runs={runs} max_dev_rule_um={worst_rule:.4g} max_dev_rule_clean_um="
           f"{worst_rule_ok:.4g} max_dev_n10_um={worst_10:.4g}")
 
 

@@ -333,7 +333,10 @@ def substeps_for(model: Model, design: Design | None = None, sample_time: float 
     most 0.0083 (z^5/120 to leading order) in any left-half-plane direction, 2.6e-4 at 0.5,
     where the fastest modes (the current loop, the hydraulic mode) are damped within a
     sample. Measured against the ``backend="reference"`` integrator (SciPy LSODA, rtol 1e-10)
-    by ``python benchmarks/bench_substeps.py`` (README of ``benchmarks/``).
+    by ``python benchmarks/bench_substeps.py`` (``benchmarks/README.md``): on 5/15/50 %-of-stroke
+    steps of PID, SMC and DV-SMC on every shipped model, at most 0.57 um on every run that does
+    not end in a limit cycle at the drive limits; in such a limit cycle the switching amplifies
+    any local error and no substep count from an eigenvalue bound guarantees 1 um.
 
     Parameters
     ----------
