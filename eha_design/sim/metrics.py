@@ -38,6 +38,24 @@ import numpy as np
 
 from ..errors import ParameterError
 
+__all__ = [
+    "chattering",
+    "control_effort",
+    "iae",
+    "itae",
+    "mae",
+    "mse",
+    "overshoot",
+    "peak_abs",
+    "rise_time",
+    "settling_time_first_entry",
+    "settling_time_last_entry",
+    "steady_state_error",
+    "step_metrics",
+    "StepMetrics",
+    "tracking_metrics",
+    "TrackingMetrics",
+]
 
 def trapezoid(y: Any, x: Any, axis: int = -1) -> Any:
     """Trapezoidal rule ``sum(diff(x) (y[1:] + y[:-1]) / 2)`` along ``axis`` (1-D ``x``), the
