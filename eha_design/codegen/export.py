@@ -61,6 +61,13 @@ from ..controller import observer as ob
 from ..errors import DesignError
 from ..model.symbolic import to_casadi
 from ..sanitize import c_comment_text, docstring_text, identifier
+from .cascade import (
+    CascadeExport,
+    cascade_c_source,
+    cascade_functions,
+    cascade_python_source,
+    random_inputs,
+)
 
 LANGS = ("c", "python")
 BASENAME = "eha_controller"
@@ -249,9 +256,15 @@ def build_functions(model, design) -> list[ExportedFunction]:
     return fns
 
 
-def python_functions(model, design) -> dict[str, ExportedFunction]:
-    """:func:`build_functions` keyed by name (``.python`` and ``.casadi`` are the callables)."""
-    return {f.name: f for f in build_functions(model, design)}
+def all_functions(model, design) -> list:
+    """:func:`build_functions` and, for a design whose law is ``"cascade"``, the cascade
+    controller steps (:func:`eha_design.codegen.cascade.cascade_functions`)."""
+    return [*build_functions(model, design), *cascade_functions(model, design)]
+
+
+def python_functions(model, design) -> dict:
+    """:func:`all_functions` keyed by name (``.python`` and ``.casadi`` are the callables)."""
+    return {f.name: f for f in all_functions(model, design)}
 
 
 # --------------------------------------------------------------------------- C source
@@ -329,10 +342,12 @@ def c_source(functions: Sequence[ExportedFunction], model, design,
         If ``basename`` is not an identifier (:func:`eha_design.sanitize.identifier`).
     """
     basename = identifier(basename, "export basename")
+    cascade = [fn for fn in functions if isinstance(fn, CascadeExport)]
+    functions = [fn for fn in functions if not isinstance(fn, CascadeExport)]
     guard = f"{basename.upper()}_H"
     head = _header_comment(model, design)
     h = [head, f"#ifndef {guard}", f"#define {guard}", "", _FAST_MATH_GUARD, ""]
-    for fn in functions:
+    for fn in (*functions, *cascade):
         h += [_c_doc(fn), f"int {fn.name}(const double *in, double *out);", ""]
     h.append(f"#endif /* {guard} */")
     consts: dict[str, Constant] = {}
@@ -348,6 +363,7 @@ def c_source(functions: Sequence[ExportedFunction], model, design,
     c.append("")
     for fn in functions:
         c += [_c_doc(fn), _c_body(fn), ""]
+    c.append(cascade_c_source(cascade, _c_doc))
     return "\n".join(c), "\n".join(h) + "\n"
 
 
@@ -355,7 +371,10 @@ def c_source(functions: Sequence[ExportedFunction], model, design,
 
 
 def python_source(functions: Sequence[ExportedFunction], model, design) -> str:
-    """A standalone Python module (only ``math``) with the same functions and constants."""
+    """A standalone Python module (only ``math``; the cascade steps also need ``casadi``) with
+    the same functions and constants."""
+    cascade = [fn for fn in functions if isinstance(fn, CascadeExport)]
+    functions = [fn for fn in functions if not isinstance(fn, CascadeExport)]
     model_line = (f"Model: {docstring_text(model.name)} "
                   f"({docstring_text(model.source)}).")
     head = "\n".join(_header_lines(model_line, design))
@@ -389,7 +408,7 @@ def python_source(functions: Sequence[ExportedFunction], model, design) -> str:
                  f"        raise ValueError('{fn.name}: output is not finite')",
                  "    return [float(v) for v in out]"]
         out += ["", ""] + body
-    return "\n".join(out) + "\n"
+    return "\n".join(out) + "\n" + cascade_python_source(cascade)
 
 
 # --------------------------------------------------------------------------- files
@@ -401,6 +420,10 @@ def make_test_vectors(functions: Sequence[ExportedFunction], n: int = 20, seed: 
     rng = np.random.default_rng(seed)
     out = {"seed": seed, "functions": {}}
     for fn in functions:
+        if isinstance(fn, CascadeExport):
+            rows = [{"in": x, "out": fn.python(x)} for x in random_inputs(fn, rng, n)]
+            out["functions"][fn.name] = rows
+            continue
         rows = []
         for _ in range(n):
             x = [float(rng.uniform(*_RANGES[p.name])) for p in fn.inputs]
@@ -437,7 +460,8 @@ def manifest(functions: Sequence[ExportedFunction], model, design, lang: str,
              "outputs": [{"index": k, "name": p.name, "unit": p.unit, "meaning": p.meaning}
                          for k, p in enumerate(fn.outputs)],
              "constants": [{"name": c.c_name, "value": c.value, "unit": c.unit,
-                            "meaning": c.meaning} for c in fn.constants.values()]}
+                            "meaning": c.meaning} for c in fn.constants.values()],
+             **getattr(fn, "extra", {})}
             for fn in functions],
     }
 
@@ -467,7 +491,7 @@ def export(model, design, lang: str, out_dir, basename: str = BASENAME, n_vector
     basename = identifier(basename, "export basename")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fns = build_functions(model, design)
+    fns = all_functions(model, design)
     paths: dict[str, Path] = {}
     if lang == "c":
         c_text, h_text = c_source(fns, model, design, basename)
