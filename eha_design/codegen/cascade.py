@@ -307,10 +307,11 @@ def _void_unused_parameters(code: str) -> str:
 
 
 def casadi_c_code(functions: Sequence[CascadeExport]) -> str:
-    """CasADi's C for the cores of ``functions`` (one generator: helpers shared and static)."""
+    """CasADi's C for the cores of ``functions`` (one generator: helpers shared and static;
+    ``<math.h>`` is included once by the file it goes into)."""
     opts = {"with_header": False, "with_mem": False, "main": False, "mex": False,
             "with_export": False, "casadi_real": "double", "casadi_int": "int",
-            "include_math": True, "static_aux": True, "avoid_stack": True, "verbose": False}
+            "include_math": False, "static_aux": True, "avoid_stack": True, "verbose": False}
     gen = ca.CodeGenerator(_GEN_NAME, opts)
     for fn in functions:
         gen.add(fn.core)
