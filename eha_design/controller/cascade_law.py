@@ -58,13 +58,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cache
 
+import casadi as ca
 import sympy as sp
 
+from ..diskcache import cached
 from ..errors import DesignError
+from ..model.symbolic import to_casadi
 from .laws import (
     E0,
     E1,
     E2,
+    GAINS,
     REFERENCE,
     TS,
     Surface,
@@ -264,8 +268,9 @@ KALMAN_IDX = {name: k for k, name in enumerate(KALMAN_LABELS)}
 #: one) [m], motor speed [rad/s], motor current [A].
 MEASUREMENTS = ("position", "omega", "i")
 #: Predicted quantities, rows of the prediction matrices: position [m], velocity [m/s],
-#: acceleration [m/s^2], motor speed [rad/s], speed-loop integral term [A].
-PREDICTED = ("x", "v", "a", "omega", "speed_integral")
+#: acceleration [m/s^2], motor speed [rad/s], speed-loop integral term [A], current [A],
+#: current-loop integral term [V].
+PREDICTED = ("x", "v", "a", "omega", "speed_integral", "i", "current_integral")
 
 
 def data_layout(horizon: int = HORIZON) -> dict[str, tuple[int, tuple[int, int]]]:
@@ -298,8 +303,6 @@ def data_size(horizon: int = HORIZON) -> int:
 
 
 def _block(data, layout, name):
-    import casadi as ca
-
     off, (r, c) = layout[name]
     return ca.reshape(data[off:off + r * c], r, c)
 
@@ -310,27 +313,33 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
                         filtered: bool = True):
     """One sample of the cascade controller as a ``casadi.Function`` (SX).
 
-    ``ctrl(ref[4], y[3], x_prev[NK], u_prev, data, gains, move_weight, limits[2], kp_speed)
-    -> (u, sigma, x_hat[NK])``
+    ``ctrl(ref[4], y[3], x_prev[NK], u_prev, data, gains, move_weight, limits[2], kp_speed,
+    voltage_limit, kp_current) -> (u, sigma, x_hat[NK])``
 
     1. Kalman update (current-estimator form): ``X_bar = Phi [x_prev; 1] + Gamma u_prev``,
        ``X_hat = X_bar + M (y - C X_bar)`` with ``C`` picking the filtered (or, without a filter,
        the raw) position, the motor speed and the current;
     2. the prediction ``P_j [X_hat; 1] + H_j u`` and the least-squares command of
        :func:`cascade_law` on the reaching-law targets;
-    3. the bounds ``|u| <= limits[0]`` (speed [rad/s]) and ``|i_ref[k+j]| <= limits[1]``
-       (current [A], ``i_ref = kp_speed (u - omega) + I_w``) for j = 0..horizon, intersected in
-       order and an interval dropped if it would empty the intersection; the command is the
-       least-squares one clipped to the result (the exact solution of the one-variable QP).
+    3. the bounds ``|u| <= limits[0]`` (speed [rad/s]), ``|i_ref[k+j]| <= limits[1]``
+       (current [A], ``i_ref = kp_speed (u - omega) + I_w``) and ``|U[k+j]| <= voltage_limit``
+       (the current loop's voltage [V], ``U = kp_current (i_ref - i) + I_i``: the speed the bus
+       can sustain under load, often well below ``U_bus / Ke``) for j = 0..horizon,
+       intersected in order and an interval dropped if it would empty the intersection; the
+       command is the least-squares one clipped to the result (the exact solution of the
+       one-variable QP).
 
     ``ref`` = [xd, xd', xd'', xd'''] [m, m/s, m/s^2, m/s^3] at the sample; ``y`` [m, rad/s, A];
     ``data`` :func:`data_layout`; ``gains`` as :data:`eha_design.laws.GAINS` for the surface.
     """
-    import casadi as ca
+    # building takes seconds (SymPy derivation and translation): cached on disk too
+    return cached("cascade_controller", (surface_kind, reaching, horizon, float(sample_time),
+                                         bool(filtered)),
+                  lambda: _build_controller(surface_kind, reaching, horizon, sample_time,
+                                            filtered))
 
-    from .laws import GAINS, REFERENCE, TS, sigma as sigma_sym
-    from ..model.symbolic import to_casadi
 
+def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
     law = cascade_law(surface_kind, reaching, horizon)
     layout = data_layout(horizon)
     ref, y = ca.SX.sym("ref", 4), ca.SX.sym("y", 3)
@@ -339,6 +348,7 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     gains = ca.SX.sym("gains", len(GAINS[surface_kind]))
     lim, kps = ca.SX.sym("limits", 2), ca.SX.sym("kp_speed")
     lam = ca.SX.sym("move_weight")
+    u_max, kpc = ca.SX.sym("voltage_limit"), ca.SX.sym("kp_current")
     # 1. Kalman update
     xbar = ca.mtimes(_block(data, layout, "Phi"), ca.vertcat(xp, 1)) + \
         _block(data, layout, "Gamma") * up
@@ -363,34 +373,35 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     (sigma_now,) = to_casadi([law.sigma], values)
     s_in = ca.SX.sym("s")
     flow_values = {k: v for k, v in values.items() if k in law.targets[0].free_symbols}
-    flow_values[sigma_sym] = s_in
-    (flow_expr,) = to_casadi([reaching_flow(reaching, sigma_sym)], flow_values)
+    flow_values[sigma] = s_in
+    (flow_expr,) = to_casadi([reaching_flow(reaching, sigma)], flow_values)
     flow = ca.Function("reaching_flow", [s_in, gains], [flow_expr])
     target = sigma_now
-    for j, t in enumerate(target_symbols(horizon)):
+    for t in target_symbols(horizon):
         target = flow(target, gains)
         values[t] = target
     (u_ls,) = to_casadi([law.u], values)
-    # 3. the drive limits as bounds on u
-    i_max = lim[1]
+    # 3. the drive limits as bounds on u: |a + b u| <= limit at each predicted sample
     lo, hi = -lim[0], lim[0]
     big = 1e300
     rows = [(z0, ca.SX.zeros(len(PREDICTED), 1))] + list(zip(fj, hj, strict=True))
     w, iw = PREDICTED.index("omega"), PREDICTED.index("speed_integral")
+    ic, ii = PREDICTED.index("i"), PREDICTED.index("current_integral")
     for f, h in rows:
-        a = -kps * f[w] + f[iw]
-        b = kps * (1 - h[w]) + h[iw]
-        ok = ca.fabs(b) > 1e-12 * ca.fmax(kps, 1e-300)
-        bb = ca.if_else(ok, b, 1)
-        l1, l2 = (-i_max - a) / bb, (i_max - a) / bb
-        lj = ca.if_else(ok, ca.fmin(l1, l2), -big)
-        hj_ = ca.if_else(ok, ca.fmax(l1, l2), big)
-        nlo, nhi = ca.fmax(lo, lj), ca.fmin(hi, hj_)
-        keep = nlo <= nhi
-        lo, hi = ca.if_else(keep, nlo, lo), ca.if_else(keep, nhi, hi)
+        a_i, b_i = -kps * f[w] + f[iw], kps * (1 - h[w]) + h[iw]  # current reference
+        a_u, b_u = kpc * (a_i - f[ic]) + f[ii], kpc * (b_i - h[ic]) + h[ii]  # voltage
+        for a, b, limit in ((a_i, b_i, lim[1]), (a_u, b_u, u_max)):
+            ok = ca.fabs(b) > 1e-12 * ca.fmax(ca.fabs(kps) + ca.fabs(kpc), 1e-300)
+            bb = ca.if_else(ok, b, 1)
+            l1, l2 = (-limit - a) / bb, (limit - a) / bb
+            lj = ca.if_else(ok, ca.fmin(l1, l2), -big)
+            hj_ = ca.if_else(ok, ca.fmax(l1, l2), big)
+            nlo, nhi = ca.fmax(lo, lj), ca.fmin(hi, hj_)
+            keep = nlo <= nhi
+            lo, hi = ca.if_else(keep, nlo, lo), ca.if_else(keep, nhi, hi)
     u_cmd = ca.fmin(ca.fmax(u_ls, lo), hi)
     name = f"cascade_{surface_kind}_{reaching}_N{horizon}" + ("" if filtered else "_nofilter")
-    return ca.Function(name, [ref, y, xp, up, data, gains, lam, lim, kps],
+    return ca.Function(name, [ref, y, xp, up, data, gains, lam, lim, kps, u_max, kpc],
                        [u_cmd, sigma_now, xh],
                        ["ref", "y", "x_prev", "u_prev", "data", "gains", "move_weight", "limits",
-                        "kp_speed"], ["u", "sigma", "x_hat"])
+                        "kp_speed", "voltage_limit", "kp_current"], ["u", "sigma", "x_hat"])
