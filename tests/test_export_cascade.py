@@ -135,8 +135,10 @@ def test_inputs_exercise_the_limits_and_the_linear_region(exported):
         fn = exported["fns"][name]
         rows = _inputs(exported, name)
         consts = [np.asarray(c.value, dtype=float) for c in fn.constants.values()]
-        loose = list(consts)
-        loose[3] = np.array([1e30, 1e30])  # limits out of reach: the unconstrained command
+        names = fn.core.name_in()[4:]
+        # limits out of reach: the unconstrained command
+        loose = [np.full(c.shape, 1e30) if n in ("limits", "voltage_limit") else c
+                 for n, c in zip(names, consts, strict=True)]
         clipped = 0
         for x in rows:
             x = np.asarray(x)
@@ -195,6 +197,8 @@ def test_baked_numbers_are_the_simulation_numbers(exported, model, design):
     np.testing.assert_array_equal(array("EHA_CASCADE_LIMITS"),
                                   [m.bus_voltage / m.back_emf_constant, m.current_limit])
     np.testing.assert_array_equal(array("EHA_CASCADE_KP_SPEED"), [design.speed_loop.kp])
+    np.testing.assert_array_equal(array("EHA_CASCADE_VOLTAGE_LIMIT"), [m.bus_voltage])
+    np.testing.assert_array_equal(array("EHA_CASCADE_KP_CURRENT"), [design.current_loop.kp])
     np.testing.assert_array_equal(array("EHA_CASCADE_MOVE_WEIGHT"),
                                   [design.cascade.move_weight])
 

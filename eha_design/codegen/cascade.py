@@ -100,10 +100,10 @@ class CascadeExport:
     description: str
     inputs: tuple[Port, ...]
     outputs: tuple[Port, ...]
-    #: C name -> ArrayConstant, in the order of the core function's inputs 4..8.
+    #: C name -> ArrayConstant, in the order of the core function's inputs 4.. (data, gains,
+    #: move_weight, limits, kp_speed, voltage_limit, kp_current).
     constants: dict
-    #: ``controller_function`` renamed for C (inputs ref, y, x_prev, u_prev, data, gains,
-    #: move_weight, limits, kp_speed).
+    #: ``controller_function`` renamed for C (inputs ref, y, x_prev, u_prev, then the numbers).
     core: ca.Function
     #: The core with the constants bound: ``in[19] -> out[13]``.
     casadi: ca.Function
@@ -152,7 +152,14 @@ def cascade_functions(model, design) -> list[CascadeExport]:
     The numbers are those :func:`eha_design.simulate` uses for the same design: the data
     vector of :func:`eha_design.sim.cascade.cascade_data` (with the design's filter), the gains
     of :func:`eha_design.laws.gain_vector`, ``design.cascade.move_weight``, the speed limit
-    ``U_bus / Ke`` and the current limit, ``design.speed_loop.kp``.
+    ``U_bus / Ke`` and the current limit, ``design.speed_loop.kp``, the voltage limit ``U_bus``
+    and ``design.current_loop.kp``.
+
+    Raises
+    ------
+    RuntimeError
+        If :func:`~eha_design.controller.cascade_law.controller_function` has an input this
+        export has no number for (its signature changed).
     """
     if design.law != "cascade":
         return []
@@ -165,20 +172,21 @@ def cascade_functions(model, design) -> list[CascadeExport]:
     ins, outs = cascade_ports()
     layout = {k: {"offset": off, "shape": list(shape)}
               for k, (off, shape) in data_layout(horizon).items()}
-    shared = {
-        "EHA_CASCADE_DATA": ArrayConstant(
-            "EHA_CASCADE_DATA", tuple(float(v) for v in data), "mixed (see layout)",
-            "controller data vector (cascade_law.data_layout, matrices column-major): ZOH "
-            "model [Phi, gamma0], Gamma, Kalman gain M, prediction matrices P_j, H_j"),
-        "EHA_CASCADE_MOVE_WEIGHT": ArrayConstant(
-            "EHA_CASCADE_MOVE_WEIGHT", (float(design.cascade.move_weight),), "-",
-            "move-suppression weight lambda (dimensionless)"),
-        "EHA_CASCADE_LIMITS": ArrayConstant(
-            "EHA_CASCADE_LIMITS", tuple(float(v) for v in lim), "rad/s, A",
-            "speed limit U_bus/Ke [rad/s], current limit [A]"),
-        "EHA_CASCADE_KP_SPEED": ArrayConstant(
-            "EHA_CASCADE_KP_SPEED", (float(design.speed_loop.kp),), "A/(rad/s)",
-            "speed-loop proportional gain (the law bounds i_ref = kp (u - omega) + I_w)")}
+    numbers = {
+        "data": ("EHA_CASCADE_DATA", data, "mixed (see layout)",
+                 "controller data vector (cascade_law.data_layout, matrices column-major): ZOH "
+                 "model [Phi, gamma0], Gamma, Kalman gain M, prediction matrices P_j, H_j"),
+        "move_weight": ("EHA_CASCADE_MOVE_WEIGHT", [design.cascade.move_weight], "-",
+                        "move-suppression weight lambda (dimensionless)"),
+        "limits": ("EHA_CASCADE_LIMITS", lim, "rad/s, A",
+                   "speed limit U_bus/Ke [rad/s], current limit [A]"),
+        "kp_speed": ("EHA_CASCADE_KP_SPEED", [design.speed_loop.kp], "A/(rad/s)",
+                     "speed-loop proportional gain (the law bounds i_ref = kp (u - omega) + I_w)"),
+        "voltage_limit": ("EHA_CASCADE_VOLTAGE_LIMIT", [model.motor.bus_voltage], "V",
+                          "current-loop voltage limit: the bus voltage"),
+        "kp_current": ("EHA_CASCADE_KP_CURRENT", [design.current_loop.kp], "V/A",
+                       "current-loop proportional gain (the law bounds U = kp (i_ref - i) + I_i)"),
+    }
     rest, scale = _input_scales(model, design)
     out = []
     for kind in KINDS:
@@ -188,15 +196,23 @@ def cascade_functions(model, design) -> list[CascadeExport]:
         core_name = f"eha_{kind}_core"
         sx = f.sx_in()
         core = ca.Function(core_name, sx, f.call(sx), f.name_in(), f.name_out())
-        gname = f"EHA_{kind.upper()}_CASCADE_GAINS"
-        gains = ArrayConstant(gname, tuple(float(v) for v in L.gain_vector(design, kind)),
-                              ", ".join(f"{s.name} [{L.GAIN_UNITS[s.name]}]"
-                                        for s in L.GAINS[kind]),
-                              f"{kind} surface and reaching-law gains "
-                              f"({', '.join(s.name for s in L.GAINS[kind])})")
-        consts = {"EHA_CASCADE_DATA": shared["EHA_CASCADE_DATA"], gname: gains,
-                  **{k: shared[k] for k in ("EHA_CASCADE_MOVE_WEIGHT", "EHA_CASCADE_LIMITS",
-                                            "EHA_CASCADE_KP_SPEED")}}
+        own = {**numbers, "gains": (
+            f"EHA_{kind.upper()}_CASCADE_GAINS", L.gain_vector(design, kind),
+            ", ".join(f"{s.name} [{L.GAIN_UNITS[s.name]}]" for s in L.GAINS[kind]),
+            f"{kind} surface and reaching-law gains ({', '.join(s.name for s in L.GAINS[kind])})")}
+        unknown = [n for n in core.name_in()[4:] if n not in own]
+        if unknown or core.name_in()[:4] != ["ref", "y", "x_prev", "u_prev"]:
+            raise RuntimeError(f"cascade export: controller_function inputs {core.name_in()} "
+                               f"changed; no number for {unknown}")
+        # the constants in the order of the core's inputs 4.. (the wrapper passes them so)
+        consts = {}
+        for n in core.name_in()[4:]:
+            cname, vals, unit, meaning = own[n]
+            consts[cname] = ArrayConstant(cname, tuple(float(v) for v in np.ravel(vals)), unit,
+                                          meaning)
+            if len(consts[cname].value) != core.numel_in(n):
+                raise RuntimeError(f"cascade export: input {n} has {core.numel_in(n)} entries; "
+                                   f"{len(consts[cname].value)} numbers")
         bound = _bind(core, consts, f"eha_{kind}_cascade_step")
         label = "DV-SMC" if kind == "dvsmc" else "SMC"
         desc = (f"{label} cascade law, one controller sample (Ts = {design.sample_time:g} s): "
@@ -211,7 +227,7 @@ def cascade_functions(model, design) -> list[CascadeExport]:
 
 
 def _bind(core: ca.Function, consts: dict, name: str) -> ca.Function:
-    """``core`` with its inputs 4..8 bound to the constants: ``in[19] -> out[13]``."""
+    """``core`` with its inputs 4.. bound to the constants: ``in[19] -> out[13]``."""
     x = ca.SX.sym("in", N_IN)
     args = [x[0:4], x[4:7], x[7:7 + NK], x[7 + NK]]
     args += [ca.DM(list(c.value)) for c in consts.values()]
@@ -320,10 +336,8 @@ def casadi_c_code(functions: Sequence[CascadeExport]) -> str:
 
 def _c_wrapper(fn: CascadeExport) -> str:
     core = fn.core
-    gains = next(k for k in fn.constants if k.endswith("_CASCADE_GAINS"))
     args = ["in", "in + 4", f"in + {4 + len(MEASUREMENTS)}", f"in + {N_IN - 1}",
-            "EHA_CASCADE_DATA", gains, "EHA_CASCADE_MOVE_WEIGHT", "EHA_CASCADE_LIMITS",
-            "EHA_CASCADE_KP_SPEED"]
+            *fn.constants]
     p = fn.name.upper()
     lines = [
         f"#define {p}_SZ_ARG {max(core.sz_arg(), core.n_in())}",
@@ -398,7 +412,6 @@ def cascade_python_source(functions: Sequence[CascadeExport]) -> str:
             "        _CASCADE_LOADED[name] = casadi.Function.deserialize(_CASCADE_CORES[name])",
             "    return _CASCADE_LOADED[name]"]
     for fn in functions:
-        gains = next(k for k in fn.constants if k.endswith("_CASCADE_GAINS"))
         out += ["", "",
                 f"def {fn.name}(inp):",
                 f'    """{fn.description}.', "",
@@ -411,8 +424,7 @@ def cascade_python_source(functions: Sequence[CascadeExport]) -> str:
                 "    if not all(math.isfinite(x) for x in v):",
                 f"        raise ValueError('{fn.name}: inputs must be finite')",
                 f"    u, s, xh = _cascade_core({fn.core.name()!r})(v[0:4], v[4:7], v[7:{7 + NK}], "
-                f"v[{N_IN - 1}], EHA_CASCADE_DATA, {gains}, EHA_CASCADE_MOVE_WEIGHT, "
-                "EHA_CASCADE_LIMITS, EHA_CASCADE_KP_SPEED)",
+                f"v[{N_IN - 1}], {', '.join(fn.constants)})",
                 "    out = [float(u), float(s)] + [float(x) for x in xh.full().ravel()]",
                 "    if not all(math.isfinite(x) for x in out):",
                 f"        raise ValueError('{fn.name}: output is not finite')",
