@@ -149,19 +149,20 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     * DV-SMC ``xi_min = 0.7, xi_max = 0.3`` (damping 0.7 far from the target, 1 at e = 0),
       ``delta = 1/(0.1 stroke)^2``; SMC ``xi = 1``.
     * Kalman measurement noise of the sensor classes of
-      :func:`eha_design.sim.cascade.noise_levels`; horizon 3 samples.
+      :func:`eha_design.controller.cascade_design.noise_levels`; horizon 3 samples.
     * The move penalty ``lambda`` and the disturbance rate (``kd * omega_n``) are chosen, with
       ``base`` given (a design carrying the tuned inner loops), from the grid
       :data:`CASCADE_MOVE_WEIGHTS` x :data:`CASCADE_DISTURBANCE_FACTORS` as the pair with the
       smallest input-sensitivity peak Ms of the linear sampled loop on the model
-      (:func:`eha_design.sim.cascade.loop_analysis`: plant, inner loops, filter, ZOH, Kalman,
+      (:func:`eha_design.controller.cascade_design.loop_analysis`: plant, inner loops, filter,
+      ZOH, Kalman,
       law), among those whose loop is stable and whose linear step response overshoots at
       most :data:`CASCADE_LINEAR_OVERSHOOT` (the penalty slows the command: on wang2021
       lambda = 3 gives Ms 1.67 but 10.7 % overshoot, lambda = 1 Ms 2.06 and 0.45 %, lambda =
       0.3 Ms 2.80 and none). No pole of the observer is then slower than ``min(kd) * omega_n``.
     """
+    from ..controller.cascade_design import loop_analysis, noise_levels
     from ..model.derived import derived_quantities
-    from ..sim.cascade import loop_analysis, noise_levels
 
     stroke = model.cylinder.stroke
     wh = derived_quantities(model).hydraulic_natural_frequency_rad_s
@@ -179,24 +180,22 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
            "speed_noise": nz[1], "current_noise": nz[2], "loop_delay": delay, "ms": math.nan}
     if base is None:
         return out
+    # rank: stable and not overshooting first, then stable, then by Ms (a model no pair
+    # stabilises still gets a design, which the closed-loop check then fails, naming why)
     best = None
     for lam in CASCADE_MOVE_WEIGHTS:
         for kd in CASCADE_DISTURBANCE_FACTORS:
             trial = {**out, "move_weight": lam, "disturbance_rate": _round(kd * omega_n)}
-            d = _with_cascade(base, trial)
             try:
-                la = loop_analysis(model, model, d, "dvsmc")
+                la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
             except DesignError:
                 continue
-            ok = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
-            if ok and (best is None or la.ms < best[0]):
-                best = (la.ms, trial)
-    if best is None:
-        raise DesignError(f"default cascade design: no stable loop on the grid of move weights "
-                          f"{CASCADE_MOVE_WEIGHTS} and disturbance rates "
-                          f"{CASCADE_DISTURBANCE_FACTORS} x omega_n = {omega_n:g} rad/s")
-    best[1]["ms"] = best[0]
-    return best[1]
+            stable = la.spectral_radius < 1
+            rank = (not (stable and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT),
+                    not stable, la.ms if math.isfinite(la.ms) else math.inf)
+            if best is None or rank < best[0]:
+                best = (rank, {**trial, "ms": la.ms})
+    return out if best is None else best[1]
 
 
 def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
