@@ -14,8 +14,8 @@ import pytest
 from eha_design.codegen import export as ex
 from eha_design.codegen.cascade import N_IN, N_OUT, random_inputs
 from eha_design.controller import laws as L
+from eha_design.controller.cascade_design import cascade_data, cascade_model
 from eha_design.controller.cascade_law import KALMAN_UNITS, NK
-from eha_design.sim.cascade import cascade_data, cascade_model
 from eha_design.sim.graph import IDX, KF
 from eha_design.sim.run import prepare, simulate, substeps_for
 from eha_design.tuning.defaults import default_design

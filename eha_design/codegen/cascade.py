@@ -4,8 +4,8 @@ The cascade law (:mod:`eha_design.controller.cascade_law`) is one ``casadi.Funct
 (:func:`~eha_design.controller.cascade_law.controller_function`, generated from the SymPy law):
 Kalman update, least-squares sliding-mode command and the drive limits, one controller sample.
 Its numbers for a model and a design (the data vector of
-:func:`eha_design.sim.cascade.cascade_data`, the surface gains, the move weight, the speed and
-current limits, the speed-loop ``kp``) are inputs of that function. The export keeps it so:
+:func:`eha_design.controller.cascade_design.cascade_data`, the surface gains, the move
+weight, the limits, the drive-loop gains) are inputs of that function. The export keeps it so:
 
 - **C99**: CasADi's own code generator writes that same function (named ``eha_dvsmc_core`` /
   ``eha_smc_core``, internal helpers ``static``, no memory objects, work vector passed in);
@@ -150,10 +150,10 @@ def cascade_functions(model, design) -> list[CascadeExport]:
     ``design.law == "cascade"``.
 
     The numbers are those :func:`eha_design.simulate` uses for the same design: the data
-    vector of :func:`eha_design.sim.cascade.cascade_data` (with the design's filter), the gains
-    of :func:`eha_design.laws.gain_vector`, ``design.cascade.move_weight``, the speed limit
-    ``U_bus / Ke`` and the current limit, ``design.speed_loop.kp``, the voltage limit ``U_bus``
-    and ``design.current_loop.kp``.
+    vector of :func:`eha_design.controller.cascade_design.cascade_data` (with the design's
+    filter), the gains of :func:`eha_design.laws.gain_vector`, ``design.cascade.move_weight``,
+    the speed limit ``U_bus / Ke`` and the current limit, ``design.speed_loop.kp``, the voltage
+    limit ``U_bus`` and ``design.current_loop.kp``.
 
     Raises
     ------
@@ -163,7 +163,7 @@ def cascade_functions(model, design) -> list[CascadeExport]:
     """
     if design.law != "cascade":
         return []
-    from ..sim.cascade import cascade_data
+    from ..controller.cascade_design import cascade_data
 
     filtered = design.feedback_filter_hz > 0
     horizon = design.cascade.horizon
@@ -253,7 +253,7 @@ def _python_callable(bound: ca.Function, name: str) -> Callable:
 def _input_scales(model, design) -> tuple[np.ndarray, np.ndarray]:
     """(rest input, scale) [SI] of the 19 inputs: at rest holding the model's load; scales from
     the stroke, the rated speed, the design bandwidth and the Kalman state scales."""
-    from ..sim.cascade import _scales
+    from ..controller.cascade_design import _scales
     from ..sim.graph import IDX, KF
     from ..sim.run import initial_state
 
