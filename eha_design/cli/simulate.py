@@ -14,10 +14,16 @@ the cascade (see that function; the design's ``source`` field, printed here, say
 from __future__ import annotations
 
 import json
-import math
 import warnings
 
 from ..choices import Backend, Controller, Law
+
+__all__ = [
+    "CONTROLLER_CHOICES",
+    "JSON_METRICS",
+    "add_parser",
+    "run",
+]
 
 CONTROLLER_CHOICES = Controller.values()
 #: The metrics every --json output carries (SI units in the names).
@@ -54,14 +60,9 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _num(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return v
-
-
 def run(args) -> int:
     from ..model.params import load_model
+    from ..sim.results import jsonable
     from ..sim.run import EndStopWarning, simulate
     from ..tuning.resolve import design_for
 
@@ -83,7 +84,7 @@ def run(args) -> int:
                        max_voltage_V=float(abs(res.outputs["voltage"]).max()),
                        max_pressure_Pa=float(abs(res.dp).max()))
     else:
-        metrics = {k: _num(v) for k, v in res.metrics().to_dict().items()}
+        metrics = jsonable(res.metrics().to_dict())
     final = {name: float(res.state(name)[-1]) for name in res.state_names}
     if args.csv:
         res.to_csv(args.csv)
@@ -98,7 +99,7 @@ def run(args) -> int:
                "metrics": metrics, "final": final, "events": res.events,
                "saturation": {k: bool(v.any()) for k, v in res.flags.items()},
                "warnings": notes}
-        print(json.dumps(out, indent=2, allow_nan=False))
+        print(json.dumps(jsonable(out), indent=2, allow_nan=False))
         return 0
     print(f"model {model.name}, controller {args.controller}, reference {args.reference}, "
           f"{args.duration:g} s at Ts = {design.sample_time:g} s")

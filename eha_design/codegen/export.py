@@ -74,6 +74,21 @@ from .cascade import (
     random_inputs,
 )
 
+__all__ = [
+    "BASENAME",
+    "LANGS",
+    "build_functions",
+    "c_source",
+    "Constant",
+    "export",
+    "ExportedFunction",
+    "make_test_vectors",
+    "manifest",
+    "Port",
+    "python_functions",
+    "python_source",
+]
+
 LANGS = ("c", "python")
 BASENAME = "eha_controller"
 #: Typical magnitudes of the inputs, used for the seeded random test vectors.

@@ -115,6 +115,28 @@ from ..validate import choice as _choice
 from ..validate import integer as _integer
 from ..validate import number as _number
 
+__all__ = [
+    "BASELINES",
+    "CONTROLLERS",
+    "DEFAULT_BOUNDS",
+    "LAWS",
+    "ROBUST_KEYS",
+    "SCALE",
+    "UNITS",
+    "VARIABLES",
+    "config_for",
+    "config_from_dict",
+    "Limits",
+    "load_config",
+    "OptimiseConfig",
+    "Robust",
+    "Sine",
+    "SineScenario",
+    "Smoothing",
+    "Stability",
+    "Weights",
+]
+
 #: The controllers whose gains the optimiser knows (:data:`VARIABLES`).
 CONTROLLERS = (Controller.DVSMC.value, Controller.SMC.value)
 #: Decision variables of each controller (order of the NLP's x).
@@ -168,9 +190,10 @@ class Weights:
 
 
 @dataclass(frozen=True)
-class Sine:
-    """Sinusoidal tracking scenario: ``x0 + A (1 - cos 2 pi f t)`` over ``duration`` [s], from
-    rest at ``x0`` [m] (None: the configuration's x0)."""
+class SineScenario:
+    """Sinusoidal tracking scenario: the reference :class:`eha_design.sim.references.Sine`
+    ``(amplitude, frequency_hz)`` from rest at ``x0`` [m] (``x0 + A (1 - cos 2 pi f t)``; None:
+    the configuration's x0), over ``duration`` [s]. A scenario, not a second signal class."""
 
     amplitude: float
     frequency_hz: float
@@ -183,6 +206,10 @@ class Sine:
                                                    positive=True))
         if self.x0 is not None:
             object.__setattr__(self, "x0", _number("optimise.sine.x0", self.x0, nonneg=True))
+
+
+#: 0.1.0 name of :class:`SineScenario`.
+Sine = SineScenario
 
 
 @dataclass(frozen=True)
@@ -290,7 +317,7 @@ class OptimiseConfig:
     step_fractions: tuple[float, ...] = (0.05, 0.15, 0.5)
     x0: float = 0.0
     load: float | None = None
-    sine: Sine | None = None
+    sine: SineScenario | None = None
     n_sub: int | None = None
     law: str = "continuous"
     starts: int = 4
@@ -391,7 +418,7 @@ class OptimiseConfig:
         return d
 
 
-_SUB = {"weights": Weights, "sine": Sine, "limits": Limits, "stability": Stability,
+_SUB = {"weights": Weights, "sine": SineScenario, "limits": Limits, "stability": Stability,
         "smoothing": Smoothing}
 
 
