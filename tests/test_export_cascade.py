@@ -244,6 +244,9 @@ def test_exported_step_in_closed_loop_reproduces_simulate(exported, model, desig
     pr = prepare(model, kind, step, duration, design)
     cmod = cascade_model(model, design)
     X = np.asarray(pr.xc0[KF], dtype=float).copy()
+    # the random vectors' rest state is simulate()'s initial Kalman estimate (same equilibrium)
+    np.testing.assert_allclose(exported["fns"][f"eha_{kind}_cascade_step"].rest[7:7 + NK], X,
+                               rtol=1e-12, atol=0)
     xh, u_prev = X.copy(), float(pr.xc0[IDX["previous_u_star"]])
     xs, us = [], []
     for ref in pr.ref:

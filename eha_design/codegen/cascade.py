@@ -254,16 +254,23 @@ def _input_scales(model, design) -> tuple[np.ndarray, np.ndarray]:
     """(rest input, scale) [SI] of the 19 inputs: at rest holding the model's load; scales from
     the stroke, the rated speed, the design bandwidth and the Kalman state scales."""
     from ..controller.cascade_design import _scales
-    from ..sim.graph import IDX, KF
-    from ..sim.run import initial_state
+    from ..model.plant import equilibrium
 
-    xc = initial_state(model, "dvsmc", design, cm=L.controller_coefficients(model, design))
+    # the Kalman estimate at rest holding the load, as simulate() starts it
+    # (eha_design.sim.run.initial_state; not imported: codegen must not import sim)
+    ff = model.load.static_friction
+    op = equilibrium(model, 0.0, None, ff)
+    kf = np.zeros(NK)
+    kf[:5] = op.x
+    kf[KALMAN_LABELS.index("speed_integral")] = op.x[4]
+    kf[KALMAN_LABELS.index("current_integral")] = op.U
+    kf[KALMAN_LABELS.index("filter_y")] = op.x[0]
+    kf[KALMAN_LABELS.index("force")] = model.load.force + ff
     stroke, speed = model.cylinder.stroke, model.ratings.speed
     wn = design.dvsmc.omega_n
     w_lim, i_lim = _limits(model)
-    kf = np.asarray(xc[KF], dtype=float)
     pos = kf[KALMAN_LABELS.index("filter_y" if design.feedback_filter_hz > 0 else "x")]
-    rest = np.array([kf[0], 0, 0, 0, pos, kf[3], kf[4], *kf, xc[IDX["previous_u_star"]]])
+    rest = np.array([kf[0], 0, 0, 0, pos, kf[3], kf[4], *kf, kf[3]])
     scale = np.array([stroke / 2, speed, speed * wn, speed * wn ** 2, stroke / 2, w_lim, i_lim,
                       *_scales(model), w_lim])
     return rest, scale
