@@ -95,3 +95,86 @@ def test_claims_table_verdicts(first_entry, verdict):
     assert claims["DV-SMC has no overshoot (< 0.5 %) on 5/15/50 mm"] == "reproduced"
     assert claims["SMC (ξ = 0.707) overshoots > 5 % on every step (Fig. 4: 6.7–12 %)"] == \
         "reproduced"
+
+
+def test_claim_verdicts_name_the_reason():
+    from eha_design.study.reproduction import claim_verdict
+
+    ok = {"label": "ok run", "settling_time_s": 0.5}
+    cases = [
+        ({"label": "a", "diverged": 0.1, "settling_time_s": 0.5}, "failed: divergence (a)"),
+        ({"label": "b", "end_stops": [{"t": 0.2}], "settling_time_s": 0.5},
+         "failed: end stop (b)"),
+        ({"label": "c", "limit_cycle": True, "settling_time_s": 0.5},
+         "failed: limit cycle at the current/voltage limit (c)"),
+        ({"label": "d", "settling_time_s": float("inf")}, "not applicable: ∞ settling (d)"),
+        ({"label": "e", "settling_time_s": None}, "not applicable: ∞ settling (e)"),
+    ]
+    for bad, verdict in cases:
+        # whatever the claim's numbers say, a broken run decides the verdict
+        assert claim_verdict(True, [ok, bad]) == verdict
+        assert claim_verdict(False, [bad, ok]) == verdict
+    assert claim_verdict(True, [ok]) == "reproduced"
+    assert claim_verdict(lambda: False, [ok]) == "not reproduced"
+    # a tracking run has no settling time and needs none
+    assert claim_verdict(True, [{"label": "sine", "step": False}]) == "reproduced"
+
+
+def test_an_end_stopped_run_is_never_reproduced():
+    from eha_design.report import Report
+    from eha_design.study import _comparison
+
+    track = {c: {"max_abs_error_m": 0.0, "mae_m": 0.0, "mse_m2": 0.0}
+             for c in ("pid", "smc", "dvsmc")}
+    extra = {k: {f"{s * 1e3:g}mm": {"overshoot_m": 0.0, "settling_time_s": 0.5}
+                 for s in STEPS}
+             for k in ("smc_xi_1", "smc_continuous", "smc_sampled", "dvsmc_continuous",
+                       "dvsmc_sampled", "smc_true_states", "dvsmc_true_states")}
+    extra["printed_eq21"] = {"diverged": True, "t_end_s": 0.4, "max_abs_x_m": 0.2}
+    status = {"DV-SMC, 50 mm step": {"label": "DV-SMC, 50 mm step", "settling_time_s": 0.5,
+                                     "end_stops": [{"t": 0.3, "kind": "end_stop"}]}}
+    doc = Report("t")
+    _comparison(doc, _steps(dv_os=0.0, smc_os=0.1), _sweep((0.8, 0.6, 0.5, 0.4, 0.3)), track,
+                extra, status=status)
+    claims = dict(next(b[2] for b in doc.blocks if b[0] == "table" and
+                       b[1] == ["claim of the paper", "this run"]))
+    assert claims["DV-SMC has no overshoot (< 0.5 %) on 5/15/50 mm"] == \
+        "failed: end stop (DV-SMC, 50 mm step)"
+    assert claims["SMC (ξ = 0.707) overshoots > 5 % on every step (Fig. 4: 6.7–12 %)"] == \
+        "reproduced"   # rests on SMC runs only
+
+
+def test_paper_study_records_end_stops_and_says_corrected(study):
+    out, res = study
+    md = (out / "report.md").read_text()
+    assert "the corrected model" in md
+    # every run has a status, and each problem run is listed in section 7 with its reason
+    assert len(res["runs"]) > 40
+    section7 = md.split("## 7.")[1]
+    for st in res["problems"]:
+        assert st["label"] in section7
+    assert any(st["end_stops"] for st in res["problems"]) == ("end stop" in section7)
+
+
+def test_reproduce_finishes_on_a_model_whose_runs_diverge(tmp_path, capsys):
+    # compact_eha with a 1 kg load: hydraulic mode ~7800 rad/s, beyond what the default RK4
+    # substeps resolve, so every run diverges within a sample; the study must still report
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "models" / "compact_eha.toml").read_text()
+    text = text.replace('name = "compact_eha"', 'name = "fast_eha"').replace(
+        "mass = 50.0 ", "mass = 1.0 ").replace("volume = 4.0e-5 ", "volume = 2e-5 ")
+    path = tmp_path / "fast_eha.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    assert main(["reproduce", "--model", str(path), "--out", str(out), "--quick"]) == 0
+    assert "run(s) diverged, left the stroke" in capsys.readouterr().err
+    res = json.loads((out / "results.json").read_text())
+    md = (out / "report.md").read_text()
+    stroke = load_model(path).cylinder.stroke
+    np.testing.assert_allclose(res["steps_m"], [0.05 * stroke, 0.15 * stroke, 0.5 * stroke])
+    assert "corrected" not in md and "the model 'fast_eha'" in md
+    claims = md.split("claim of the paper")[1].split("\n\n")[0]
+    assert "reproduced" not in claims.replace("not reproduced", "")
+    assert "failed: divergence" in claims
+    assert res["problems"] and all(st["label"] in md for st in res["problems"])

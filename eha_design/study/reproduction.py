@@ -9,6 +9,14 @@ delta) and writes ``report.md``, ``report.html``, ``results.json`` and the figur
 
 Every number in the report is computed in the run, except those in the columns labelled
 "paper", which are the published values (SPEC §8) and are kept in :data:`PAPER`.
+
+On ``wang2021`` the steps are the paper's 5/15/50 mm; on any other model they are 5/15/50 % of
+its stroke (:func:`steps_for`), with horizons from its rated bandwidth and command speed
+(:func:`eha_design.verify.closed_loop.run_horizon`), the sine scaled the same way. Every run
+is recorded with what went wrong in it (end stop, divergence, ∞ settling, limit cycle at the
+current or voltage limit): those appear in the report, and a claim reads "reproduced" only
+when all its runs settled inside the stroke (otherwise "failed" or "not applicable", with the
+reason, :func:`claim_verdict`).
 """
 
 from __future__ import annotations
@@ -24,13 +32,14 @@ import numpy as np
 import sympy as sp
 
 from ..controller import laws
+from ..errors import ParameterError
 from ..model.derived import derived_quantities, plausibility
 from ..model.params import DEFAULT_MODEL, Model, load_model
 from ..model.plant import reduced_form
 from ..sim import plots
 from ..sim.references import Sine
 from ..sim.results import jsonable
-from ..sim.run import simulate
+from ..sim.run import EndStopWarning, simulate
 from ..tuning.resolve import design_for
 from ..verify import errata
 from ..verify.checks import check_design
@@ -44,6 +53,118 @@ XI_MAX_SWEEP = (0.5, 0.65, 0.8, 0.9, 1.0)
 DELTA_SWEEP = (1.0, 1e2, 1e3, 1e4, 1e5, 1e6)
 #: Sinusoidal tracking: 20 mm amplitude at 0.5 Hz from rest at 0 (the paper gives no values).
 SINE = (0.02, 0.5)
+#: The model the paper's absolute steps and published numbers belong to.
+PAPER_MODEL = "wang2021"
+#: Steps on any other model, fractions of its stroke (the paper's 5/15/50 mm on a 0.1 m stroke).
+STROKE_FRACTIONS = (0.05, 0.15, 0.5)
+#: Sine on any other model: amplitude as a fraction of the stroke, frequency of the rated
+#: bandwidth (the paper's 20 mm, 0.5 Hz on a 0.1 m, 5 Hz actuator).
+SINE_FRACTIONS = (0.2, 0.1)
+
+
+def steps_for(model: Model) -> tuple[float, ...]:
+    """The study's steps [m]: the paper's 5/15/50 mm on ``wang2021``, else 5/15/50 % of the
+    stroke (the paper's absolute steps are the whole stroke of a 50 mm actuator).
+
+    Examples
+    --------
+    >>> steps_for(load_model("wang2021"))
+    (0.005, 0.015, 0.05)
+    """
+    if model.name == PAPER_MODEL:
+        return STEPS
+    return tuple(f * model.cylinder.stroke for f in STROKE_FRACTIONS)
+
+
+def model_phrase(model: Model) -> str:
+    """How the report names the model: "corrected" only for the corrected paper model."""
+    if model.name == PAPER_MODEL:
+        return "the corrected model (Table 1 with Ks replaced, models/wang2021.toml)"
+    if model.name == "wang2021_as_printed":
+        return "the model as printed (Table 1's Ks = 8e8 N/m, not corrected)"
+    return f"the model '{model.name}'"
+
+
+def _key(s: float) -> str:
+    return f"{s * 1e3:g}mm"
+
+
+def _label(model: Model, s: float) -> str:
+    if model.name == PAPER_MODEL:
+        return f"{s * 1e3:g} mm"
+    return f"{100 * s / model.cylinder.stroke:g} % ({s * 1e3:.3g} mm)"
+
+
+class Runs:
+    """Every simulation of the study and what went wrong in it.
+
+    :meth:`run` simulates with ``on_divergence="return"`` (a diverging run is reported, not
+    raised), records the end-stop warnings instead of silencing them, and keeps a status per
+    run: ``diverged`` (time or None), ``end_stops`` (events), ``settling_time_s`` and
+    ``limit_cycle`` (for steps: at the current or voltage limit in the last third of the run).
+    """
+
+    def __init__(self, model: Model):
+        self.model = model
+        self.status: dict[str, dict] = {}
+
+    def run(self, label: str, controller: str, reference, *, step: bool = True, **kw):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", EndStopWarning)
+            res = simulate(self.model, controller, reference, on_divergence="return", **kw)
+        st = {"label": label, "diverged": (res.meta["diverged"]["t"]
+                                           if res.meta.get("diverged") else None),
+              "end_stops": [e for e in res.events if e["kind"] == "end_stop"],
+              "warnings": [str(w.message) for w in caught
+                           if issubclass(w.category, EndStopWarning)],
+              "limit_cycle": False, "settling_time_s": None, "step": step}
+        if step and len(res.time) > 1:
+            tail = res.time >= res.time[-1] - (res.time[-1] - res.time[0]) / 3
+            st["limit_cycle"] = bool(np.any(res.flags["current_limited"][tail])
+                                     or np.any(res.flags["voltage_saturated"][tail]))
+        m = _metrics(res)
+        st["settling_time_s"] = m.get("settling_time_s")
+        self.status[label] = st
+        return res, m
+
+    def problems(self) -> list[dict]:
+        """The runs that diverged, left the stroke, did not settle or end in a limit cycle."""
+        return [st for st in self.status.values() if _problem([st]) is not None]
+
+
+def _problem(statuses) -> str | None:
+    """Why runs cannot support a claim (None: they can). Order: divergence, end stop, limit
+    cycle (failures of the run), then ∞ settling (the claim cannot be judged)."""
+    for what, test in (("failed: divergence", lambda st: st.get("diverged") is not None),
+                       ("failed: end stop", lambda st: bool(st.get("end_stops"))),
+                       ("failed: limit cycle at the current/voltage limit",
+                        lambda st: bool(st.get("limit_cycle"))),
+                       ("not applicable: ∞ settling", lambda st: st.get("step", True) and not (
+                           st.get("settling_time_s") is not None
+                           and math.isfinite(st["settling_time_s"])))):
+        bad = [st["label"] for st in statuses if test(st)]
+        if bad:
+            return f"{what} ({', '.join(bad)})"
+    return None
+
+
+def claim_verdict(holds: bool, statuses) -> str:
+    """"reproduced" / "not reproduced" if every run in ``statuses`` settled inside the stroke
+    with finite numbers, else the reason it cannot be judged (:func:`_problem`). ``holds``:
+    the claim's truth, or a callable giving it (called only when the runs can be judged).
+
+    Examples
+    --------
+    >>> claim_verdict(True, [{"label": "a", "settling_time_s": math.inf}])
+    'not applicable: ∞ settling (a)'
+    >>> claim_verdict(True, [{"label": "a", "settling_time_s": 0.5}])
+    'reproduced'
+    """
+    why = _problem(statuses)
+    if why is not None:
+        return why
+    ok = holds() if callable(holds) else holds  # evaluated only on numbers that exist
+    return "reproduced" if ok else "not reproduced"
 
 #: Published values (SPEC §8), the only numbers not computed here.
 PAPER = {
@@ -71,9 +192,43 @@ class _Progress:
                   flush=True)
 
 
+_NO_METRICS = {"overshoot_m": None, "overshoot_pct": None, "settling_time_s": math.inf,
+               "settling_time_first_entry_s": math.inf, "rise_time_s": math.inf,
+               "mae_m": None, "mse_m2": None}
+
+
 def _metrics(res) -> dict:
-    return {k: (None if isinstance(v, float) and math.isnan(v) else v)
-            for k, v in res.metrics().to_dict().items()}
+    try:
+        m = res.metrics().to_dict()
+    except ParameterError:  # diverged within a sample or two: nothing to measure
+        return dict(_NO_METRICS)
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in m.items()}
+
+
+def _mm(v):
+    """m -> mm, None kept (a number that could not be measured)."""
+    return None if v is None else v * 1e3
+
+
+def _drawable(runs: dict) -> dict:
+    """The runs a plot can draw: a run that diverged at its first sample has no curve (it is
+    listed in section 7)."""
+    return {k: r for k, r in runs.items() if len(r.time) > 1}
+
+
+def _figure(doc: Report, runs: dict, make, path: Path, caption: str) -> None:
+    """``make(drawable runs)`` saved to ``path`` with ``caption``; a note if none is drawable."""
+    ok = _drawable(runs)
+    if not ok:
+        doc.paragraph(f"({caption}: no figure, every run diverged at its first sample; "
+                      "section 7)")
+        return
+    doc.figure(plots.save(make(ok), path), caption)
+
+
+def _plot_value(v):
+    """Bars/lines: an unmeasured or infinite value is drawn as missing."""
+    return math.nan if v is None or not math.isfinite(v) else v
 
 
 def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reproduce_out", *,
@@ -95,20 +250,52 @@ def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reprodu
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # findings are reported in the report, not as warnings
-        return _reproduce(model, out, quick, progress)
+        # end stops are recorded per run (Runs) and reported; other numerical chatter of the
+        # plots and solvers is not a finding
+        warnings.simplefilter("ignore")
+        results = _reproduce(model, out, quick, progress)
+    bad = results["problems"]
+    if bad:
+        warnings.warn(f"reproduce on {model.name}: {len(bad)} run(s) diverged, left the stroke, "
+                      f"did not settle or ended in a limit cycle (listed in {out}/report.md, "
+                      "section 7)", UserWarning, stacklevel=2)
+    return results
+
+
+def _horizons(model: Model, quick: bool) -> tuple[float, float]:
+    """Step and sine run lengths [s]: the paper's 2 s / 4 s (quick 1.2 / 2) on wang2021; on
+    any other model the verification horizon of its largest step
+    (:func:`~eha_design.verify.closed_loop.run_horizon`: travel at the command speed and
+    settling at a twentieth of the rated bandwidth, x1.5; quick: the settle-by time alone) and
+    two periods of its sine."""
+    if model.name == PAPER_MODEL:
+        return (1.2, 2.0) if quick else (2.0, 4.0)
+    from ..verify.closed_loop import run_horizon
+
+    settle, full = run_horizon(model, STROKE_FRACTIONS[-1])
+    t_sine = 2.0 / (SINE_FRACTIONS[1] * model.ratings.bandwidth_hz)
+    return (settle, t_sine) if quick else (full, 2 * t_sine)
 
 
 def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
-    t_step, t_sine = (1.2, 2.0) if quick else (2.0, 4.0)
+    t_step, t_sine = _horizons(model, quick)
+    STEPS_M = steps_for(model)
+    big, small = STEPS_M[-1], STEPS_M[0]
+    runs_log = Runs(model)
     xi_sweep = XI_MAX_SWEEP[::2] if quick else XI_MAX_SWEEP
     delta_sweep = DELTA_SWEEP[::2] if quick else DELTA_SWEEP
     tick = _Progress(9, progress)
-    results: dict = {"model": model.name, "quick": quick}
+    results: dict = {"model": model.name, "quick": quick, "steps_m": list(STEPS_M),
+                     "step_duration_s": t_step, "sine_duration_s": t_sine}
     doc = Report(f"eha_design: reproducing Wang et al. (2021) on model '{model.name}'")
     doc.paragraph("Every number below was computed by `eha-design reproduce` in this run; the "
                   "columns headed 'paper' hold the published values (Actuators 2021, 10, 3). "
                   "SI units; positions in the tables in mm where stated.")
+    doc.paragraph(f"Model: {model_phrase(model)}. Steps: "
+                  + ", ".join(_label(model, s) for s in STEPS_M)
+                  + (" (the paper's)" if model.name == PAPER_MODEL else
+                     " (5/15/50 % of the stroke; the paper's 5/15/50 mm belong to its rig)")
+                  + f", {t_step:.3g} s runs.")
 
     # 1. Model and plausibility.
     findings = plausibility(model)
@@ -151,64 +338,71 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     # 4. Step responses (Fig. 4 / 7 / 10).
     steps: dict = {}
     runs: dict = {}
-    for s in STEPS:
-        runs[s] = {c: simulate(model, c, s, duration=t_step, design=design)
-                   for c in CONTROLLERS}
-        steps[s] = {c: _metrics(r) for c, r in runs[s].items()}
-        fig = plots.plot_step_comparison({LABELS[c]: r for c, r in runs[s].items()},
-                                         title=f"{s * 1e3:g} mm step under "
-                                         f"{model.load.force:g} N, 200 Hz", zoom=True)
-        doc.figure(plots.save(fig, out / f"fig_step_{s * 1e3:g}mm.png"),
-                   f"Response to a {s * 1e3:g} mm step (cf. paper Figs. 4 and 7)")
-    fig = plots.plot_response({LABELS[c]: r for c, r in runs[0.05].items()},
-                              signals=("x", "omega", "i", "voltage"),
-                              title="50 mm step: position, motor speed, current, voltage")
-    doc.figure(plots.save(fig, out / "fig_control_50mm.png"),
-               "Control signals on the 50 mm step (cf. paper Fig. 10)")
-    results["steps"] = {f"{s * 1e3:g}mm": v for s, v in steps.items()}
+    for s in STEPS_M:
+        runs[s], steps[s] = {}, {}
+        for c in CONTROLLERS:
+            runs[s][c], steps[s][c] = runs_log.run(f"{LABELS[c]}, {_label(model, s)} step", c, s,
+                                                   duration=t_step, design=design)
+        _figure(doc, {LABELS[c]: r for c, r in runs[s].items()},
+                lambda d, s=s: plots.plot_step_comparison(
+                    d, title=f"{_label(model, s)} step under {model.load.force:g} N, 200 Hz",
+                    zoom=True), out / f"fig_step_{s * 1e3:g}mm.png",
+                f"Response to a {_label(model, s)} step (cf. paper Figs. 4 and 7)")
+    _figure(doc, {LABELS[c]: r for c, r in runs[big].items()},
+            lambda d: plots.plot_response(d, signals=("x", "omega", "i", "voltage"),
+                                          title=f"{_label(model, big)} step: position, motor "
+                                          "speed, current, voltage"),
+            out / f"fig_control_{big * 1e3:g}mm.png",
+            f"Control signals on the {_label(model, big)} step (cf. paper Fig. 10)")
+    results["steps"] = {_key(s): v for s, v in steps.items()}
     tick("step responses")
 
     # 5. Sinusoidal tracking (Figs. 11, 12).
-    sine = Sine(*SINE)
+    amp, freq = SINE if model.name == PAPER_MODEL else (
+        SINE_FRACTIONS[0] * model.cylinder.stroke,
+        SINE_FRACTIONS[1] * model.ratings.bandwidth_hz)
+    sine = Sine(amp, freq)
     track = {}
     sine_runs = {}
     for c in CONTROLLERS:
-        r = simulate(model, c, sine, duration=t_sine, design=design)
-        err = r.x - r.reference
-        m = r.metrics().to_dict()
-        m["max_abs_error_m"] = float(np.max(np.abs(err)))
+        r, m = runs_log.run(f"{LABELS[c]}, sine", c, sine, step=False, duration=t_sine,
+                            design=design)
+        m["max_abs_error_m"] = float(np.max(np.abs(r.x - r.reference)))
         track[c], sine_runs[LABELS[c]] = m, r
-    fig = plots.plot_response(sine_runs, signals=("x", "voltage"),
-                              title=f"Sinusoidal tracking: {SINE[0] * 1e3:g} mm at {SINE[1]:g} Hz")
-    doc.figure(plots.save(fig, out / "fig_sine.png"), "Sinusoidal tracking (cf. paper Fig. 11)")
-    fig = plots.plot_bars({"max |error| (paper's 'MAE')": {LABELS[c]: track[c]["max_abs_error_m"]
-                                                          * 1e3 for c in CONTROLLERS},
-                           "mean |error|": {LABELS[c]: track[c]["mae_m"] * 1e3
-                                            for c in CONTROLLERS}},
-                          "tracking error [mm]", "Sinusoidal tracking errors (cf. paper Fig. 12)")
+    _figure(doc, sine_runs,
+            lambda d: plots.plot_response(d, signals=("x", "voltage"), title="Sinusoidal "
+                                          f"tracking: {amp * 1e3:.3g} mm at {freq:g} Hz"),
+            out / "fig_sine.png", "Sinusoidal tracking (cf. paper Fig. 11)")
+    fig = plots.plot_bars({"max |error| (paper's 'MAE')": {
+        LABELS[c]: _plot_value(_mm(track[c]["max_abs_error_m"])) for c in CONTROLLERS},
+        "mean |error|": {LABELS[c]: _plot_value(_mm(track[c]["mae_m"])) for c in CONTROLLERS}},
+        "tracking error [mm]", "Sinusoidal tracking errors (cf. paper Fig. 12)")
     doc.figure(plots.save(fig, out / "fig_tracking_errors.png"),
                "Tracking errors: the paper's MAE is the maximum absolute error")
     results["tracking"] = track
+    results["sine"] = {"amplitude_m": amp, "frequency_hz": freq}
     tick("sinusoidal tracking")
 
     # 6. Bar charts (Figs. 8, 9).
-    cats = [f"{s * 1e3:g} mm" for s in STEPS]
-    os_mm = {LABELS[c]: {cat: steps[s][c]["overshoot_m"] * 1e3 for cat, s in zip(cats, STEPS,
-                                                                              strict=True)}
-             for c in CONTROLLERS}
-    ts1 = {LABELS[c]: {cat: steps[s][c]["settling_time_first_entry_s"]
-                       for cat, s in zip(cats, STEPS, strict=True)} for c in CONTROLLERS}
-    ts = {LABELS[c]: {cat: steps[s][c]["settling_time_s"] for cat, s in zip(cats, STEPS,
-                                                                         strict=True)}
-          for c in CONTROLLERS}
-    doc.figure(plots.save(plots.plot_bars(os_mm, "overshoot [mm]", "Overshoot (cf. Fig. 8)"),
+    cats = [_label(model, s) for s in STEPS_M]
+
+    def bars(key, scale=1.0):
+        return {LABELS[c]: {cat: _plot_value(None if steps[s][c][key] is None
+                                             else steps[s][c][key] * scale)
+                            for cat, s in zip(cats, STEPS_M, strict=True)} for c in CONTROLLERS}
+
+    doc.figure(plots.save(plots.plot_bars(bars("overshoot_m", 1e3), "overshoot [mm]",
+                                          "Overshoot (cf. Fig. 8)"),
                           out / "fig_overshoot.png"), "Overshoot per controller and step")
-    doc.figure(plots.save(plots.plot_bars(ts1, "settling time [s]",
+    doc.figure(plots.save(plots.plot_bars(bars("settling_time_first_entry_s"),
+                                          "settling time [s]",
                                           "Settling, first entry into ±1 % (paper's, Fig. 9)"),
-                          out / "fig_settling_first.png"), "Settling time, first entry ±1 %")
-    doc.figure(plots.save(plots.plot_bars(ts, "settling time [s]",
+                          out / "fig_settling_first.png"),
+               "Settling time, first entry ±1 % (a missing bar: never settled)")
+    doc.figure(plots.save(plots.plot_bars(bars("settling_time_s"), "settling time [s]",
                                           "Settling, last entry into ±1 % (usual definition)"),
-                          out / "fig_settling_last.png"), "Settling time, last entry ±1 %")
+                          out / "fig_settling_last.png"),
+               "Settling time, last entry ±1 % (a missing bar: never settled)")
     tick("bar charts")
 
     # 7. Damping-ratio selection: xi_max sweep (Fig. 5), xi(e, delta) (Fig. 2), delta.
@@ -216,13 +410,15 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     sweep_runs = {}
     for xm in xi_sweep:
         d = design.replace(dvsmc=replace(design.dvsmc, xi_min=0.0, xi_max=xm))
-        r = simulate(model, "dvsmc", 0.05, duration=t_step, design=d)
-        sweep[xm], sweep_runs[f"ξmax = {xm:g}"] = _metrics(r), r
+        r, sweep[xm] = runs_log.run(f"DV-SMC ξmin = 0, ξmax = {xm:g}, {_label(model, big)} step",
+                                    "dvsmc", big, duration=t_step, design=d)
+        sweep_runs[f"ξmax = {xm:g}"] = r
     doc.heading("4. Damping-ratio selection")
-    doc.figure(plots.save(plots.plot_step_comparison(sweep_runs, title="DV-SMC, ξmin = 0, "
-                                                     "50 mm step", zoom=True),
-                          out / "fig_xi_max_sweep.png"), "ξmax sweep (cf. paper Fig. 5)")
-    e = np.linspace(0.0, 0.05, 101)
+    _figure(doc, sweep_runs,
+            lambda d: plots.plot_step_comparison(d, title="DV-SMC, ξmin = 0, "
+                                                 f"{_label(model, big)} step", zoom=True),
+            out / "fig_xi_max_sweep.png", "ξmax sweep (cf. paper Fig. 5)")
+    e = np.linspace(0.0, big, 101)
     deltas = np.logspace(0, 7, 57)
     xi_of = sp.lambdify((laws.E0, laws.delta), laws.gamma(laws.E0).subs({
         laws.omega_n: 0.5, laws.xi_min: design.dvsmc.xi_min,
@@ -235,12 +431,13 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     delta_res = {}
     for dl in delta_sweep:
         d = design.replace(dvsmc=replace(design.dvsmc, delta=dl))
-        delta_res[dl] = {f"{s * 1e3:g}mm": _metrics(simulate(model, "dvsmc", s,
-                                                             duration=t_step, design=d))
-                         for s in (0.005, 0.05)}
+        delta_res[dl] = {_key(s): runs_log.run(f"DV-SMC δ = {dl:g}, {_label(model, s)} step",
+                                               "dvsmc", s, duration=t_step, design=d)[1]
+                         for s in (small, big)}
     fig = plots.plot_lines(list(delta_sweep),
-                           {f"{k} step": [delta_res[dl][k]["overshoot_m"] * 1e3
-                                          for dl in delta_sweep] for k in ("5mm", "50mm")},
+                           {f"{_label(model, s)} step": [
+                               _plot_value(_mm(delta_res[dl][_key(s)]["overshoot_m"]))
+                               for dl in delta_sweep] for s in (small, big)},
                            "δ [1/m²]", "overshoot [mm]", "DV-SMC overshoot against δ",
                            logx=True)
     doc.figure(plots.save(fig, out / "fig_delta_sensitivity.png"), "Sensitivity to δ")
@@ -251,17 +448,19 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     # 8. Beyond the paper.
     extra = {}
     d1 = design.replace(smc=replace(design.smc, xi=1.0))
-    extra["smc_xi_1"] = {f"{s * 1e3:g}mm": _metrics(simulate(model, "smc", s, duration=t_step,
-                                                             design=d1)) for s in STEPS}
+    extra["smc_xi_1"] = {_key(s): runs_log.run(f"SMC ξ = 1, {_label(model, s)} step", "smc", s,
+                                               duration=t_step, design=d1)[1] for s in STEPS_M}
     for law in ("continuous", "sampled"):
         for c in ("smc", "dvsmc"):
-            extra[f"{c}_{law}"] = {f"{s * 1e3:g}mm": _metrics(simulate(
-                model, c, s, duration=t_step, design=design, law=law)) for s in STEPS}
+            extra[f"{c}_{law}"] = {_key(s): runs_log.run(
+                f"{LABELS[c]} {law} law, {_label(model, s)} step", c, s, duration=t_step,
+                design=design, law=law)[1] for s in STEPS_M}
     for c in ("smc", "dvsmc"):  # the law alone: true states instead of the ESO's estimates
-        extra[f"{c}_true_states"] = {f"{s * 1e3:g}mm": _metrics(simulate(
-            model, c, s, duration=t_step, design=design, estimates="true")) for s in STEPS}
-    printed = simulate(model, "dvsmc", 0.05, duration=t_step, design=design, law="printed",
-                       on_divergence="return")
+        extra[f"{c}_true_states"] = {_key(s): runs_log.run(
+            f"{LABELS[c]} true states, {_label(model, s)} step", c, s, duration=t_step,
+            design=design, estimates="true")[1] for s in STEPS_M}
+    printed, _ = runs_log.run(f"DV-SMC printed Eq. 21, {_label(model, big)} step", "dvsmc", big,
+                              duration=t_step, design=design, law="printed")
     extra["printed_eq21"] = {"diverged": bool(printed.meta.get("diverged", False)),
                              "t_end_s": float(printed.time[-1]),
                              "max_abs_x_m": float(np.nanmax(np.abs(printed.x)))}
@@ -269,7 +468,23 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     tick("beyond the paper")
 
     # 9. Report.
-    _comparison(doc, steps, sweep, track, extra)
+    _comparison(doc, steps, sweep, track, extra, status=runs_log.status, model=model)
+    problems = runs_log.problems()
+    results["problems"] = problems
+    results["runs"] = runs_log.status
+    doc.heading("7. Runs that diverged, left the stroke, did not settle or ended in a limit "
+                "cycle")
+    if problems:
+        doc.table(["run", "what", "detail"],
+                  [[st["label"], _problem([st]).split(" (")[0], "; ".join(
+                      ([f"diverged at t = {st['diverged']:.4g} s"] if st["diverged"] is not None
+                       else []) + st["warnings"][:1]
+                      + ([f"settling time {fmt(st['settling_time_s'])} s"]
+                         if st.get("step") and st["diverged"] is None and not st["warnings"]
+                         else []))] for st in problems])
+    else:
+        doc.paragraph(f"None: all {len(runs_log.status)} runs stayed in the stroke, finite, and "
+                      "every step settled off the limits.")
     results["wall_s"] = time.perf_counter() - tick.t0
     (out / "results.json").write_text(json.dumps(jsonable(results), indent=1))
     doc.write(out)
@@ -277,47 +492,74 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     return results
 
 
-def _yn(ok: bool) -> str:
-    return "reproduced" if ok else "not reproduced"
-
-
-def _comparison(doc: Report, steps, sweep, track, extra) -> None:
-    """The table that sets this run's numbers beside the published ones, row by row."""
+def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=None) -> None:
+    """The table that sets this run's numbers beside the published ones, row by row, and the
+    verdict on each claim (:func:`claim_verdict`; ``status``: :attr:`Runs.status`)."""
     doc.heading("5. This toolkit beside the paper")
+    paper = model is None or model.name == PAPER_MODEL
+    steps_m = sorted(steps)
+    big = steps_m[-1]
+
+    def label(s):
+        return f"{s * 1e3:g} mm" if model is None else _label(model, s)
+
+    def st(run_label, m):
+        if status is not None and run_label in status:
+            return status[run_label]
+        return {"label": run_label, "settling_time_s": m.get("settling_time_s")}
+
     rows = []
-    for s in STEPS:
+    for s in steps_m:
         for c in CONTROLLERS:
             m = steps[s][c]
-            p_os = PAPER["exp_overshoot_mm"][c][s]
-            p_ts = PAPER["exp_settling_first_s"][c][s]
-            rows.append([f"{s * 1e3:g} mm", LABELS[c], m["overshoot_m"] * 1e3, p_os,
-                         PAPER["sim_overshoot_pct"].get(c, {}).get(s), m["overshoot_pct"],
-                         m["settling_time_first_entry_s"], "> 1" if p_ts is None else p_ts,
-                         m["settling_time_s"]])
+            p_os = PAPER["exp_overshoot_mm"][c].get(s) if paper else None
+            p_ts = PAPER["exp_settling_first_s"][c].get(s, "–") if paper else "–"
+            rows.append([label(s), LABELS[c], _mm(m["overshoot_m"]), p_os,
+                         PAPER["sim_overshoot_pct"].get(c, {}).get(s) if paper else None,
+                         m["overshoot_pct"], m["settling_time_first_entry_s"],
+                         "> 1" if p_ts is None else p_ts, m["settling_time_s"]])
     doc.table(["step", "controller", "overshoot [mm]", "paper exp. [mm] (Fig. 8)",
                "paper sim. [%] (Fig. 4)", "overshoot [%]", "settling first ±1 % [s]",
                "paper [s] (Fig. 9)", "settling last ±1 % [s]"], rows)
-    dv_none = all(steps[s]["dvsmc"]["overshoot_pct"] < 0.5 for s in STEPS)
-    dv_le_smc = all(steps[s]["dvsmc"]["overshoot_m"] <= steps[s]["smc"]["overshoot_m"] + 1e-6
-                    for s in STEPS)
-    smc_os = all(steps[s]["smc"]["overshoot_pct"] > 5.0 for s in STEPS)
-    dv_faster = all(steps[s]["dvsmc"]["settling_time_first_entry_s"]
-                    <= steps[s]["smc"]["settling_time_first_entry_s"] for s in STEPS)
-    # Fig. 5: settling (the paper's first-entry definition) falls as xi_max grows.
-    st = [sweep[x]["settling_time_first_entry_s"] for x in sorted(sweep)]
-    fig5 = all(b <= a for a, b in zip(st, st[1:], strict=False)) and st[-1] < st[0]
+
+    def of(*cs):
+        return [st(f"{LABELS[c]}, {label(s)} step", steps[s][c]) for s in steps_m for c in cs]
+
+    sweep_st = [st(f"DV-SMC ξmin = 0, ξmax = {x:g}, {label(big)} step", sweep[x])
+                for x in sorted(sweep)]
+
+    def fig5():
+        # Fig. 5: settling (the paper's first-entry definition) falls as xi_max grows.
+        t = [sweep[x]["settling_time_first_entry_s"] for x in sorted(sweep)]
+        return all(b <= a for a, b in zip(t, t[1:], strict=False)) and t[-1] < t[0]
+
+    where = "5/15/50 mm" if paper else "5/15/50 % of the stroke"
     claims = [
-        ["DV-SMC has no overshoot (< 0.5 %) on 5/15/50 mm", _yn(dv_none)],
-        ["DV-SMC overshoot ≤ SMC (ξ = 0.707) on every step", _yn(dv_le_smc)],
-        ["SMC (ξ = 0.707) overshoots > 5 % on every step (Fig. 4: 6.7–12 %)", _yn(smc_os)],
-        ["DV-SMC settles first (first entry ±1 %) on every step (Fig. 9)", _yn(dv_faster)],
-        ["larger ξmax settles faster, first entry ±1 % (Fig. 5: 0.8 s → 0.3 s)", _yn(fig5)],
+        [f"DV-SMC has no overshoot (< 0.5 %) on {where}", claim_verdict(
+            lambda: all(steps[s]["dvsmc"]["overshoot_pct"] < 0.5 for s in steps_m),
+            of("dvsmc"))],
+        ["DV-SMC overshoot ≤ SMC (ξ = 0.707) on every step", claim_verdict(
+            lambda: all(steps[s]["dvsmc"]["overshoot_m"] <= steps[s]["smc"]["overshoot_m"]
+                        + 1e-6 for s in steps_m), of("dvsmc", "smc"))],
+        ["SMC (ξ = 0.707) overshoots > 5 % on every step (Fig. 4: 6.7–12 %)", claim_verdict(
+            lambda: all(steps[s]["smc"]["overshoot_pct"] > 5.0 for s in steps_m), of("smc"))],
+        ["DV-SMC settles first (first entry ±1 %) on every step (Fig. 9)", claim_verdict(
+            lambda: all(steps[s]["dvsmc"]["settling_time_first_entry_s"]
+                        <= steps[s]["smc"]["settling_time_first_entry_s"] for s in steps_m),
+            of("dvsmc", "smc"))],
+        ["larger ξmax settles faster, first entry ±1 % (Fig. 5: 0.8 s → 0.3 s)",
+         claim_verdict(fig5, sweep_st)],
     ]
     doc.table(["claim of the paper", "this run"], claims)
+    doc.paragraph("A claim reads 'reproduced' or 'not reproduced' only when every run it rests "
+                  "on stayed in the stroke, did not diverge, settled and ended off the limits; "
+                  "otherwise it reads 'failed' or 'not applicable' with the reason and the "
+                  "runs (section 7).")
     doc.paragraph(
         "Why results differ: the paper gives none of its PID gains, ωn, ε, φ, ESO gains or τ, "
         "and Table 1's Ks cannot be what it simulated; this run uses the toolkit's tuned "
-        "default design (section 3) on the corrected model, sampled at 200 Hz with the 40 Hz "
+        f"default design (section 3) on {model_phrase(model) if model else 'the model'}, "
+        "sampled at 200 Hz with the 40 Hz "
         "feedback filter. The default ESO (bandwidth of the base polynomial, model-assisted) "
         "leaves one slow estimation-error pole (see `eha-design check`), which slows the "
         "final approach of SMC and DV-SMC alike and removes their overshoot here; with the "
@@ -325,20 +567,20 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
         "and the DV surface's advantage can be judged on the law alone.")
     doc.heading("6. Beyond the paper", level=3)
     brow = []
-    for key, label in (("smc_xi_1", "SMC ξ = 1"), ("smc_continuous", "SMC, continuous law"),
+    for key, name in (("smc_xi_1", "SMC ξ = 1"), ("smc_continuous", "SMC, continuous law"),
                        ("smc_sampled", "SMC, sampled-data law"),
                        ("dvsmc_continuous", "DV-SMC, continuous law"),
                        ("dvsmc_sampled", "DV-SMC, sampled-data law"),
                        ("smc_true_states", "SMC, true states (no ESO)"),
                        ("dvsmc_true_states", "DV-SMC, true states (no ESO)")):
-        brow.append([label] + [f"{extra[key][f'{s * 1e3:g}mm']['overshoot_m'] * 1e3:.3f} / "
-                               f"{fmt(extra[key][f'{s * 1e3:g}mm']['settling_time_s'])}"
-                               for s in STEPS])
-    doc.table(["variant"] + [f"{s * 1e3:g} mm: overshoot [mm] / settling [s]" for s in STEPS],
+        brow.append([name] + [f"{fmt(_mm(extra[key][_key(s)]['overshoot_m']))} / "
+                              f"{fmt(extra[key][_key(s)]['settling_time_s'])}"
+                              for s in steps_m])
+    doc.table(["variant"] + [f"{label(s)}: overshoot [mm] / settling [s]" for s in steps_m],
               brow)
     p = extra["printed_eq21"]
     doc.paragraph(
-        f"The literal printed Eq. 21 (DV-SMC, 50 mm): the run "
+        f"The literal printed Eq. 21 (DV-SMC, {label(big)}): the run "
         f"{'diverged' if p['diverged'] else 'did not diverge'} (stopped at t = "
         f"{p['t_end_s']:.3f} s, max |x| = {p['max_abs_x_m'] * 1e3:.1f} mm): its sign slips "
         "push σ away from the surface (errata, section 2).")
@@ -348,5 +590,6 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
         "The δ sweep above runs both.")
     doc.table(["tracking", "max |error| [mm] (paper's MAE)", "mean |error| [mm]",
                "MSE [mm²]"],
-              [[LABELS[c], track[c]["max_abs_error_m"] * 1e3, track[c]["mae_m"] * 1e3,
-                track[c]["mse_m2"] * 1e6] for c in CONTROLLERS])
+              [[LABELS[c], _mm(track[c]["max_abs_error_m"]), _mm(track[c]["mae_m"]),
+                None if track[c]["mse_m2"] is None else track[c]["mse_m2"] * 1e6]
+               for c in CONTROLLERS])

@@ -548,11 +548,13 @@ def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTION
                            on_divergence="return", **options)
         diverged = bool(res.meta.get("diverged"))
         x = res.x
-        step = target - float(x[0])
-        ts = settling_time_last_entry(res.time, x, target, band=band, step=step)
+        ts, os_pct = math.inf, math.nan
+        if len(x) > 1:  # a run that diverged at once has nothing to measure
+            ts = settling_time_last_entry(res.time, x, target, band=band,
+                                          step=target - float(x[0]))
+            os_pct = overshoot(res.time, x, float(x[0]), target)[1]
         if diverged:
             ts = math.inf
-        os_pct = overshoot(res.time, x, float(x[0]), target)[1]
         tail = res.time >= res.time[-1] - T / 3
         lim = {k: float(np.mean(res.flags[k][tail])) for k in LIMIT_FLAGS}
         runs.append(StepRun(float(fr), target, float(res.time[-1]), settle_by, float(ts),
