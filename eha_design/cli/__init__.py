@@ -34,6 +34,7 @@ COMMANDS = {
     "tune-pid": "tune_pid",
     "optimise": "optimise",
     "reproduce": "reproduce",
+    "sweep": "sweep",
 }
 
 
