@@ -192,19 +192,32 @@ def _bad_and_good_designs(model):
     }
 
 
-@pytest.mark.parametrize("model_name", ["wang2021", "compact_eha", "fast_eha"])
+#: Models that get the whole design set; every other model in models/ gets a cheaper subset
+#: (CI time): the default PID, a PID at the current limit, the default SMC.
+FULL_SET = ("wang2021", "compact_eha", "fast_eha")
+CHEAP_SET = (("pid", "default"), ("pid", "kp x4: limit cycle at the current limit"),
+             ("smc", "default"))
+
+
+@pytest.mark.parametrize("model_name", sorted({*FULL_SET, *(p.stem for p in
+                                                            MODELS_DIR.glob("*.toml"))}))
 def test_check_passes_exactly_the_designs_whose_runs_settle_in_the_stroke(model_name,
                                                                           fast_model):
-    model = fast_model if model_name == "fast_eha" else load_model(model_name)
+    model = fast_model if model_name == "fast_eha" else load_model(MODELS_DIR /
+                                                                   f"{model_name}.toml")
     seen = set()
     for (controller, label), design in _bad_and_good_designs(model).items():
+        if model_name not in FULL_SET and (controller, label) not in CHEAP_SET:
+            continue
         ok, loop, _ = _loop_verdict(model, design, controller)
         truth = perturbed_runs_settle(model, design, controller)
-        seen.add((ok, truth))
+        seen.add(ok)
         assert ok == truth, (model_name, controller, label, [
             (r.name, r.value, r.detail) for r in failures(loop)])
-    # the set exercises both verdicts on every model
-    assert {v for v, _ in seen} == {True, False}
+    # the bad designs fail everywhere; on the main models a good design passes too
+    assert False in seen
+    if model_name in FULL_SET:
+        assert True in seen
 
 
 def test_bad_designs_fail_naming_quantity_value_and_limit(wang):

@@ -156,25 +156,36 @@ def test_paper_study_records_end_stops_and_says_corrected(study):
     assert any(st["end_stops"] for st in res["problems"]) == ("end stop" in section7)
 
 
-def test_reproduce_finishes_on_a_model_whose_runs_diverge(tmp_path, capsys):
-    # compact_eha with a 1 kg load: hydraulic mode ~7800 rad/s, beyond what the default RK4
-    # substeps resolve, so every run diverges within a sample; the study must still report
-    from pathlib import Path
+def test_reproduce_finishes_when_runs_diverge(tmp_path, capsys, monkeypatch):
+    # The study's SMC/DV-SMC runs are made with the paper's literal printed laws (Eq. 14 /
+    # Eq. 21), whose sign slips push sigma away from the surface (errata): they diverge. The
+    # study must still write its report, list the divergences and judge no claim on them.
+    from eha_design.sim.run import simulate as real_simulate
+    from eha_design.study import reproduction
+    from eha_design.verify.checks import check_design as real_check
 
-    text = (Path(__file__).resolve().parents[1] / "models" / "compact_eha.toml").read_text()
-    text = text.replace('name = "compact_eha"', 'name = "fast_eha"').replace(
-        "mass = 50.0 ", "mass = 1.0 ").replace("volume = 4.0e-5 ", "volume = 2e-5 ")
-    path = tmp_path / "fast_eha.toml"
-    path.write_text(text)
+    def printed(model, controller, reference, **kw):
+        if controller in ("smc", "dvsmc") and kw.get("estimates", "eso") == "eso":
+            kw["law"] = "printed"
+        return real_simulate(model, controller, reference, **kw)
+
+    monkeypatch.setattr(reproduction, "simulate", printed)
+    # the design checks are no part of this test (tests/test_closed_loop.py): algebraic only
+    monkeypatch.setattr(reproduction, "check_design",
+                        lambda m, d: real_check(m, d, closed_loop=False))
     out = tmp_path / "out"
-    assert main(["reproduce", "--model", str(path), "--out", str(out), "--quick"]) == 0
+    assert main(["reproduce", "--model", "compact_eha", "--out", str(out), "--quick"]) == 0
     assert "run(s) diverged, left the stroke" in capsys.readouterr().err
     res = json.loads((out / "results.json").read_text())
     md = (out / "report.md").read_text()
-    stroke = load_model(path).cylinder.stroke
+    stroke = load_model("compact_eha").cylinder.stroke
     np.testing.assert_allclose(res["steps_m"], [0.05 * stroke, 0.15 * stroke, 0.5 * stroke])
-    assert "corrected" not in md and "the model 'fast_eha'" in md
-    claims = md.split("claim of the paper")[1].split("\n\n")[0]
-    assert "reproduced" not in claims.replace("not reproduced", "")
-    assert "failed: divergence" in claims
-    assert res["problems"] and all(st["label"] in md for st in res["problems"])
+    assert "corrected" not in md and "the model 'compact_eha'" in md
+    diverged = [st for st in res["problems"] if st["diverged"] is not None]
+    assert diverged and all(st["label"] in md.split("## 7.")[1] for st in diverged)
+    claims = dict(line.strip("|").split(" | ") for line in
+                  md.split("| claim of the paper | this run |\n|---|---|\n")[1]
+                  .split("\n\n")[0].splitlines())
+    for claim, verdict in claims.items():
+        if claim.startswith(("DV-SMC", "SMC", "larger")):  # every one rests on SMC/DV-SMC runs
+            assert verdict.startswith(("failed", "not applicable")), (claim, verdict)
