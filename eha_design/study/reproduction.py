@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
+from ..choices import Controller
 from ..controller import laws
 from ..errors import ParameterError
 from ..model.derived import derived_quantities, plausibility
@@ -43,11 +44,30 @@ from ..sim.run import EndStopWarning, simulate
 from ..tuning.resolve import design_for
 from ..verify import errata
 from ..verify.checks import check_design
+from .paper import PAPER
 from .report import Report, fmt
+
+__all__ = [
+    "CONTROLLERS",
+    "PAPER_MODEL",
+    "SINE_FRACTIONS",
+    "STROKE_FRACTIONS",
+    "Runs",
+    "claim_verdict",
+    "model_phrase",
+    "steps_for",
+    "DELTA_SWEEP",
+    "LABELS",
+    "SINE",
+    "STEPS",
+    "XI_MAX_SWEEP",
+    "reproduce",
+]
 
 #: Step sizes of the paper [m].
 STEPS = (0.005, 0.015, 0.05)
-CONTROLLERS = ("pid", "smc", "dvsmc")
+#: The paper's three controllers, in its order.
+CONTROLLERS = (Controller.PID.value, Controller.SMC.value, Controller.DVSMC.value)
 LABELS = {"pid": "PID (3 loops)", "smc": "SMC ξ=0.707", "dvsmc": "DV-SMC"}
 XI_MAX_SWEEP = (0.5, 0.65, 0.8, 0.9, 1.0)
 DELTA_SWEEP = (1.0, 1e2, 1e3, 1e4, 1e5, 1e6)
@@ -166,19 +186,6 @@ def claim_verdict(holds: bool, statuses) -> str:
     ok = holds() if callable(holds) else holds  # evaluated only on numbers that exist
     return "reproduced" if ok else "not reproduced"
 
-#: Published values (SPEC §8), the only numbers not computed here.
-PAPER = {
-    "sim_overshoot_pct": {"smc": {0.05: 12.0, 0.015: 6.7, 0.005: 6.7},
-                          "dvsmc": {0.05: 0.0, 0.015: 0.0, 0.005: 0.0}},
-    "exp_overshoot_mm": {"dvsmc": {0.005: 0.0, 0.015: 0.0, 0.05: 0.0},
-                         "smc": {0.005: 0.1, 0.015: 0.23, 0.05: 1.45},
-                         "pid": {0.005: 0.12, 0.015: 0.37, 0.05: 1.44}},
-    # Fig. 9, settling "first time within ±1 %" [s]; None: "> 1 s" (longer than the record).
-    "exp_settling_first_s": {"dvsmc": {0.005: 0.72, 0.015: 0.5, 0.05: 0.71},
-                             "smc": {0.005: None, 0.015: 1.16, 0.05: 1.46},
-                             "pid": {0.005: None, 0.015: 1.415, 0.05: 1.45}},
-    "fig5_settling_s": {0.5: 0.8, 1.0: 0.3},
-}
 
 
 class _Progress:
@@ -249,17 +256,26 @@ def reproduce(model: Model | str = DEFAULT_MODEL, out_dir: str | Path = "reprodu
     model = load_model(model) if not isinstance(model, Model) else model
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    with warnings.catch_warnings():
-        # end stops are recorded per run (Runs) and reported; other numerical chatter of the
-        # plots and solvers is not a finding
-        warnings.simplefilter("ignore")
-        results = _reproduce(model, out, quick, progress)
+    # Recorded, not silenced: every warning of the runs goes into the report and results.json
+    # (end stops per run, in section 7, through Runs).
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        results = _reproduce(model, out, quick, progress, caught)
     bad = results["problems"]
     if bad:
         warnings.warn(f"reproduce on {model.name}: {len(bad)} run(s) diverged, left the stroke, "
                       f"did not settle or ended in a limit cycle (listed in {out}/report.md, "
                       "section 7)", UserWarning, stacklevel=2)
     return results
+
+
+def _warning_summary(caught: list) -> list[dict]:
+    """The recorded warnings, one entry per (category, message) with its count."""
+    counts: dict[tuple[str, str], int] = {}
+    for w in caught:
+        key = (w.category.__name__, str(w.message))
+        counts[key] = counts.get(key, 0) + 1
+    return [{"category": c, "message": m, "count": n} for (c, m), n in counts.items()]
 
 
 def _horizons(model: Model, quick: bool) -> tuple[float, float]:
@@ -277,7 +293,8 @@ def _horizons(model: Model, quick: bool) -> tuple[float, float]:
     return (settle, t_sine) if quick else (full, 2 * t_sine)
 
 
-def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
+def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
+               caught: list | None = None) -> dict:
     t_step, t_sine = _horizons(model, quick)
     STEPS_M = steps_for(model)
     big, small = STEPS_M[-1], STEPS_M[0]
@@ -485,6 +502,11 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     else:
         doc.paragraph(f"None: all {len(runs_log.status)} runs stayed in the stroke, finite, and "
                       "every step settled off the limits.")
+    results["warnings"] = _warning_summary(caught or [])
+    doc.paragraph(f"Warnings raised during the study: {len(results['warnings']) or 'none'}"
+                  + ("." if not results["warnings"] else " (also in results.json):"))
+    doc.bullets([f"{w['category']} (x{w['count']}): {w['message']}"
+                 for w in results["warnings"]])
     results["wall_s"] = time.perf_counter() - tick.t0
     (out / "results.json").write_text(json.dumps(jsonable(results), indent=1))
     doc.write(out)
