@@ -65,6 +65,8 @@ CALLS = {
         "eha_design.optimise.config", fromlist=["x"]).config_for(m).replace(nope=1),
     "eha_design.sim.results.BatchResult.metrics": lambda m: _batch().metrics(nope=1),
     "eha_design.sim.results.BatchResult.plot": lambda m: _batch().plot(nope=1),
+    "eha_design.study.reproduction.Runs.run": lambda m: importlib.import_module(
+        "eha_design.study.reproduction").Runs(m).run("x", "pid", 0.01, duration=0.01, nope=1),
     "eha_design.verify.checks.check_all": lambda m: _checks().check_all(m, _design(), nope=1),
     "eha_design.verify.checks.check_design": lambda m: _checks().check_design(m, _design(),
                                                                               nope=1),
