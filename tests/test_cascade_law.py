@@ -235,3 +235,16 @@ def test_check_reports_and_judges_the_kalman_error_poles(model, design):
     bad = kalman_rows(slow)
     row = bad["Kalman filter: slowest error mode >= 1 omega_n"]
     assert not row.passed and row.value < design.dvsmc.omega_n and "decay rates" in row.detail
+
+
+def test_build_step_takes_a_structure():
+    """A Structure builds the same step as its fields given as keywords (same named inputs and
+    outputs, same numbers at a random point)."""
+    s = graph.Structure("smc", law="cascade", n_sub=4)
+    a = graph.build_step(s, sample_time=0.005)
+    b = graph.build_step("smc", law="cascade", n_sub=4, sample_time=0.005)
+    assert a.name_in() == b.name_in() and a.name_out() == b.name_out()
+    rng = np.random.default_rng(7)
+    args = [rng.normal(size=a.size_in(k)) for k in range(a.n_in())]
+    for x, y in zip(a(*args), b(*args), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

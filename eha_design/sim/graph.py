@@ -45,6 +45,12 @@ from ..controller import cascade_law, laws, observer
 from ..errors import DesignError
 from ..model.plant import DYNAMIC_KEYS, coefficient_function, plant_function
 
+__all__ = ["AUX", "AUX_NAMES", "CONTROLLERS", "ESTIMATE_SOURCES", "GAIN_NAMES", "HELD",
+           "HELD_NAMES", "IDX", "KF", "LAWS", "N_CONT", "N_PLANT_LOOP", "N_STATE",
+           "OBSERVER_INPUTS", "OUT", "OUT_NAMES", "STATE_LABELS", "Structure", "ZH", "build_parts",
+           "build_step", "check_controller", "drive_rhs_function", "eso_zoh_function",
+           "gain_names", "law_function", "model_coefficient_function"]
+
 CONTROLLERS = Controller.values()
 #: SMC/DV-SMC laws: the paper's derived continuous law, its printed Eq. 14/21, the sampled-data
 #: law on the reduced model (all three with the ESO), and the cascade law on the discrete model
@@ -93,6 +99,13 @@ AUX_NAMES = (
     "friction_velocity",  # m/s, v_eps of the tanh regularisation
     "Q_un",               # m^3/s, unmodelled flow loss
 )  # fmt: skip
+
+AUX = {name: k for k, name in enumerate(AUX_NAMES)}
+#: The values held over a sample inside the step (the ``held`` vector of ``_Parts.rhs``).
+HELD_NAMES = ("u_hold", "y", "u_obs", "F_L", "noise")
+HELD = {name: k for k, name in enumerate(HELD_NAMES)}
+#: Where the ESO's estimates sit in xc.
+ZH = slice(IDX["zh1"], IDX["zh4"] + 1)
 
 #: Per-sample outputs of the step function.
 OUT_NAMES = (
@@ -262,19 +275,19 @@ class _Parts:
         """Inner-loop signals at continuous state ``c`` with the held sample values
         (``i_ref_held`` / ``U_held``: outputs of a discrete speed / current loop)."""
         s = self.s
-        u_hold = held[0]
+        u_hold = held[HELD["u_hold"]]
         omega, cur = c[3], c[4]
         if s.controller == "open-loop":
             v_c = u_hold
-            U = _clip(v_c, aux[0])
+            U = _clip(v_c, aux[AUX["bus_voltage"]])
             return {"U": U, "v_c": v_c, "i_ref": cur, "v_s": cur}
         kg = self.names(g)
         e_w = u_hold - omega
         v_s = kg["speed_kp"] * e_w + c[IDX["speed_integral"]]
-        i_ref = _clip(v_s, aux[1]) if i_ref_held is None else i_ref_held
+        i_ref = _clip(v_s, aux[AUX["current_limit"]]) if i_ref_held is None else i_ref_held
         e_i = i_ref - cur
         v_c = kg["current_kp"] * e_i + c[IDX["current_integral"]]
-        U = _clip(v_c, aux[0]) if U_held is None else U_held
+        U = _clip(v_c, aux[AUX["bus_voltage"]]) if U_held is None else U_held
         return {"U": U, "v_c": v_c, "i_ref": i_ref, "v_s": v_s, "e_w": e_w, "e_i": e_i}
 
     def rhs(self, c, held, p, g, cm, aux, with_eso=True, i_ref_held=None, U_held=None):
@@ -290,11 +303,12 @@ class _Parts:
         a = self.algebra(c, held, g, aux, i_ref_held, U_held)
         x = c[0:5]
         v = x[1]
-        fric = aux[5]
+        fric = aux[AUX["friction_force"]]
         if s.friction:
-            fric = fric + (aux[6] + (aux[7] - aux[6]) * ca.exp(-(v / aux[8]) ** 2)) * ca.tanh(
-                v / aux[9])
-        dx = plant_function()(x, a["U"], p, held[3], fric, aux[10])[0]
+            fc, fs = aux[AUX["coulomb_friction"]], aux[AUX["static_friction"]]
+            vs, veps = aux[AUX["stribeck_velocity"]], aux[AUX["friction_velocity"]]
+            fric = fric + (fc + (fs - fc) * ca.exp(-(v / vs) ** 2)) * ca.tanh(v / veps)
+        dx = plant_function()(x, a["U"], p, held[HELD["F_L"]], fric, aux[AUX["Q_un"]])[0]
         d = [dx]
         if s.controller == "open-loop":
             d.append(ca.DM.zeros(2, 1))
@@ -306,16 +320,17 @@ class _Parts:
             d.append(_aw(kg["current_ki"], kg["current_kp"], a["e_i"], a["U"], a["v_c"])
                      if U_held is None else ca.SX(0))
         if s.filtered:
-            wc = aux[4]
+            wc = aux[AUX["filter_omega_c"]]
             yf, dyf = c[IDX["filter_y"]], c[IDX["filter_dy"]]
-            d += [dyf, wc**2 * (x[0] + held[4] - yf) - math.sqrt(2.0) * wc * dyf]
+            d += [dyf, wc**2 * (x[0] + held[HELD["noise"]] - yf) - math.sqrt(2.0) * wc * dyf]
         else:
             d.append(ca.DM.zeros(2, 1))
         if not with_eso:
             return ca.vertcat(*d), a
         if s.uses_observer:
             L = self.block(g, _OBS)
-            d.append(observer.eso_casadi(s.variant)(c[9:13], held[1], held[2], cm, L))
+            d.append(observer.eso_casadi(s.variant)(c[ZH], held[HELD["y"]], held[HELD["u_obs"]],
+                                                    cm, L))
         else:
             d.append(ca.DM.zeros(4, 1))
         return ca.vertcat(*d), a
@@ -325,7 +340,7 @@ class _Parts:
         x = xc[0:5]
         c = xc[:N_CONT]
         held = ca.vertcat(x[3], x[0], x[3], fl, 0)
-        dx, jac, _ = plant_function()(x, 0, p, fl, aux[5], aux[10])
+        dx, jac, _ = plant_function()(x, 0, p, fl, aux[AUX["friction_force"]], aux[AUX["Q_un"]])
         # z3' along the field: the voltage does not enter the acceleration's derivative.
         dc, _ = self.rhs(c, held, p, ca.DM.zeros(self.ng), cm, aux)
         z3 = dx[1]
@@ -363,16 +378,17 @@ class _Parts:
             meas = ca.vertcat(y, x[3], x[4])
             u_raw, sigma, xh = ctrl(ref, meas, xc[KF], xc[IDX["previous_u_star"]],
                                     self.data(g), self.law_gains(g), kg["move_weight"],
-                                    ca.vertcat(aux[2], aux[1]), kg["speed_kp"], aux[0],
+                                    ca.vertcat(aux[AUX["speed_limit"]], aux[AUX["current_limit"]]),
+                                    kg["speed_kp"], aux[AUX["bus_voltage"]],
                                     kg["current_kp"])
             disc["kalman"] = xh
         else:
             law = law_function(s, Ts)
-            zh = xc[9:13] if s.estimates == "eso" else self.true_estimates(xc, p, fl, cm, aux)
+            zh = xc[ZH] if s.estimates == "eso" else self.true_estimates(xc, p, fl, cm, aux)
             u_raw, sigma = law(ref, zh, cm, self.law_gains(g))
-        u_lim = _clip(u_raw, aux[2])
+        u_lim = _clip(u_raw, aux[AUX["speed_limit"]])
         u_prev = xc[IDX["previous_u_star"]]
-        du = aux[3] * Ts
+        du = aux[AUX["speed_rate_limit"]] * Ts
         u = u_prev + _clip(u_lim - u_prev, du)
         if s.controller == "pid":
             # Conditional integration: freeze the integral while u* is limited and the error
@@ -406,7 +422,7 @@ _IN_NAMES = ["xc", "ref", "F_L", "noise", "p", "gains", "cm", "aux"]
 
 
 @cache
-def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat",
+def build_step(controller: str | Structure, *, law: str = "continuous", reaching: str = "sat",
                variant: str = "model", n_sub: int = 10, filtered: bool = True,
                observer_input: str = "omega", friction: bool = False, estimates: str = "eso",
                sample_time: float = 0.005, eso_input: bool = False, speed_updates: int = 0,
@@ -416,7 +432,10 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
 
     Parameters
     ----------
-    controller : {"pid", "smc", "dvsmc", "open-loop"}
+    controller : {"pid", "smc", "dvsmc", "open-loop"} or Structure
+        A :class:`Structure` gives every structural field at once (the keyword arguments
+        ``law`` .. ``horizon`` are then ignored; ``sample_time``, ``eso_input`` and
+        ``loop_input`` still apply).
     law : {"continuous", "printed", "sampled", "cascade"}
         SMC/DV-SMC law: the derived continuous-time law evaluated at the samples, the paper's
         Eq. 14/21 as printed, the sampled-data law on the reduced model (these three with the
@@ -461,8 +480,12 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
         ``step(xc[N_STATE], ref[4], F_L, noise, p[15], gains, cm[4], aux[11])
         -> (xc_next[N_STATE], out[len(OUT_NAMES)])``.
     """
-    s = Structure(controller, law, reaching, variant, n_sub, filtered, observer_input, friction,
-                  estimates, speed_updates, current_updates, horizon)
+    if isinstance(controller, Structure):  # the structure itself (its fields win)
+        s = controller
+    else:
+        s = Structure(controller, law, reaching, variant, n_sub, filtered, observer_input,
+                      friction, estimates, speed_updates, current_updates, horizon)
+    controller, n_sub = s.controller, s.n_sub
     if not (math.isfinite(sample_time) and sample_time > 0):
         raise DesignError(f"sample_time must be > 0 s; received {sample_time!r}")
     parts = _Parts(s)
@@ -487,13 +510,13 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
             kg = parts.names(g)
             a = parts.algebra(c, held, g, aux, i_hold, U_hold)
             if ms and j % (n_sub // ms) == 0:
-                i_hold = _clip(a["v_s"], aux[1])
+                i_hold = _clip(a["v_s"], aux[AUX["current_limit"]])
                 c = ca.vertcat(c[:5], c[5] + Ts / ms * _aw(kg["speed_ki"], kg["speed_kp"],
                                a["e_w"], i_hold, a["v_s"]), c[6:])
                 a = parts.algebra(c, held, g, aux, i_hold, U_hold)
             if mc and j % (n_sub // mc) == 0:
                 a = parts.algebra(c, held, g, aux, i_hold, None)
-                U_hold = _clip(a["v_c"], aux[0])
+                U_hold = _clip(a["v_c"], aux[AUX["bus_voltage"]])
                 c = ca.vertcat(c[:6], c[6] + Ts / mc * _aw(kg["current_ki"], kg["current_kp"],
                                a["e_i"], U_hold, a["v_c"]), c[7:])
         k1, a = parts.rhs(c, held, p, g, cm, aux, False, i_hold, U_hold)
@@ -531,10 +554,11 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
         "i_ref": a0["i_ref"],
         "voltage": a0["U"],
         "x_meas": y,
-        "voltage_peak": ca.fmin(v_peak, aux[0]),
-        "current_ref_peak": ca.fmin(i_peak, aux[1]) if limited else i_peak,
-        "voltage_saturated": ca.if_else(v_peak > aux[0], 1, 0),
-        "current_limited": ca.if_else(i_peak > aux[1], 1, 0) if limited else ca.SX(0),
+        "voltage_peak": ca.fmin(v_peak, aux[AUX["bus_voltage"]]),
+        "current_ref_peak": ca.fmin(i_peak, aux[AUX["current_limit"]]) if limited else i_peak,
+        "voltage_saturated": ca.if_else(v_peak > aux[AUX["bus_voltage"]], 1, 0),
+        "current_limited": (ca.if_else(i_peak > aux[AUX["current_limit"]], 1, 0) if limited
+                            else ca.SX(0)),
     }
     out = ca.vertcat(*[o[n] for n in OUT_NAMES])
     # Common subexpressions (parameter groups, gains) are evaluated once per sample.
