@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
               "physical range (see eha-design info)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"\neha-design {command}: interrupted", file=sys.stderr)
+        print(f"eha-design {command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return _stdout_closed()

@@ -23,6 +23,7 @@ import math
 import sys
 
 from ..errors import ParameterError
+from ._common import add_backend, apply_backend, check_output_file, model_path, seed
 
 BASELINES = ("none", "differential-evolution", "nelder-mead")
 
@@ -51,7 +52,8 @@ def add_parser(sub) -> None:
                    help="omega0 -> ESO gains (design.observer.placement)")
     p.add_argument("--starts", type=int, default=None, help="multistart count")
     p.add_argument("--max-iter", type=int, default=None, help="IPOPT iterations per start")
-    p.add_argument("--seed", type=int, default=None, help="seed of the random starts")
+    p.add_argument("--seed", type=seed, default=None,
+                   help="seed of the random starts (integer >= 0)")
     p.add_argument("--robust", action="store_true",
                    help="optimise over the plant variations of [optimise.robust]")
     p.add_argument("--robust-mode", choices=("worst", "mean"), default=None)
@@ -59,10 +61,13 @@ def add_parser(sub) -> None:
     p.add_argument("--baseline", choices=BASELINES, default=None,
                    help="also run a derivative-free baseline on the same cost")
     p.add_argument("--no-compile", action="store_true",
-                   help="evaluate on CasADi's VM instead of compiling C (slower)")
+                   help="evaluate on CasADi's VM instead of compiling C (slower; the same as "
+                   "--backend casadi)")
+    add_backend(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--write", default=None, metavar="DESIGN.toml",
-                   help="write the optimised design")
+                   help="write the optimised design (checked before optimising; an existing "
+                   "file is overwritten unless it is the model, design or config file)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(run=run)
 
@@ -196,15 +201,23 @@ def _fmt(v) -> str:
 def run(args) -> int:
     from ..model.params import load_model
     from ..optimise import optimise
+    from ..sim.backend import resolve
     from ..tuning.resolve import design_for
 
+    write = check_output_file(args.write, "--write",
+                              (model_path(args.model), args.design, args.config))
+    if args.no_compile and args.backend == "c":
+        raise ParameterError("--no-compile and --backend c contradict each other")
+    if args.no_compile:
+        args.backend = "casadi"
+    apply_backend(args)
     model = load_model(args.model)
     cfg = build_config(args, model)
     design = design_for(model, args.design)
-    res = optimise(model, cfg, design, compile=False if args.no_compile else None,
+    res = optimise(model, cfg, design, compile=resolve(args.backend) == "c",
                    progress=_Display(args.quiet))
-    if args.write:
-        res.design_after.write(args.write)
+    if write:
+        res.design_after.write(write)
     d = res.to_dict()
     if args.json:
         print(json.dumps(d, indent=2, allow_nan=False))

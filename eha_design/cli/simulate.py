@@ -17,6 +17,9 @@ import json
 import math
 import warnings
 
+from ..errors import ParameterError
+from ._common import add_backend, apply_backend, check_output_file, model_path, seed
+
 CONTROLLER_CHOICES = ("pid", "smc", "dvsmc", "open-loop")
 #: The metrics every --json output carries (SI units in the names).
 JSON_METRICS = ("overshoot_m", "overshoot_pct", "settling_time_s", "settling_time_first_entry_s",
@@ -43,13 +46,138 @@ def add_parser(sub) -> None:
                    help="SMC/DV-SMC law: derived continuous law, paper's printed Eq. 14/21, "
                    "or the sampled-data law")
     p.add_argument("--noise", type=float, default=0.0, help="position noise std [m]")
-    p.add_argument("--seed", type=int, default=0, help="noise seed")
-    p.add_argument("--substeps", type=int, default=None, help="RK4 substeps per sample")
-    p.add_argument("--backend", choices=("c", "casadi", "reference"), default="c")
+    p.add_argument("--seed", type=seed, default=0, help="noise seed (integer >= 0)")
+    p.add_argument("--substeps", type=int, default=None,
+                   help=f"RK4 substeps per sample, 1 to {MAX_SUBSTEPS} (default: 10, raised "
+                   "to a multiple of the drive-loop rates); refused if the step h = Ts/N "
+                   "makes RK4 unstable on the plant's fastest mode (|lambda| h > 2.78)")
+    add_backend(p, choices=("c", "casadi", "reference"))
     p.add_argument("--json", action="store_true", help="print metrics and final state as JSON")
-    p.add_argument("--csv", default=None, metavar="F", help="write every signal to a CSV file")
-    p.add_argument("--plot", default=None, metavar="F", help="save a plot of the response")
+    p.add_argument("--csv", default=None, metavar="F", help="write every signal to a CSV file "
+                   "(an existing file is overwritten)")
+    p.add_argument("--plot", default=None, metavar="F", help="save a plot of the response "
+                   "(PNG, PDF or SVG by the suffix; an existing file is overwritten)")
     p.set_defaults(run=run)
+
+
+#: Most RK4 substeps per sample: the step function is unrolled N times into one compiled
+#: graph, so compile time and memory grow with N (1000 took 204 s and 7.6 GB); 100 is 10x the
+#: default, whose RK4 error is already far below the model's accuracy.
+MAX_SUBSTEPS = 100
+#: RK4's stability limit on the negative real axis: |lambda| h <= 2.785.
+RK4_STABILITY = 2.78
+#: Fraction of the available memory one simulation may plan to use.
+MEMORY_FRACTION = 0.5
+#: Sines with fewer samples per period than this are warned about (10: the sampled reference
+#: is then visibly polygonal and the loop's phase lag large).
+MIN_SAMPLES_PER_PERIOD = 10
+
+
+def _available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo [bytes] (None where there is no /proc)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def memory_estimate(duration: float, sample_time: float) -> int:
+    """Bytes a run of ``duration`` [s] needs: per sample the states, outputs, reference (4),
+    load, noise and time as float64, times 3 (rollout arrays, the result's copies, metrics)."""
+    from ..sim.graph import N_STATE, OUT_NAMES
+
+    samples = int(round(duration / sample_time)) + 1
+    return samples * (N_STATE + len(OUT_NAMES) + 7) * 8 * 3
+
+
+def _check_duration(duration: float, sample_time: float) -> None:
+    if not (math.isfinite(duration) and duration >= sample_time):
+        raise ParameterError(f"--duration must be >= the sample time {sample_time:g} s; "
+                             f"received {duration!r}")
+    need, avail = memory_estimate(duration, sample_time), _available_memory()
+    if avail is not None and need > MEMORY_FRACTION * avail:
+        per_s = memory_estimate(1.0, sample_time)
+        raise ParameterError(
+            f"--duration {duration:g} s needs about {need / 2**30:.3g} GiB "
+            f"({int(duration / sample_time) + 1} samples at Ts = {sample_time:g} s), more than "
+            f"{MEMORY_FRACTION:.0%} of the {avail / 2**30:.3g} GiB available; at most "
+            f"{MEMORY_FRACTION * avail / per_s:.4g} s here")
+
+
+def _check_substeps(n, model, design) -> None:
+    if n is None:
+        return
+    if not 1 <= n <= MAX_SUBSTEPS:
+        raise ParameterError(f"--substeps must be 1 to {MAX_SUBSTEPS}; received {n}")
+    import numpy as np
+
+    from ..model.plant import linearize
+
+    m = model.motor
+    modes = {"the plant's fastest open-loop mode":
+             float(np.max(np.abs(linearize(model).poles()))),
+             # a continuous current loop with gain kp [V/A] moves the electrical pole to
+             # -(R + kp)/L (the back-EMF coupling is slow beside it)
+             "the current loop's electrical pole (R + kp)/L":
+             (m.resistance + design.current_loop.kp) / m.inductance}
+    what, fastest = max(modes.items(), key=lambda kv: kv[1])
+    h = design.sample_time / n
+    if fastest * h > RK4_STABILITY:
+        need = math.ceil(fastest * design.sample_time / RK4_STABILITY)
+        raise ParameterError(
+            f"--substeps {n}: h = Ts/{n} = {h:.3g} s makes RK4 unstable on {what}, "
+            f"|lambda| = {fastest:.4g} rad/s (|lambda| h = {fastest * h:.3g} > "
+            f"{RK4_STABILITY}); use at least {need}")
+
+
+def _check_reference(controller: str, reference: str, sample_time: float) -> None:
+    """Open loop takes a voltage, closed loops a position; sines must be below Nyquist."""
+    from ..sim.references import Sine, as_profile
+
+    kind = reference.split(":")[0].strip().lower()
+    if controller == "open-loop" and kind != "voltage":
+        raise ParameterError(f"--reference {reference!r}: the open-loop reference is the motor "
+                             "voltage [V]; use voltage:VOLTS (e.g. voltage:65)")
+    if controller != "open-loop" and kind == "voltage":
+        raise ParameterError(f"--reference {reference!r}: a voltage drives the open loop only "
+                             f"(--controller open-loop); {controller} follows a position [m]")
+    prof = as_profile(reference)
+    if isinstance(prof, Sine):
+        fs = 1.0 / sample_time
+        if prof.frequency_hz >= 0.5 * fs:
+            raise ParameterError(
+                f"--reference {reference!r}: {prof.frequency_hz:g} Hz is at or above the "
+                f"Nyquist frequency {0.5 * fs:g} Hz of the {fs:g} Hz outer loop; the sampled "
+                "reference would alias")
+        if prof.frequency_hz * MIN_SAMPLES_PER_PERIOD > fs:
+            warnings.warn(f"--reference {reference!r}: {fs / prof.frequency_hz:.3g} samples per "
+                          f"period at {fs:g} Hz (fewer than {MIN_SAMPLES_PER_PERIOD}): expect a "
+                          "large phase lag", stacklevel=2)
+
+
+def limit_excursions(model, res) -> list[str]:
+    """Where the run left the model's limits: current above ``motor.current_limit``, pressure
+    above ``ratings.pressure``, position outside the stroke (any controller)."""
+    import numpy as np
+
+    out = []
+    lim = model.motor.current_limit
+    i_max = float(np.max(np.abs(res.i)))
+    if i_max > lim:
+        out.append(f"current reached {i_max:.4g} A, above motor.current_limit {lim:g} A")
+    p_max, p_rated = float(np.max(np.abs(res.dp))), model.ratings.pressure
+    if p_max > p_rated:
+        out.append(f"pressure reached {p_max / 1e6:.4g} MPa, above ratings.pressure "
+                   f"{p_rated / 1e6:g} MPa")
+    x_lo, x_hi, stroke = float(np.min(res.x)), float(np.max(res.x)), model.cylinder.stroke
+    if x_lo < 0 or x_hi > stroke:
+        out.append(f"position reached [{x_lo:.4g}, {x_hi:.4g}] m, outside the stroke "
+                   f"[0, {stroke:g}] m")
+    return out
 
 
 def _num(v):
@@ -60,11 +188,20 @@ def _num(v):
 
 def run(args) -> int:
     from ..model.params import load_model
+    from ..sim.backend import resolve
     from ..sim.run import EndStopWarning, simulate
     from ..tuning.resolve import design_for
 
+    inputs = (model_path(args.model), args.design)
+    csv = check_output_file(args.csv, "--csv", inputs)
+    plot = check_output_file(args.plot, "--plot", inputs)
+    apply_backend(args)
     model = load_model(args.model)
     design = design_for(model, args.design)
+    _check_reference(args.controller, args.reference, design.sample_time)
+    _check_duration(args.duration, design.sample_time)
+    _check_substeps(args.substeps, model, design)
+    backend = resolve(args.backend)  # outside the recording below: its warning is shown
     options = {"x0": args.x0, "law": args.law, "noise_std": args.noise, "seed": args.seed}
     if args.load is not None:
         options["load"] = args.load
@@ -73,7 +210,7 @@ def run(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", EndStopWarning)
         res = simulate(model, args.controller, args.reference, args.duration, design,
-                       backend=args.backend, **options)
+                       backend=backend, **options)
     notes = [str(w.message) for w in caught if issubclass(w.category, EndStopWarning)]
     if args.controller == "open-loop":
         metrics = {k: None for k in JSON_METRICS}
@@ -83,23 +220,25 @@ def run(args) -> int:
     else:
         metrics = {k: _num(v) for k, v in res.metrics().to_dict().items()}
     final = {name: float(res.state(name)[-1]) for name in res.state_names}
-    if args.csv:
-        res.to_csv(args.csv)
-    if args.plot:
+    excursions = limit_excursions(model, res)
+    if csv:
+        res.to_csv(csv)
+    if plot:
         from ..sim import plots
 
-        plots.save(res.plot(), args.plot)
+        plots.save(res.plot(), plot)
     if args.json:
         out = {"model": model.name, "controller": args.controller, "reference": args.reference,
                "duration_s": args.duration, "sample_time_s": design.sample_time,
                "design_source": design.source or "model/design file", "law": args.law,
                "metrics": metrics, "final": final, "events": res.events,
                "saturation": {k: bool(v.any()) for k, v in res.flags.items()},
-               "warnings": notes}
+               "limit_excursions": excursions, "backend": backend, "warnings": notes}
         print(json.dumps(out, indent=2, allow_nan=False))
         return 0
-    print(f"model {model.name}, controller {args.controller}, reference {args.reference}, "
-          f"{args.duration:g} s at Ts = {design.sample_time:g} s")
+    unit = "motor voltage [V]" if args.controller == "open-loop" else "position [m]"
+    print(f"model {model.name}, controller {args.controller}, reference {args.reference} "
+          f"({unit}), {args.duration:g} s at Ts = {design.sample_time:g} s, backend {backend}")
     print(f"design: {design.source or 'from the model / design file'}")
     for k, v in metrics.items():
         if v is not None:
@@ -110,4 +249,6 @@ def run(args) -> int:
             print(f"  flag {k}: {int(v.sum())} samples")
     for note in notes:
         print(f"warning: {note}")
+    for e in excursions:
+        print(f"warning: limit exceeded: {e}")
     return 0

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 _TARGET_OPTIONS = ("current_wc", "speed_wc", "position_wc", "pm", "current_pm", "speed_pm",
                    "position_pm", "position_structure", "sample_time", "filter_hz",
@@ -36,9 +35,11 @@ def add_parser(sub) -> None:
     p.add_argument("model", nargs="?", default="wang2021", help="model file or shipped name")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", default=None, metavar="DIR",
-                   help="write bode.png and steps.png to DIR")
+                   help="write bode.png and steps.png to DIR (created if missing; existing "
+                   "files of these names are overwritten)")
     p.add_argument("--write", default=None, metavar="DESIGN.toml",
-                   help="write the complete design ([design] TOML) to this file")
+                   help="write the complete design ([design] TOML) to this file (an existing "
+                   "file is overwritten unless it is the model file)")
     g = p.add_argument_group("targets (default: the model's default design)")
     g.add_argument("--current-wc", type=float, default=None, help="current-loop crossover [rad/s]")
     g.add_argument("--speed-wc", type=float, default=None, help="speed-loop crossover [rad/s]")
@@ -113,14 +114,21 @@ def _targets(args):
 def run(args) -> int:
     from ..model.params import load_model
     from ..tuning import design_from_tuning, tune_cascade
+    from ._common import check_output_dir, check_output_file, model_path
 
+    write = check_output_file(args.write, "--write", (model_path(args.model),))
+    if args.plot:
+        folder = check_output_dir(args.plot, "--plot")
+        if folder.is_dir():  # a folder still to be created holds no file to check
+            for name in ("bode.png", "steps.png"):
+                check_output_file(folder / name, "--plot")
     model = load_model(args.model)
     targets = _targets(args)
     # no targets given: exactly the model's default design (relaxing what cannot be met)
     tuning = tune_cascade(model, targets, adapt=args.adapt or targets is None)
     design = design_from_tuning(model, tuning)
-    if args.write:
-        design.write(args.write)
+    if write:
+        design.write(write)
     figures = []
     if args.plot:
         import matplotlib
@@ -129,7 +137,7 @@ def run(args) -> int:
         from ..sanitize import mathtext_safe
         from ..sim import plots
 
-        folder = Path(args.plot)
+        folder.mkdir(parents=True, exist_ok=True)
         figures.append(str(plots.save(plots.plot_bode_margins(
             tuning, title=f"{mathtext_safe(model.name)}: open loops C·G"),
             folder / "bode.png")))

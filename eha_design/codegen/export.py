@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,7 +59,7 @@ from sympy.printing.pycode import pycode
 from .._version import __version__
 from ..controller import laws as L
 from ..controller import observer as ob
-from ..errors import DesignError
+from ..errors import DesignError, ParameterError
 from ..model.symbolic import to_casadi
 from ..sanitize import c_comment_text, docstring_text, identifier
 
@@ -442,8 +443,63 @@ def manifest(functions: Sequence[ExportedFunction], model, design, lang: str,
     }
 
 
-def export(model, design, lang: str, out_dir, basename: str = BASENAME, n_vectors: int = 20
-           ) -> dict[str, Path]:
+#: Names of the files an export writes (any basename): only these are ever replaced or removed.
+_EXPORT_FILE = re.compile(r"[A-Za-z][A-Za-z0-9_]*\.(c|h|py)|test_vectors\.json|manifest\.json")
+
+
+def previous_export(out_dir) -> list[str]:
+    """The files a previous export listed in ``out_dir/manifest.json`` (an eha_design
+    manifest), restricted to names an export writes (the manifest is not trusted with paths)."""
+    man = Path(out_dir) / "manifest.json"
+    try:
+        data = json.loads(man.read_text(encoding="utf-8"))
+        if data.get("generator", {}).get("name") != "eha_design":
+            return []
+        files = [f for f in data.get("files", []) if isinstance(f, str)]
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [f for f in files if _EXPORT_FILE.fullmatch(f)]
+
+
+def export_plan(out_dir, lang: str, basename: str = BASENAME, force: bool = False
+                ) -> tuple[list[str], list[str]]:
+    """``(files to write, stale files to remove)`` for an export into ``out_dir``.
+
+    A folder is the export's own when it is missing, empty, or holds only files a previous
+    export listed in its manifest.json (and Python's ``__pycache__`` of the exported module).
+    The stale files are those the previous export listed and this one does not write (e.g.
+    the ``.c``/``.h`` when Python is exported into the same folder), so that manifest.json
+    stays true: it lists exactly the files of the last export.
+
+    Raises
+    ------
+    ParameterError
+        If ``out_dir`` is a file, or holds other files and ``force`` is false.
+    """
+    basename = identifier(basename, "export basename")
+    out_dir = Path(out_dir)
+    names = ([f"{basename}.c", f"{basename}.h"] if lang == "c" else [f"{basename}.py"]) + \
+        ["test_vectors.json", "manifest.json"]
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ParameterError(f"export folder {str(out_dir)!r} exists and is not a folder")
+    if not out_dir.is_dir():
+        return names, []
+    before = previous_export(out_dir)
+    ours = set(before) | set(names) | {"__pycache__"}
+    foreign = sorted(q.name for q in out_dir.iterdir() if q.name not in ours)
+    if foreign and not force:
+        more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+        raise ParameterError(
+            f"export folder {str(out_dir)!r} holds files no earlier export wrote "
+            f"({', '.join(repr(f) for f in foreign[:3])}{more}); choose an empty or new "
+            "folder, or pass force=True (--force) to write beside them (same-named files are "
+            "replaced)")
+    stale = [f for f in before if f not in names and (out_dir / f).is_file()]
+    return names, stale
+
+
+def export(model, design, lang: str, out_dir, basename: str = BASENAME, n_vectors: int = 20,
+           force: bool = False) -> dict[str, Path]:
     """Write the export for ``model`` and ``design`` into ``out_dir`` (created if missing).
 
     Parameters
@@ -451,23 +507,33 @@ def export(model, design, lang: str, out_dir, basename: str = BASENAME, n_vector
     lang : {"c", "python"}
         ``c``: ``<basename>.c`` and ``.h``; ``python``: ``<basename>.py``. Both also write
         ``manifest.json`` and ``test_vectors.json``.
+    basename : str
+        Stem of the source files and the header guard: ``[A-Za-z][A-Za-z0-9_]*``, at most 31
+        characters, not a C keyword.
+    force : bool
+        Write into a folder that holds files no earlier export wrote (see
+        :func:`export_plan`; same-named files are replaced).
 
     Returns
     -------
     dict
-        File role -> path.
+        File role -> path. Files of a previous export into the folder that this one does not
+        write are removed (the manifest lists exactly the files of this export).
 
     Raises
     ------
     DesignError
         On an unknown ``lang``.
+    ParameterError
+        On a bad ``basename``, or a foreign non-empty folder without ``force``.
     """
     if lang not in LANGS:
         raise DesignError(f"export language must be one of {LANGS}; received {lang!r}")
     basename = identifier(basename, "export basename")
+    _, stale = export_plan(out_dir, lang, basename, force)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     fns = build_functions(model, design)
+    out_dir.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
     if lang == "c":
         c_text, h_text = c_source(fns, model, design, basename)
@@ -483,4 +549,6 @@ def export(model, design, lang: str, out_dir, basename: str = BASENAME, n_vector
     files = [p.name for p in paths.values()] + ["manifest.json"]
     paths["manifest"] = out_dir / "manifest.json"
     paths["manifest"].write_text(json.dumps(manifest(fns, model, design, lang, files), indent=1))
+    for name in stale:
+        (out_dir / name).unlink(missing_ok=True)
     return paths

@@ -13,7 +13,10 @@ each scenario's overshoot and settling time, the design checks
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -256,6 +259,7 @@ class _Progress(ca.Callback):
     def reset(self) -> None:
         self.iteration = 0
         self.best_f, self.best_x = math.inf, None
+        self.interrupted = False
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -280,6 +284,8 @@ class _Progress(ca.Callback):
         return ca.Sparsity.dense(self.npar) if n == "lam_p" else ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        if self.interrupted:  # Ctrl-C: a non-zero return stops IPOPT (User_Requested_Stop)
+            return [1]
         self.iteration += 1
         names = ca.nlpsol_out()
         f = float(arg[names.index("f")])
@@ -291,6 +297,26 @@ class _Progress(ca.Callback):
         if self.report is not None:
             self.report(self.iteration, f)
         return [0]
+
+
+@contextlib.contextmanager
+def _interruptible(cb: _Progress):
+    """Ctrl-C during an IPOPT solve stops it and raises KeyboardInterrupt afterwards: CasADi
+    swallows an exception raised inside the iteration callback, so the SIGINT handler flags
+    ``cb`` (whose next call stops IPOPT) and the flag is turned back into the interrupt."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+    def handler(signum, frame):
+        cb.interrupted = True
+        raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if cb.interrupted:
+        raise KeyboardInterrupt
 
 
 def _say(progress, msg: str, final: bool = True) -> None:
@@ -363,8 +389,9 @@ def run_starts(problem: Problem, built: Compiled, cb: _Progress, *, progress=Non
 
         cb.report = report
         t = time.perf_counter()
-        sol = built.solver(x0=x0, p=problem.P, lbx=lbx, ubx=ubx, lbg=problem.lbg,
-                           ubg=problem.ubg)
+        with _interruptible(cb):
+            sol = built.solver(x0=x0, p=problem.P, lbx=lbx, ubx=ubx, lbg=problem.lbg,
+                               ubg=problem.ubg)
         wall = time.perf_counter() - t
         st = built.solver.stats()
         u = np.clip(np.asarray(sol["x"]).ravel()[:n], 0.0, 1.0)

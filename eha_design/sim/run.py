@@ -65,6 +65,7 @@ from ..errors import DesignError, ParameterError, SimulationError
 from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
+from .backend import resolve as resolve_backend
 from .graph import CONTROLLERS, IDX, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
 from .results import SimResult
@@ -382,7 +383,7 @@ def _rollout(prep: Prepared, backend: str):
 
 
 def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
-             design: Design | None = None, *, backend: str = "c",
+             design: Design | None = None, *, backend: str | None = None,
              on_divergence: str = "raise", end_stops: str = "warn",
              stroke_tolerance: float = 1e-6, **options) -> SimResult:
     """Simulate the closed loop and return a :class:`~eha_design.results.SimResult`.
@@ -399,8 +400,10 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
         Simulated time [s] (rounded to whole samples).
     design : Design, optional
         Default :func:`eha_design.design.design_for(model)`.
-    backend : {"c", "casadi", "reference"}
-        Compiled C (default), CasADi VM, or SciPy LSODA reference integrator (slow).
+    backend : {"c", "casadi", "reference"}, optional
+        Compiled C, CasADi VM, or SciPy LSODA reference integrator (slow). Default
+        (:func:`eha_design.sim.backend.resolve`): C if a compiler is found, else the VM with
+        one warning.
     on_divergence : {"raise", "return"}
     end_stops : {"warn", "raise"}
     stroke_tolerance : float
@@ -438,6 +441,7 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
     >>> bool(abs(res.x[-1] - 0.05) < 1e-3), res.flags["voltage_saturated"].any()
     (True, np.True_)
     """
+    backend = resolve_backend(backend)
     if on_divergence not in ("raise", "return"):
         raise ParameterError(f"on_divergence must be 'raise' or 'return'; received "
                              f"{on_divergence!r}")
