@@ -40,13 +40,14 @@ from functools import cache
 
 import casadi as ca
 
+from ..choices import Controller, Law, ObserverVariant, Reaching
 from ..controller import laws, observer
 from ..errors import DesignError
 from ..model.plant import DYNAMIC_KEYS, plant_function
 from ..model.symbolic import casadi_function
 
-CONTROLLERS = ("pid", "smc", "dvsmc", "open-loop")
-LAWS = ("continuous", "printed", "sampled")
+CONTROLLERS = Controller.values()
+LAWS = Law.values()
 OBSERVER_INPUTS = ("omega", "command")
 #: What the SMC/DV-SMC law is fed: the ESO's estimates, or the true sampled reduced states
 #: (x, v, acceleration and the true fd / h; a validation tool, no real rig has them).
@@ -122,8 +123,7 @@ def gain_names(controller: str) -> tuple[str, ...]:
 
 def check_controller(controller: str) -> None:
     """Raise DesignError unless ``controller`` is one of :data:`CONTROLLERS`."""
-    if controller not in CONTROLLERS:
-        raise DesignError(f"controller must be one of {CONTROLLERS}; received {controller!r}")
+    Controller.parse(controller, "controller")
 
 
 @dataclass(frozen=True)
@@ -145,16 +145,9 @@ class Structure:
 
     def __post_init__(self) -> None:
         check_controller(self.controller)
-        if self.law not in LAWS:
-            raise DesignError(f"law must be one of {LAWS}; received {self.law!r}")
-        if self.reaching not in ("sign", "sat", "exponential"):
-            raise DesignError(
-                f"reaching law must be 'sign', 'sat' or 'exponential'; received {self.reaching!r}"
-            )
-        if self.variant not in ("model", "integrator"):
-            raise DesignError(
-                f"observer variant must be 'model' or 'integrator'; received {self.variant!r}"
-            )
+        Law.parse(self.law, "law")
+        Reaching.parse(self.reaching, "reaching law")
+        ObserverVariant.parse(self.variant, "observer variant")
         if isinstance(self.n_sub, bool) or not isinstance(self.n_sub, int) or self.n_sub < 1:
             raise DesignError(f"n_sub must be an integer >= 1; received {self.n_sub!r}")
         if self.observer_input not in OBSERVER_INPUTS:
@@ -360,7 +353,7 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
                variant: str = "model", n_sub: int = 10, filtered: bool = True,
                observer_input: str = "omega", friction: bool = False, estimates: str = "eso",
                sample_time: float = 0.005, eso_input: bool = False, speed_updates: int = 0,
-               current_updates: int = 0) -> ca.Function:
+               current_updates: int = 0, loop_input: bool = False) -> ca.Function:
     """The closed loop over one controller sample, as an SX ``casadi.Function``.
 
     Parameters
@@ -394,6 +387,11 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
         False (default): the ESO's exact ZOH matrices are computed inside the step from the
         gains. True: they are an extra last input ``eso_zoh[24]``
         (:func:`eso_zoh_function`), computed once per run (the fast C backend).
+    loop_input : bool
+        True: an extra last input ``du_star`` [rad/s] is added to the held motor-speed
+        reference after the limits, on the plant side only (the controller's own memory and
+        outputs keep its u*): the loop broken at the plant input, for margins
+        (:mod:`eha_design.verify.closed_loop`). False (default): no such input.
 
     Returns
     -------
@@ -411,7 +409,8 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
     Ts = float(sample_time)
     h = Ts / n_sub
     u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl)
-    held = ca.vertcat(u_hold, y, u_obs, fl, noise)
+    du = ca.SX.sym("du_star")
+    held = ca.vertcat(u_hold + du if loop_input else u_hold, y, u_obs, fl, noise)
     c = xc[:N_PLANT_LOOP]
     v_peak = ca.SX(0)
     i_peak = ca.SX(0)
@@ -474,7 +473,10 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
     if eso_input:
         ins.append(ez)
         names.append("eso_zoh")
-    suffix = "_fast" if eso_input else ""
+    if loop_input:
+        ins.append(du)
+        names.append("du_star")
+    suffix = ("_fast" if eso_input else "") + ("_loop" if loop_input else "")
     return ca.Function(f"eha_step_{controller.replace('-', '_')}{suffix}", ins, [nxt, out],
                        names, ["xc_next", "out"])
 
