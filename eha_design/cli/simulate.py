@@ -17,16 +17,11 @@ import json
 import math
 import warnings
 
-<<<<<<< HEAD
+from ..choices import Backend, Controller, Law
 from ..errors import ParameterError
 from ._common import add_backend, apply_backend, check_output_file, model_path, seed
 
-CONTROLLER_CHOICES = ("pid", "smc", "dvsmc", "open-loop")
-=======
-from ..choices import Backend, Controller, Law
-
 CONTROLLER_CHOICES = Controller.values()
->>>>>>> main
 #: The metrics every --json output carries (SI units in the names).
 JSON_METRICS = ("overshoot_m", "overshoot_pct", "settling_time_s", "settling_time_first_entry_s",
                 "rise_time_s", "steady_state_error_m", "mae_m", "mse_m2", "iae_m_s", "itae_m_s2",
@@ -52,18 +47,12 @@ def add_parser(sub) -> None:
                    help="SMC/DV-SMC law: derived continuous law, paper's printed Eq. 14/21, "
                    "or the sampled-data law")
     p.add_argument("--noise", type=float, default=0.0, help="position noise std [m]")
-<<<<<<< HEAD
     p.add_argument("--seed", type=seed, default=0, help="noise seed (integer >= 0)")
     p.add_argument("--substeps", type=int, default=None,
                    help=f"RK4 substeps per sample, 1 to {MAX_SUBSTEPS} (default: 10, raised "
                    "to a multiple of the drive-loop rates); refused if the step h = Ts/N "
                    "makes RK4 unstable on the plant's fastest mode (|lambda| h > 2.78)")
-    add_backend(p, choices=("c", "casadi", "reference"))
-=======
-    p.add_argument("--seed", type=int, default=0, help="noise seed")
-    p.add_argument("--substeps", type=int, default=None, help="RK4 substeps per sample")
-    p.add_argument("--backend", choices=Backend.values(), default="c")
->>>>>>> main
+    add_backend(p, choices=Backend.values())
     p.add_argument("--json", action="store_true", help="print metrics and final state as JSON")
     p.add_argument("--csv", default=None, metavar="F", help="write every signal to a CSV file "
                    "(an existing file is overwritten)")
