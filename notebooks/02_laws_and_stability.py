@@ -150,8 +150,8 @@ show_table(["surface", "reaching law", "σ̇(u*) − r(σ), simplified"], rows)
 # %% [markdown]
 # ## 2.3 The printed Eq. 21 beside the derived law
 #
-# SPEC §3 lists the slips of the printed Eq. 21: δ missing in γ', ė for ė², the sign of γ'
-# flipped, γ·ė for −γ·ë, +ωn²·ė, and +ε·sign(σ) outside g3⁻¹. The printed law in the
+# docs/equations.md §3 lists the slips of the printed Eq. 21: δ missing in γ', ė for ė², the
+# sign of γ' flipped, γ·ė for −γ·ë, +ωn²·ė, and +ε·sign(σ) outside g3⁻¹. The printed law in the
 # observer's estimates ẑ, then its difference from the derived law:
 
 # %%
@@ -327,7 +327,7 @@ for kind in ("smc", "dvsmc"):
 
 # %% [markdown]
 # **With observer errors** the law sees ẑ instead of z, and
-# σ̇ = r(σ̂) + G1 + E1 (SPEC §5): the reaching gain must exceed a bound on |G1 + E1|.
+# σ̇ = r(σ̂) + G1 + E1 (docs/equations.md §5): the reaching gain must exceed a bound on |G1 + E1|.
 # `lyapunov.epsilon_bound` bounds the ESO errors by the L1 norm of the error dynamics' impulse
 # response times the rate D of the estimated disturbance. Under the model's constant load
 # D = 0 (the errors decay to zero), so the bound only bites for a changing load; below, the ε

@@ -20,8 +20,8 @@
 # the controller sampled at 200 Hz and the position fed back through a 40 Hz 2nd-order
 # Butterworth filter, DV-SMC has no overshoot and settles faster than the classical SMC
 # (ξ = 0.707) and a three-loop PID. This notebook repeats that experiment in simulation with
-# the toolkit's default design and sets the results beside the paper's numbers (SPEC §8,
-# always labelled *paper*).
+# the toolkit's default design and sets the results beside the paper's numbers
+# (docs/equations.md §8, always labelled *paper*).
 #
 # What is simulated (see `eha_design.simulate`): the 5-state plant; the continuous speed and
 # current PI loops with anti-windup, the current limit and the 270 V bus; the outer controller

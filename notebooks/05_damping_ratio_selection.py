@@ -108,7 +108,7 @@ ax.legend(loc="upper right", fontsize="small")
 plt.show()
 
 # %% [markdown]
-# ### The unit trap (SPEC §3)
+# ### The unit trap (docs/equations.md §3)
 #
 # At the start of a step of height e0 the damping is ξ(e0); the variable part has done its job
 # only if ξ(e0) is near ξmin, i.e. δ·e0² ≫ 1. With δ = 1 m⁻² and e0 = 50 mm, δ·e0² = 0.0025:

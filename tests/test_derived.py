@@ -95,12 +95,13 @@ def test_rated_speed_under_load_by_hand(q):
 def test_as_printed_reachable_position_and_pressure_for_50mm(q_printed, model_as_printed):
     reach = (P_RATED * A - FL) / KS_PRINTED
     np.testing.assert_allclose(q_printed.max_reachable_position_m, reach, rtol=1e-12)
-    assert 9.3e-6 < reach < 9.4e-6  # micrometres, as SPEC §7 says
+    assert 9.3e-6 < reach < 9.4e-6  # micrometres, as docs/equations.md §7 says
     np.testing.assert_allclose(pressure_needed_for_position(model_as_printed, 0.05),
                                (FL + KS_PRINTED * 0.05) / A, rtol=1e-12)
     np.testing.assert_allclose(q_printed.stiffness_ratio, KS_PRINTED / (4 * BETA * A**2 / V0),
                                rtol=1e-12)
-    assert 90 < q_printed.stiffness_ratio < 91  # "~90x the hydraulic stiffness" (SPEC §7)
+    # "~90x the hydraulic stiffness" (docs/equations.md §7)
+    assert 90 < q_printed.stiffness_ratio < 91
 
 
 def test_max_reachable_position_at_a_given_pressure(model_as_printed, model):
@@ -225,7 +226,7 @@ def test_shipped_plausible_models_have_no_warning(name):
 
 
 def test_paper_model_infos(model):
-    """SPEC §7: large leakage, reflected inertia >> load, Kt/Ke = 1.5."""
+    """docs/equations.md §7: large leakage, reflected inertia >> load, Kt/Ke = 1.5."""
     found = by_code(plausibility(model))
     assert {"leakage_holding_speed", "reflected_inertia_large", "kt_ke_ratio"} <= \
         codes(found.values(), "info")

@@ -1,9 +1,9 @@
-"""The derived SMC / DV-SMC laws against independent truths (SPEC §3).
+"""The derived SMC / DV-SMC laws against independent truths (docs/equations.md §3).
 
 The independent truth for "sigma' equals the reaching law" is the time derivative of sigma(t)
 computed by SymPy's chain rule on functions of time (x(t), x_d(t)), with x''' replaced by the
 reduced model: a different route from laws.surface_rate, which differentiates in the error
-coordinates. The reaching laws are typed here by hand from SPEC §3 / Eq. 13, 35.
+coordinates. The reaching laws are typed here by hand from docs/equations.md §3 / Eq. 13, 35.
 """
 
 import numpy as np
@@ -33,7 +33,8 @@ def sigma_dot_by_time(surface_sigma, control):
 
 
 def hand_rate(kind, s, eps, phi, k):
-    """Reaching laws of SPEC §3 typed by hand: sign, sat (Eq. 35 corrected), exponential."""
+    """Reaching laws of docs/equations.md §3 typed by hand: sign, sat (Eq. 35 corrected),
+    exponential."""
     sat = np.clip(s / phi, -1.0, 1.0)
     return {"sign": -eps * np.sign(s), "sat": -eps * sat, "exponential": -eps * sat - k * s}[kind]
 

@@ -1,4 +1,4 @@
-"""Lyapunov results (SPEC §5) against hand derivations and simulation."""
+"""Lyapunov results (docs/equations.md §5) against hand derivations and simulation."""
 
 import numpy as np
 import pytest

@@ -1,5 +1,5 @@
-"""The ESO (SPEC §4): error roots, Routh verdict vs numeric eigenvalues, bandwidth gains,
-exact-ZOH discrete form, convergence on simulated trajectories."""
+"""The ESO (docs/equations.md §4): error roots, Routh verdict vs numeric eigenvalues, bandwidth
+gains, exact-ZOH discrete form, convergence on simulated trajectories."""
 
 import math
 

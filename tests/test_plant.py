@@ -1,6 +1,6 @@
 """Tests of eha_design.plant against independent truths.
 
-- the 5-state right-hand side against the equations of SPEC §1 typed here by hand;
+- the 5-state right-hand side against the equations of docs/equations.md §1 typed here by hand;
 - the derived reduced form against the third time derivative of the position computed from the
   5-state model by two other routes (CasADi forward-mode AD along the vector field, and a
   central difference of the hand-typed acceleration along the flow);
@@ -41,7 +41,7 @@ def random_state(rng):
 
 
 def spec_rhs(x, U, m, FL, Ff, Qun):
-    """SPEC §1 typed by hand (Q_un as a flow lost from the pump delivery, [m^3/s])."""
+    """docs/equations.md §1 typed by hand (Q_un as a flow lost from the pump delivery, [m^3/s])."""
     x1, x2, x3, x4, x5 = x
     mo, c, ld = m.motor, m.cylinder, m.load
     k = 4 * c.bulk_modulus / c.volume
@@ -115,7 +115,8 @@ def test_reduced_form_equals_third_derivative_of_position(model, jerk_ad):
 
 
 def test_reduced_form_coefficients_are_hand_derivation(model):
-    """SPEC §2's closed forms (k = 4 beta_e / V0), checked by sp.simplify(a - b) == 0."""
+    """The closed forms of docs/equations.md §2 (k = 4 beta_e / V0), checked by
+    sp.simplify(a - b) == 0."""
     red = plant.reduced_form()
     P = plant.P
     A, M, Dp, Lc = (P[k] for k in ("cylinder.area", "load.mass", "pump.displacement",
@@ -135,7 +136,7 @@ def test_reduced_form_coefficients_are_hand_derivation(model):
 
 
 def test_reduced_form_numbers_for_the_paper_model(model):
-    """Hand evaluation of SPEC §2 with Table 1 (Ks = 0, 5 kN)."""
+    """Hand evaluation of docs/equations.md §2 with Table 1 (Ks = 0, 5 kN)."""
     k = 4 * 6.86e8 / 4e-4
     num = plant.reduced_form().numeric(model)
     # 1e-12: the same float arithmetic in another order.
@@ -226,7 +227,7 @@ def test_power_balances(model):
     winding:  U i     = d/dt(L i^2 / 2) + R i^2 + Ke w i
     The pump's hydraulic power Dp w dp thus goes to the piston (A v dp), to leakage (Lc dp^2)
     and to compressing the oil; the motor delivers Kt i w for an electrical Ke w i (equal only
-    if Kt = Ke: SPEC §1).
+    if Kt = Ke: docs/equations.md §1).
     """
     rng = np.random.default_rng(SEED + 3)
     for _ in range(20):

@@ -420,8 +420,9 @@ def test_outer_defaults_follow_the_documented_rules(model):
 
 
 def _hydraulic_mode(m):
-    """sqrt(-A2) by hand for Ks = 0 [rad/s]: the oil column k = 4 beta_e / V0 (SPEC §1) against
-    the mass, with the viscous-leakage coupling, -A2 = k (A^2 + Bc Lc) / M."""
+    """sqrt(-A2) by hand for Ks = 0 [rad/s]: the oil column k = 4 beta_e / V0
+    (docs/equations.md §1) against the mass, with the viscous-leakage coupling,
+    -A2 = k (A^2 + Bc Lc) / M."""
     c = m.cylinder
     return math.sqrt(4 * c.bulk_modulus / c.volume * (c.area**2 + c.viscous_friction * c.leakage)
                      / m.load.mass)

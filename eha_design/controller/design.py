@@ -6,7 +6,7 @@ A design file (or a model file's ``[design]`` section) looks like::
     sample_time = 0.005          # s, outer loop (position controller and ESO), 200 Hz
     feedback_filter_hz = 40.0    # Hz, 2nd-order Butterworth on the measured position; 0: none
 
-    [design.dvsmc]               # damping-variable SMC (SPEC §3)
+    [design.dvsmc]               # damping-variable SMC (docs/equations.md §3)
     omega_n = 15.0               # rad/s
     xi_min = 0.3
     xi_max = 0.7
@@ -24,7 +24,7 @@ A design file (or a model file's ``[design]`` section) looks like::
     reaching = "sat"
     k_exp = 0.0
 
-    [design.observer]            # 4th-order ESO (SPEC §4): gains l_i / tau^i
+    [design.observer]            # 4th-order ESO (docs/equations.md §4): gains l_i / tau^i
     omega0 = 60.0                # rad/s, bandwidth: l = [4, 6, 4, 1] * omega0^i, tau = 1
     variant = "model"            # "model" (uses g3, A1..A3) | "integrator" (bare chain)
 
@@ -164,7 +164,8 @@ class ObserverGains(_Block):
         return tuple(float(g) for g in bandwidth_gains(self.omega0))
 
     def scaled_gains(self) -> tuple[float, float, float, float]:
-        """The corrections ``l_i / tau^i`` [1/s^i] of the ESO (SPEC §4, corrected l1/tau)."""
+        """The corrections ``l_i / tau^i`` [1/s^i] of the ESO (corrected l1/tau,
+        docs/equations.md §4)."""
         return tuple(li / self.tau ** (k + 1) for k, li in enumerate(self.gains()))
 
 

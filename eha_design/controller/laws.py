@@ -1,4 +1,5 @@
-"""Sliding surfaces, reaching laws and the SMC / DV-SMC laws derived from them (SPEC §3).
+"""Sliding surfaces, reaching laws and the SMC / DV-SMC laws derived from them
+(docs/equations.md §3).
 
 The law is never typed in: :func:`derive_law` differentiates the sliding surface along the
 reduced model ``z3' = g3 u + A3 z3 + A2 z2 + A1 z1 + fd`` and solves "sigma' equals the
@@ -67,7 +68,7 @@ k_exp = sp.Symbol("k_exp", nonnegative=True)
 E0, E1, E2 = sp.symbols("e e_dot e_ddot", real=True)
 sigma = sp.Symbol("sigma", real=True)
 
-#: The errors in terms of states and reference (SPEC §3, Eq. 11).
+#: The errors in terms of states and reference (docs/equations.md §3, Eq. 11).
 ERRORS = {E0: z1 - xd, E1: z2 - xd1, E2: z3 - xd2}
 
 #: Law inputs (reference and observer estimates) and their units; see the module docstring.
@@ -105,7 +106,8 @@ _BLOCK = {"dvsmc": "dvsmc", "eq21": "dvsmc", "smc": "smc", "eq14": "smc"}
 
 
 def reduced_model_rhs(control: sp.Expr = u) -> sp.Matrix:
-    """The reduced model ``z' = [z2, z3, g3 u + A3 z3 + A2 z2 + A1 z1 + fd]`` (SPEC §2)."""
+    """The reduced model ``z' = [z2, z3, g3 u + A3 z3 + A2 z2 + A1 z1 + fd]``
+    (docs/equations.md §2)."""
     return sp.Matrix([z2, z3, g3 * control + A3 * z3 + A2 * z2 + A1 * z1 + fd])
 
 
@@ -268,7 +270,7 @@ def printed_eq14(reaching: str = "sign") -> sp.Expr:
 
 
 def printed_eq21(reaching: str = "sign") -> sp.Expr:
-    """Eq. 21 exactly as printed (SPEC §3 lists its slips)::
+    """Eq. 21 exactly as printed (docs/equations.md §3 lists its slips)::
 
         u* = u*_d + g3^-1 [ -4 omega_n e e' xi_max / (1 + delta e^2)^2 + omega_n^2 e'
                             + gamma(e) e' ] + epsilon sign(sigma_n)

@@ -1,4 +1,5 @@
-"""The fourth-order extended state observer (ESO) on the chain z1 -> z2 -> z3 (SPEC §4).
+"""The fourth-order extended state observer (ESO) on the chain z1 -> z2 -> z3
+(docs/equations.md §4).
 
 Continuous form, with the measured position y = z1 and the virtual input u (motor speed)::
 

@@ -64,7 +64,7 @@ HOLDING_SPEED_FRACTION_INFO = 0.1
 HOLDING_CURRENT_FRACTION_INFO = 0.5
 #: Reflected motor inertia above this multiple of the load mass: info.
 REFLECTED_INERTIA_RATIO_INFO = 3.0
-#: |Kt/Ke - 1| above this: info (SPEC §1: power is not conserved in the model).
+#: |Kt/Ke - 1| above this: info (docs/equations.md §1: power is not conserved in the model).
 KT_KE_TOLERANCE = 0.01
 #: Hydraulic damping ratio below this: info (a lightly damped mode the loops must respect).
 LOW_DAMPING_INFO = 0.05
@@ -288,7 +288,7 @@ class DerivedQuantities:
         Current holding the rated pressure at rest (pump torque + friction of the leakage
         speed) [A].
     torque_to_back_emf_ratio : float
-        Kt / Ke [-] (1 when the model conserves power; SPEC §1).
+        Kt / Ke [-] (1 when the model conserves power; docs/equations.md §1).
     """
 
     model_name: str
@@ -582,7 +582,7 @@ def plausibility(model: Model, steps: tuple[float, ...] = PAPER_STEPS_M) -> list
         add("kt_ke_ratio", "info",
             f"Kt/Ke = {m.torque_constant:.4g}/{m.back_emf_constant:.4g} = {ratio:.4g}: the motor "
             "model does not conserve power (Kt*i*omega != Ke*omega*i) unless this is a "
-            "three-phase convention (SPEC §1); kept as given",
+            "three-phase convention (docs/equations.md §1); kept as given",
             torque_to_back_emf_ratio=ratio)
     if q.hydraulic_damping_ratio < LOW_DAMPING_INFO:
         add("low_hydraulic_damping", "info",

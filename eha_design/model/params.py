@@ -69,7 +69,7 @@ class _Section(CheckedFields):
 
 @dataclass(frozen=True)
 class Motor(_Section):
-    """Brushless DC motor and its drive (SPEC §1, states omega and i)."""
+    """Brushless DC motor and its drive (docs/equations.md §1, states omega and i)."""
 
     _section = "motor"
     resistance: float = _field("ohm", "phase resistance R")

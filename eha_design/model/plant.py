@@ -1,4 +1,4 @@
-"""The symbolic 5-state EHA plant (SPEC §1) and its derived third-order form (SPEC §2).
+"""The symbolic 5-state EHA plant and its derived third-order form (docs/equations.md §1, §2).
 
 States ``x = [x, v, dp, omega, i]`` (piston position m, velocity m/s, chamber pressure
 difference Pa, motor speed rad/s, motor current A), input ``U`` (V)::
@@ -101,7 +101,8 @@ def hydraulic_gain() -> sp.Expr:
 
 @cache
 def rhs() -> sp.Matrix:
-    """The 5-state right-hand side f(x, U, FL, Ff, Q_un) as a SymPy column (SPEC §1)."""
+    """The 5-state right-hand side f(x, U, FL, Ff, Q_un) as a SymPy column
+    (docs/equations.md §1)."""
     x1, x2, x3, x4, x5 = X
     A, M = P["cylinder.area"], P["load.mass"]
     Ks, Bc = P["load.stiffness"], P["cylinder.viscous_friction"]
@@ -122,7 +123,7 @@ def rhs() -> sp.Matrix:
 
 @dataclass(frozen=True)
 class ReducedForm:
-    """``z3' = g3 u + A3 z3 + A2 z2 + A1 z1 + fd`` with SymPy coefficients (SPEC §2).
+    """``z3' = g3 u + A3 z3 + A2 z2 + A1 z1 + fd`` with SymPy coefficients (docs/equations.md §2).
 
     ``fd`` depends on ``F_L, F_f`` [N], their rates ``dF_L, dF_f`` [N/s] and ``Q_un`` [m^3/s].
     """
@@ -183,7 +184,7 @@ def reduced_form() -> ReducedForm:
 
 
 def printed_reduced_form() -> ReducedForm:
-    """Eq. 8–10 exactly as printed in the paper (for the errata report; SPEC §2).
+    """Eq. 8–10 exactly as printed in the paper (for the errata report; docs/equations.md §2).
 
     The paper's Qun enters as a pressure rate; here it is kept as printed, A*beta_e/(M V0)*Qun.
     """

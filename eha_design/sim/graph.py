@@ -1,4 +1,4 @@
-"""One controller sample of the closed loop as one CasADi function (SPEC §6).
+"""One controller sample of the closed loop as one CasADi function (docs/equations.md §6).
 
 :func:`build_step` returns ``step(xc, ref, FL, noise, p, gains, cm, aux) -> (xc_next, out)``:
 
@@ -364,7 +364,7 @@ def build_step(controller: str, *, law: str = "continuous", reaching: str = "sat
         Eq. 14/21 as printed, or the sampled-data law (needs ``laws.sampled_law``).
     reaching : {"sign", "sat", "exponential"}
     variant : {"model", "integrator"}
-        ESO variant (SPEC §4).
+        ESO variant (docs/equations.md §4).
     n_sub : int
         RK4 substeps per sample.
     filtered : bool

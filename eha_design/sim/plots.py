@@ -206,6 +206,10 @@ def plot_response(
                     continue
                 k = _style(res, name)[2]
                 ref_label = "reference" if over == "xd" else f"{over} (reference)"
+                if over == "i_ref":
+                    # sampled once per Ts right after the new hold of u*, so on a ramping u*
+                    # it leads the current, which follows it continuously
+                    ref_label = "i_ref at the samples (taken after each new u*: leads i)"
                 ref_label += "" if single or n_run == 0 else f" ({label})"
                 ax.plot(
                     res.time,
@@ -214,6 +218,8 @@ def plot_response(
                     color="k" if n_run == 0 else None,
                     linewidth=1.0,
                     label=ref_label,
+                    # u* and i_ref are sample values held over Ts: drawn as steps
+                    drawstyle="default" if over == "xd" else "steps-post",
                 )
         ax.grid(True, alpha=0.4)
         if len(ax.get_lines()) > 1:
@@ -295,6 +301,10 @@ def plot_step_comparison(
         inset.set_ylim(box[2], box[3])
         inset.grid(True, alpha=0.4)
         inset.tick_params(labelsize="x-small")
+        # the inset's axes carry the same quantities as the main axes: say so on it
+        inset.set_xlabel(ax.get_xlabel(), fontsize="x-small", labelpad=1)
+        inset.set_ylabel(ax.get_ylabel(), fontsize="x-small", labelpad=1)
+        inset.set_title("zoom", fontsize="x-small", pad=2)
         ax.indicate_inset_zoom(inset, edgecolor="0.4")
     return fig
 
@@ -519,6 +529,51 @@ def plot_bode_margins(loops: Any, *, title: str | None = None) -> Figure:
     return fig
 
 
+#: Band around the final value a closed-loop step must stay in to count as settled [-].
+STEP_SETTLE_BAND = 0.02
+
+
+def _settled_step(loop) -> tuple[dict, float | None]:
+    """The loop's unit-step response long enough to show it settle, and the settling time [s].
+
+    A PI loop's slow zero can leave a tail far longer than 1/bandwidth (the current loop of
+    wang2021: a pole at -1.6 rad/s beside a 3386 rad/s bandwidth), so the horizon is 8 time
+    constants of the slowest closed-loop pole (e^-8 < 0.04 %); the response is cut at 1.5 x
+    the settling time, the last entry into ±STEP_SETTLE_BAND of the DC gain (at least 12 / the
+    bandwidth). Continuous loops are sampled on a fine grid over the rise and a coarse one
+    after it (both exact: the linear step response at those instants)."""
+    import control
+
+    cl = loop.closed_loop
+    bw = loop.bandwidth_rad_s if math.isfinite(loop.bandwidth_rad_s) else 1.0
+    poles = np.asarray(cl.poles(), dtype=complex)
+    discrete = cl.isdtime(strict=True)
+    if discrete:
+        poles = np.log(np.maximum(np.abs(poles), 1e-300)) / cl.dt  # s-plane equivalents
+    rates = -np.real(poles)
+    slowest = float(np.min(rates)) if rates.size and np.all(rates > 0) else bw
+    horizon = max(min(8.0 / slowest, 1e5 / bw), 12.0 / bw)
+    def response(t):
+        return np.asarray(control.step_response(cl, T=t).outputs, dtype=float).ravel()
+
+    if discrete:
+        t = np.arange(0.0, horizon + cl.dt / 2, cl.dt)[:200_000]
+        y = response(t)
+    else:  # python-control wants equal spacing: a fine grid for the rise, a coarse one after
+        fine, coarse = np.linspace(0.0, 12.0 / bw, 1500), np.linspace(0.0, horizon, 3000)
+        t = np.concatenate([fine, coarse[coarse > fine[-1]]])
+        y = np.concatenate([response(fine), response(coarse)[coarse > fine[-1]]])
+    final = float(np.real(control.dcgain(cl)))
+    if not math.isfinite(final):
+        final = float(y[-1])
+    outside = np.nonzero(np.abs(y - final) > STEP_SETTLE_BAND * max(abs(final), 1e-12))[0]
+    settle = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else None
+    end = max(12.0 / bw, 1.5 * settle) if settle is not None else float(t[-1])
+    keep = t <= end
+    return {"name": loop.name, "time": t[keep], "response": y[keep], "units": loop.units,
+            "log_time": bool(end * bw > 300)}, settle
+
+
 def plot_closed_loop_steps(loops: Any, *, title: str | None = None,
                            durations: Mapping[str, float] | None = None) -> Figure:
     """Unit-step responses of each tuned loop closed alone (python-control, linear).
@@ -531,7 +586,8 @@ def plot_closed_loop_steps(loops: Any, *, title: str | None = None,
     loops : CascadeTuning, mapping of name to LoopTuning, or sequence of LoopTuning
     title : str, optional
     durations : mapping of loop name to duration [s], optional
-        Default per loop: 12 / its bandwidth.
+        Default per loop: until it settles within ±2 % (:func:`_settled_step`, marked with a
+        dotted line), at least 12 / its bandwidth.
 
     Returns
     -------
@@ -559,14 +615,25 @@ def plot_closed_loop_steps(loops: Any, *, title: str | None = None,
     n = len(items)
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), squeeze=False)
     for k, loop in enumerate(items):
-        d = loop.step_data(durations.get(loop.name))
+        settle = None
+        if loop.name in durations:
+            d = loop.step_data(durations[loop.name])
+        else:
+            d, settle = _settled_step(loop)
         ax = axes[0, k]
         t_ms = 1e3 * d["time"]
+        if d.get("log_time"):  # rise and tail differ by decades: a log time axis shows both
+            ax.set_xscale("log")
+            t_ms, d = t_ms[1:], {**d, "response": d["response"][1:]}
         if loop.closed_loop.isdtime(strict=True):
             ax.step(t_ms, d["response"], where="post", color="C0")
         else:
             ax.plot(t_ms, d["response"], color="C0")
         ax.axhline(1.0, color="k", linestyle="--", linewidth=0.8)
+        if settle is not None:
+            ax.axvline(1e3 * settle, color="0.5", linestyle=":", linewidth=1.0,
+                       label=f"within ±{STEP_SETTLE_BAND:.0%} from {1e3 * settle:.3g} ms")
+            ax.legend(loc="lower right", fontsize="x-small")
         ax.set_title(f"{loop.name} loop (bandwidth {loop.bandwidth_rad_s:.4g} rad/s)",
                      fontsize="small")
         ax.set_xlabel("Time [ms]")

@@ -5,7 +5,7 @@
 :func:`prepare` exposes the numeric inputs of the compiled step (for optimisation, see
 :func:`eha_design.sim.engine.rollout_function`).
 
-What is simulated (SPEC §1, §6; :mod:`eha_design.sim.graph` for the equations):
+What is simulated (docs/equations.md §1, §6; :mod:`eha_design.sim.graph` for the equations):
 
 - plant: the 5-state model generated from :func:`eha_design.plant.rhs`; load force FL
   [N] (positive opposes extension) constant or a profile; a constant friction force Ff plus

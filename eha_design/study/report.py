@@ -18,8 +18,12 @@ from __future__ import annotations
 import base64
 import html
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
+
+#: A Markdown code span: `text` (no backtick inside).
+_CODE_SPAN = re.compile(r"`([^`]+)`")
 
 
 def fmt(value, digits: int = 3) -> str:
@@ -81,6 +85,11 @@ class Report:
         self.blocks.append(("code", text))
         return self
 
+    def extend(self, other: Report) -> Report:
+        """Append the blocks of ``other`` (e.g. figures made earlier, placed by their table)."""
+        self.blocks.extend(other.blocks)
+        return self
+
     def markdown(self, base: Path | None = None) -> str:
         """Markdown; figure paths relative to ``base`` (the report's folder)."""
         out = [f"# {self.title}", ""]
@@ -102,8 +111,11 @@ class Report:
         return "\n".join(out)
 
     def html(self) -> str:
-        """Self-contained HTML (figures embedded as base64 PNG)."""
-        esc = html.escape
+        """Self-contained HTML (figures embedded as base64 PNG; Markdown's `code` spans as
+        ``<code>``, text escaped first)."""
+        def esc(text) -> str:
+            return _CODE_SPAN.sub(r"<code>\1</code>", html.escape(str(text)))
+
         body = [f"<h1>{esc(self.title)}</h1>"]
         for kind, *rest in self.blocks:
             if kind == "heading":
@@ -121,16 +133,19 @@ class Report:
             elif kind == "figure":
                 path, caption = rest
                 data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
-                body.append(f'<figure><img alt="{esc(caption)}" src="data:image/png;base64,'
+                body.append(f'<figure><img alt="{html.escape(caption)}" '
+                            'src="data:image/png;base64,'
                             f'{data}"/><figcaption>{esc(caption)}</figcaption></figure>')
             elif kind == "code":
-                body.append(f"<pre>{esc(rest[0])}</pre>")
+                body.append(f"<pre>{html.escape(rest[0])}</pre>")
         style = ("body{font-family:sans-serif;max-width:60em;margin:auto;padding:1em;"
                  "line-height:1.4}table{border-collapse:collapse;margin:1em 0}"
                  "td,th{border:1px solid #bbb;padding:.25em .5em;text-align:right}"
                  "th{background:#eee}img{max-width:100%}pre{background:#f6f6f6;padding:.5em;"
-                 "overflow-x:auto}figcaption{font-style:italic}")
-        return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(self.title)}"
+                 "overflow-x:auto}figcaption{font-style:italic}"
+                 "code{background:#f1f1f1;padding:0 .2em;border-radius:3px}"
+                 "figure{margin:1em 0}")
+        return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(self.title)}"
                 f"</title><style>{style}</style></head><body>{''.join(body)}</body></html>")
 
     def write(self, out_dir: str | Path, stem: str = "report") -> tuple[Path, Path]:

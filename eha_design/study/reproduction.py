@@ -8,7 +8,7 @@ xi = 1, the continuous vs the sampled-data-aware law, the literal printed Eq. 21
 delta) and writes ``report.md``, ``report.html``, ``results.json`` and the figures.
 
 Every number in the report is computed in the run, except those in the columns labelled
-"paper", which are the published values (SPEC §8) and are kept in :data:`PAPER`.
+"paper", which are the published values (docs/equations.md §8) and are kept in :data:`PAPER`.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ DELTA_SWEEP = (1.0, 1e2, 1e3, 1e4, 1e5, 1e6)
 #: Sinusoidal tracking: 20 mm amplitude at 0.5 Hz from rest at 0 (the paper gives no values).
 SINE = (0.02, 0.5)
 
-#: Published values (SPEC §8), the only numbers not computed here.
+#: Published values (docs/equations.md §8), the only numbers not computed here.
 PAPER = {
     "sim_overshoot_pct": {"smc": {0.05: 12.0, 0.015: 6.7, 0.005: 6.7},
                           "dvsmc": {0.05: 0.0, 0.015: 0.0, 0.005: 0.0}},
@@ -148,6 +148,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
                 + ("" if r.required else " (advisory)")] for r in rows])
     tick("design checks")
 
+    # Figures of the comparison, placed beside its tables in section 5 (_comparison).
+    step_figs, track_figs = Report(""), Report("")
     # 4. Step responses (Fig. 4 / 7 / 10).
     steps: dict = {}
     runs: dict = {}
@@ -158,12 +160,12 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
         fig = plots.plot_step_comparison({LABELS[c]: r for c, r in runs[s].items()},
                                          title=f"{s * 1e3:g} mm step under "
                                          f"{model.load.force:g} N, 200 Hz", zoom=True)
-        doc.figure(plots.save(fig, out / f"fig_step_{s * 1e3:g}mm.png"),
+        step_figs.figure(plots.save(fig, out / f"fig_step_{s * 1e3:g}mm.png"),
                    f"Response to a {s * 1e3:g} mm step (cf. paper Figs. 4 and 7)")
     fig = plots.plot_response({LABELS[c]: r for c, r in runs[0.05].items()},
                               signals=("x", "omega", "i", "voltage"),
                               title="50 mm step: position, motor speed, current, voltage")
-    doc.figure(plots.save(fig, out / "fig_control_50mm.png"),
+    step_figs.figure(plots.save(fig, out / "fig_control_50mm.png"),
                "Control signals on the 50 mm step (cf. paper Fig. 10)")
     results["steps"] = {f"{s * 1e3:g}mm": v for s, v in steps.items()}
     tick("step responses")
@@ -180,13 +182,14 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
         track[c], sine_runs[LABELS[c]] = m, r
     fig = plots.plot_response(sine_runs, signals=("x", "voltage"),
                               title=f"Sinusoidal tracking: {SINE[0] * 1e3:g} mm at {SINE[1]:g} Hz")
-    doc.figure(plots.save(fig, out / "fig_sine.png"), "Sinusoidal tracking (cf. paper Fig. 11)")
+    track_figs.figure(plots.save(fig, out / "fig_sine.png"),
+                      "Sinusoidal tracking (cf. paper Fig. 11)")
     fig = plots.plot_bars({"max |error| (paper's 'MAE')": {LABELS[c]: track[c]["max_abs_error_m"]
                                                           * 1e3 for c in CONTROLLERS},
                            "mean |error|": {LABELS[c]: track[c]["mae_m"] * 1e3
                                             for c in CONTROLLERS}},
                           "tracking error [mm]", "Sinusoidal tracking errors (cf. paper Fig. 12)")
-    doc.figure(plots.save(fig, out / "fig_tracking_errors.png"),
+    track_figs.figure(plots.save(fig, out / "fig_tracking_errors.png"),
                "Tracking errors: the paper's MAE is the maximum absolute error")
     results["tracking"] = track
     tick("sinusoidal tracking")
@@ -201,12 +204,13 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     ts = {LABELS[c]: {cat: steps[s][c]["settling_time_s"] for cat, s in zip(cats, STEPS,
                                                                          strict=True)}
           for c in CONTROLLERS}
-    doc.figure(plots.save(plots.plot_bars(os_mm, "overshoot [mm]", "Overshoot (cf. Fig. 8)"),
+    step_figs.figure(plots.save(plots.plot_bars(os_mm, "overshoot [mm]",
+                                                "Overshoot (cf. Fig. 8)"),
                           out / "fig_overshoot.png"), "Overshoot per controller and step")
-    doc.figure(plots.save(plots.plot_bars(ts1, "settling time [s]",
+    step_figs.figure(plots.save(plots.plot_bars(ts1, "settling time [s]",
                                           "Settling, first entry into ±1 % (paper's, Fig. 9)"),
                           out / "fig_settling_first.png"), "Settling time, first entry ±1 %")
-    doc.figure(plots.save(plots.plot_bars(ts, "settling time [s]",
+    step_figs.figure(plots.save(plots.plot_bars(ts, "settling time [s]",
                                           "Settling, last entry into ±1 % (usual definition)"),
                           out / "fig_settling_last.png"), "Settling time, last entry ±1 %")
     tick("bar charts")
@@ -269,7 +273,7 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool) -> dict:
     tick("beyond the paper")
 
     # 9. Report.
-    _comparison(doc, steps, sweep, track, extra)
+    _comparison(doc, steps, sweep, track, extra, step_figs, track_figs)
     results["wall_s"] = time.perf_counter() - tick.t0
     (out / "results.json").write_text(json.dumps(jsonable(results), indent=1))
     doc.write(out)
@@ -281,8 +285,10 @@ def _yn(ok: bool) -> str:
     return "reproduced" if ok else "not reproduced"
 
 
-def _comparison(doc: Report, steps, sweep, track, extra) -> None:
-    """The table that sets this run's numbers beside the published ones, row by row."""
+def _comparison(doc: Report, steps, sweep, track, extra, step_figs: Report,
+                track_figs: Report) -> None:
+    """The table that sets this run's numbers beside the published ones, row by row, each
+    table followed by its figures."""
     doc.heading("5. This toolkit beside the paper")
     rows = []
     for s in STEPS:
@@ -297,6 +303,7 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
     doc.table(["step", "controller", "overshoot [mm]", "paper exp. [mm] (Fig. 8)",
                "paper sim. [%] (Fig. 4)", "overshoot [%]", "settling first ±1 % [s]",
                "paper [s] (Fig. 9)", "settling last ±1 % [s]"], rows)
+    doc.extend(step_figs)
     dv_none = all(steps[s]["dvsmc"]["overshoot_pct"] < 0.5 for s in STEPS)
     dv_le_smc = all(steps[s]["dvsmc"]["overshoot_m"] <= steps[s]["smc"]["overshoot_m"] + 1e-6
                     for s in STEPS)
@@ -314,6 +321,11 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
         ["larger ξmax settles faster, first entry ±1 % (Fig. 5: 0.8 s → 0.3 s)", _yn(fig5)],
     ]
     doc.table(["claim of the paper", "this run"], claims)
+    doc.table(["tracking", "max |error| [mm] (paper's MAE)", "mean |error| [mm]",
+               "MSE [mm²]"],
+              [[LABELS[c], track[c]["max_abs_error_m"] * 1e3, track[c]["mae_m"] * 1e3,
+                track[c]["mse_m2"] * 1e6] for c in CONTROLLERS])
+    doc.extend(track_figs)
     doc.paragraph(
         "Why results differ: the paper gives none of its PID gains, ωn, ε, φ, ESO gains or τ, "
         "and Table 1's Ks cannot be what it simulated; this run uses the toolkit's tuned "
@@ -323,7 +335,7 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
         "final approach of SMC and DV-SMC alike and removes their overshoot here; with the "
         "true states instead of the estimates (section 6, 'true states' rows) both overshoot "
         "and the DV surface's advantage can be judged on the law alone.")
-    doc.heading("6. Beyond the paper", level=3)
+    doc.heading("6. Beyond the paper")
     brow = []
     for key, label in (("smc_xi_1", "SMC ξ = 1"), ("smc_continuous", "SMC, continuous law"),
                        ("smc_sampled", "SMC, sampled-data law"),
@@ -346,7 +358,3 @@ def _comparison(doc: Report, steps, sweep, track, extra) -> None:
         "The unit of δ: with e in metres the paper's δ = 1 leaves ξ at ξmin + ξmax throughout a "
         "5–50 mm step (δe² ≤ 0.0025); δ = 1 with e in millimetres is δ = 1e6 1/m² in SI. "
         "The δ sweep above runs both.")
-    doc.table(["tracking", "max |error| [mm] (paper's MAE)", "mean |error| [mm]",
-               "MSE [mm²]"],
-              [[LABELS[c], track[c]["max_abs_error_m"] * 1e3, track[c]["mae_m"] * 1e3,
-                track[c]["mse_m2"] * 1e6] for c in CONTROLLERS])

@@ -65,7 +65,8 @@ def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: f
       from 0 at large errors to 1 at e = 0) and ``delta = 1 / e_ref^2`` with
       ``e_ref = 0.1 * stroke`` (10 mm for the 0.1 m stroke), so that xi = 0.5 at e = e_ref,
       0.04 at the start of a 50 mm step and 0.8 at 5 mm. (The paper's delta = 1 in SI would
-      leave xi at xi_min + xi_max throughout, SPEC §3.) In the sampled nonlinear simulation of
+      leave xi at xi_min + xi_max throughout, docs/equations.md §3.) In the sampled nonlinear
+      simulation of
       wang2021 (5/15/50 mm steps under 5 kN, 200 Hz, `python benchmarks/bench_defaults.py`)
       this gave no overshoot on any step, where xi_min = 0.3, xi_max = 0.7, delta = 4e5 1/m^2
       overshot 0.38 mm on 50 mm with the continuous law.

@@ -1,4 +1,5 @@
-"""The errata report: the paper's printed equations beside the ones derived here (SPEC §2–§4).
+"""The errata report: the paper's printed equations beside the ones derived here
+(docs/equations.md §2–§4).
 
 Every comparison is computed, not typed: the printed forms come from
 :func:`eha_design.plant.printed_reduced_form`, :func:`eha_design.laws.printed_eq14` and
@@ -316,7 +317,7 @@ def _reduced_form_items(model: Model) -> list[ErratumItem]:
 
 @cache
 def _fd_units_item() -> ErratumItem:
-    """The units of the printed fd term by term (SPEC §2: F_dot where F belongs)."""
+    """The units of the printed fd term by term (docs/equations.md §2: F_dot where F belongs)."""
     printed, derived = plant.printed_reduced_form().fd, plant.reduced_form().fd
     expected = COEFFICIENT_DIMENSIONS["fd"]
     bad = unit_mismatches(printed, expected)
@@ -610,7 +611,8 @@ def errata_markdown(model: Model, gains: Mapping[str, float] | None = None) -> s
     lines = [
         "# Errata of Wang et al. (2021), checked against the derivation", "",
         f"Model: `{model.name}` ({model.source}). Printed = the paper's equation as printed; "
-        "derived = obtained here by symbolic derivation from the 5-state model (SPEC §1). "
+        "derived = obtained here by symbolic derivation from the 5-state model "
+        "(docs/equations.md §1). "
         "Values in SI units.", "",
         "## Reduced form (Eq. 8–10)", "",
         "| coefficient | printed | derived | printed value | derived value | unit | verdict |",

@@ -1,4 +1,5 @@
-"""Lyapunov arguments for the sliding-mode laws (SPEC §5), derived symbolically, and the ε bound.
+"""Lyapunov arguments for the sliding-mode laws, derived symbolically, and the ε bound
+(docs/equations.md §5).
 
 * :func:`reaching_rate` — with ``V = sigma^2 / 2`` and the derived law substituted into
   ``sigma'`` along the exact reduced model, ``V' = sigma * rate(sigma)``: ``-epsilon |sigma|``
@@ -7,7 +8,8 @@
   returned and is identically zero.
 * :func:`estimation_residual` — with the law fed by observer estimates,
   ``sigma' = rate(sigma_hat) + G1 + E1``: E1 collects the model / disturbance estimation errors,
-  G1 the errors entering through the surface (SPEC §5), both derived symbolically in the errors
+  G1 the errors entering through the surface (docs/equations.md §5), both derived symbolically
+  in the errors
   ``ez = z - zh`` and ``ez4`` (fd - zh4 for the model ESO, h - zh4 for the bare chain).
 * :func:`epsilon_bound` — a numeric bound on ``|G1 + E1|``, hence the ε needed for
   ``V' <= -(epsilon - |G1 + E1|) |sigma| < 0``. How the observer errors are bounded: the ESO
@@ -102,7 +104,7 @@ def reaching_rate(kind: str = "dvsmc", reaching: str = "sat") -> ReachingRate:
 
 @dataclass(frozen=True)
 class EstimationResidual:
-    """``sigma'_true = rate(sigma_hat) + G1 + E1`` with the law in estimates (SPEC §5).
+    """``sigma'_true = rate(sigma_hat) + G1 + E1`` with the law in estimates (docs/equations.md §5).
 
     Expressions are in the true states ``z1..z3``, ``fd``, the reference, the errors :data:`EZ`
     and the gains. ``sigma_error = sigma_true - sigma_hat``.
@@ -118,7 +120,8 @@ class EstimationResidual:
 @cache
 def estimation_residual(kind: str = "dvsmc", reaching: str = "sat",
                         variant: str = "model") -> EstimationResidual:
-    """Derive G1, E1 (SPEC §5): the law fed with ``zh = z - ez`` (and ``zh4 = fd - ez4`` or
+    """Derive G1, E1 (docs/equations.md §5): the law fed with ``zh = z - ez`` (and
+    ``zh4 = fd - ez4`` or
     ``h - ez4``) substituted into ``sigma'`` along the true model.
 
     E1 is the difference of the model drift ``h(z) - h_hat(zh)`` the law cancels; G1 the rest of
@@ -314,7 +317,8 @@ class EpsilonBound:
 
 def epsilon_bound(model, design, kind: str = "dvsmc", *, disturbance_rate: float | None = None,
                   error_bounds=None, envelope: Envelope | None = None) -> EpsilonBound:
-    """Numeric bound on the observer-error residual ``|G1 + E1|`` for a design (SPEC §5).
+    """Numeric bound on the observer-error residual ``|G1 + E1|`` for a design
+    (docs/equations.md §5).
 
     ``V' = sigma (rate(sigma_hat) + G1 + E1) <= -(epsilon - |G1 + E1|) |sigma|`` whenever the
     switching term has the sign of sigma, i.e. ``|sigma| > sigma_error_bound``. Hence

@@ -5,7 +5,8 @@ or as a univariate :class:`sympy.Poly`; exactly-zero leading coefficients are dr
 "Hurwitz": every root in the open left half-plane (a root on the imaginary axis is not).
 :func:`routh_table` and :func:`hurwitz_conditions` work symbolically; :func:`is_hurwitz`,
 :func:`require_hurwitz` and :func:`rhp_root_count` decide numbers exactly; the other functions
-build the design's polynomials (sliding surface, ESO as corrected and as printed, SPEC §4).
+build the design's polynomials (sliding surface, ESO as corrected and as printed,
+docs/equations.md §4).
 
 Examples
 --------
@@ -365,7 +366,8 @@ def _gains(l: Any, tau: Any) -> tuple[list[sp.Expr], sp.Expr]:
 
 
 def eso_polynomial(l: Any, tau: Any) -> list[sp.Expr]:
-    """Coefficients of the ESO polynomial with gains ``l_i / tau^i`` (corrected, SPEC §4).
+    """Coefficients of the ESO polynomial with gains ``l_i / tau^i`` (corrected,
+    docs/equations.md §4).
 
     ``s^4 + (l1/tau) s^3 + (l2/tau^2) s^2 + (l3/tau^3) s + l4/tau^4``, whose roots are those of
     ``s^4 + l1 s^3 + l2 s^2 + l3 s + l4`` divided by ``tau`` [s], which must be > 0.
