@@ -28,4 +28,5 @@ def test_markdown_and_html_carry_the_same_table(tmp_path):
     text = md.read_text()
     assert "| a | b\\|c |" in text and "| 1.23 | x |" in text and "](fig.png)" in text
     page = ht.read_text()
-    assert "<td>1.23</td>" in page and "data:image/png;base64," in page
+    assert "<td class=num>1.23</td>" in page and "<td>x</td>" in page  # numbers right-aligned
+    assert "data:image/png;base64," in page

@@ -95,3 +95,55 @@ def test_claims_table_verdicts(first_entry, verdict):
     assert claims["DV-SMC has no overshoot (< 0.5 %) on 5/15/50 mm"] == "reproduced"
     assert claims["SMC (ξ = 0.707) overshoots > 5 % on every step (Fig. 4: 6.7–12 %)"] == \
         "reproduced"
+
+
+# --------------------------------------------------------------------------- report.html
+
+_BROWSER = next((b for b in ("chromium", "chromium-browser", "google-chrome")
+                 if __import__("shutil").which(b)), None)
+_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+          "--disable-background-networking", "--disable-component-update", "--disable-sync",
+          "--hide-scrollbars"]
+
+
+def test_report_html_structure(study):
+    """Code spans rendered, sections at one level and in order, figures beside their tables."""
+    import re
+
+    html = (study[0] / "report.html").read_text()
+    text = re.sub(r"<pre>.*?</pre>", "", html, flags=re.S)  # code blocks keep their backticks
+    assert "`" not in text and "<code>eha-design reproduce</code>" in html
+    h2 = re.findall(r"<h2>(.*?)</h2>", html)
+    assert [h.split(".")[0] for h in h2] == ["1", "2", "3", "4", "5", "6"], h2
+    assert "<h3>6." not in html
+    # the step figures and bar charts follow the comparison table, the sine figures the
+    # tracking table, all inside section 5
+    sec5, sec6 = html.index("<h2>5."), html.index("<h2>6.")
+    table = html.index("paper exp. [mm] (Fig. 8)")
+    track = html.index("max |error| [mm] (paper&#x27;s MAE)")
+    for alt, after in (("Response to a 50 mm step", table), ("Overshoot per controller", table),
+                       ("Sinusoidal tracking (cf. paper Fig. 11)", track)):
+        pos = html.index(f'alt="{alt}')
+        assert sec5 < after < pos < sec6, alt
+
+
+@pytest.mark.skipif(_BROWSER is None, reason="no headless browser (apt-get install chromium)")
+def test_report_html_renders_in_a_browser(study, tmp_path):
+    """Debian's chromium parses and draws report.html: the DOM has every section and figure,
+    and the screenshot is not blank."""
+    import subprocess
+
+    import matplotlib.image as mpimg
+
+    page = (study[0] / "report.html").resolve().as_uri()
+    flags = [*_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run([_BROWSER, *flags, "--dump-dom", page], capture_output=True,
+                         text=True, timeout=120).stdout
+    assert dom.count("<h2>") == 6 and dom.count("<img") >= 10 and "<code>" in dom
+    shot = tmp_path / "report.png"
+    subprocess.run([_BROWSER, *flags, "--window-size=1280,2400", f"--screenshot={shot}", page],
+                   capture_output=True, timeout=120)
+    img = mpimg.imread(shot)
+    assert img.shape[:2] == (2400, 1280)
+    ink = (img[:, :, :3] < 0.5).any(axis=2).mean()  # dark pixels: text, lines, table borders
+    assert 0.005 < ink < 0.5, ink

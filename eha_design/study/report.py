@@ -22,6 +22,9 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+#: A table cell that is a number (right-aligned in HTML; text cells are left-aligned).
+_NUMBER = re.compile(r"[-+−]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?( / [-+−]?[\d.eE+-]+)?"
+                     r"|[-–∞]|-∞|n/a|> ?\d+(\.\d*)?")
 #: A Markdown code span: `text` (no backtick inside).
 _CODE_SPAN = re.compile(r"`([^`]+)`")
 
@@ -127,8 +130,9 @@ class Report:
             elif kind == "table":
                 header, rows = rest
                 head = "".join(f"<th>{esc(h)}</th>" for h in header)
-                trs = "".join("<tr>" + "".join(f"<td>{esc(str(c))}</td>" for c in r) + "</tr>"
-                              for r in rows)
+                trs = "".join("<tr>" + "".join(
+                    f"<td{' class=num' if _NUMBER.fullmatch(str(c)) else ''}>{esc(str(c))}</td>"
+                    for c in r) + "</tr>" for r in rows)
                 body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>")
             elif kind == "figure":
                 path, caption = rest
@@ -140,7 +144,8 @@ class Report:
                 body.append(f"<pre>{html.escape(rest[0])}</pre>")
         style = ("body{font-family:sans-serif;max-width:60em;margin:auto;padding:1em;"
                  "line-height:1.4}table{border-collapse:collapse;margin:1em 0}"
-                 "td,th{border:1px solid #bbb;padding:.25em .5em;text-align:right}"
+                 "td,th{border:1px solid #bbb;padding:.25em .5em;text-align:left;"
+                 "vertical-align:top}td.num{text-align:right;white-space:nowrap}"
                  "th{background:#eee}img{max-width:100%}pre{background:#f6f6f6;padding:.5em;"
                  "overflow-x:auto}figcaption{font-style:italic}"
                  "code{background:#f1f1f1;padding:0 .2em;border-radius:3px}"

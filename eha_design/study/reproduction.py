@@ -285,8 +285,8 @@ def _yn(ok: bool) -> str:
     return "reproduced" if ok else "not reproduced"
 
 
-def _comparison(doc: Report, steps, sweep, track, extra, step_figs: Report,
-                track_figs: Report) -> None:
+def _comparison(doc: Report, steps, sweep, track, extra, step_figs: Report | None = None,
+                track_figs: Report | None = None) -> None:
     """The table that sets this run's numbers beside the published ones, row by row, each
     table followed by its figures."""
     doc.heading("5. This toolkit beside the paper")
@@ -303,7 +303,7 @@ def _comparison(doc: Report, steps, sweep, track, extra, step_figs: Report,
     doc.table(["step", "controller", "overshoot [mm]", "paper exp. [mm] (Fig. 8)",
                "paper sim. [%] (Fig. 4)", "overshoot [%]", "settling first ±1 % [s]",
                "paper [s] (Fig. 9)", "settling last ±1 % [s]"], rows)
-    doc.extend(step_figs)
+    doc.extend(step_figs or Report(""))
     dv_none = all(steps[s]["dvsmc"]["overshoot_pct"] < 0.5 for s in STEPS)
     dv_le_smc = all(steps[s]["dvsmc"]["overshoot_m"] <= steps[s]["smc"]["overshoot_m"] + 1e-6
                     for s in STEPS)
@@ -325,7 +325,7 @@ def _comparison(doc: Report, steps, sweep, track, extra, step_figs: Report,
                "MSE [mm²]"],
               [[LABELS[c], track[c]["max_abs_error_m"] * 1e3, track[c]["mae_m"] * 1e3,
                 track[c]["mse_m2"] * 1e6] for c in CONTROLLERS])
-    doc.extend(track_figs)
+    doc.extend(track_figs or Report(""))
     doc.paragraph(
         "Why results differ: the paper gives none of its PID gains, ωn, ε, φ, ESO gains or τ, "
         "and Table 1's Ks cannot be what it simulated; this run uses the toolkit's tuned "
