@@ -18,6 +18,8 @@ from __future__ import annotations
 import json
 import sys
 
+from ._common import add_backend, apply_backend
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("check", help="Stability checks of a design (Routh-Hurwitz, Lyapunov)",
@@ -46,6 +48,7 @@ def add_parser(sub) -> None:
                    help="closed-loop check without the nonlinear verification runs")
     p.add_argument("--no-closed-loop", action="store_true",
                    help="algebraic conditions only (no closed-loop check)")
+    add_backend(p)  # the closed-loop check's nonlinear verification runs simulate
     p.set_defaults(run=run)
 
 
@@ -62,6 +65,7 @@ def run(args) -> int:
     from ..verify.checks import check_all, failures
     from ..verify.closed_loop import LoopLimits
 
+    apply_backend(args)
     model = load_model(args.model)
     design = resolve_design(model, args.design)
     limits = LoopLimits(ms_max=args.ms_max, delay_margin_samples=args.delay_margin,
