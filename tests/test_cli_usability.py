@@ -97,7 +97,7 @@ def test_explicit_c_backend_without_compiler_is_one_line(tmp_path, design_file):
     one_line_error(r.returncode, r.stderr, "--backend c")
 
 
-@pytest.mark.parametrize("command", ["simulate", "reproduce", "optimise"])
+@pytest.mark.parametrize("command", ["simulate", "reproduce", "optimise", "check"])
 def test_commands_that_simulate_take_backend(command, capsys):
     with pytest.raises(SystemExit):
         main([command, "--help"])
