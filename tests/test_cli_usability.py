@@ -230,6 +230,12 @@ def test_simulate_bounds_and_references(capsys, design_file):
         one_line_error(code, err, needle)
 
 
+def test_optimise_sine_above_nyquist_refused(capsys, design_file):
+    code, _, err = run_cli(["optimise", "--design", design_file, "--scenarios",
+                            "0.005,sine:0.01:150"], capsys)
+    one_line_error(code, err, "Nyquist", "150 Hz")
+
+
 def test_memory_estimate_matches_allocation(design_file):
     """The estimate is an upper bound of what a run holds: compare with the arrays of a real
     result (states, outputs, reference) for 0.5 s."""

@@ -214,6 +214,11 @@ def run(args) -> int:
     model = load_model(args.model)
     cfg = build_config(args, model)
     design = design_for(model, args.design)
+    nyquist = 0.5 / design.sample_time
+    if cfg.sine is not None and cfg.sine.frequency_hz >= nyquist:
+        raise ParameterError(f"sine scenario: {cfg.sine.frequency_hz:g} Hz is at or above the "
+                             f"Nyquist frequency {nyquist:g} Hz of the outer loop (Ts = "
+                             f"{design.sample_time:g} s); the sampled reference would alias")
     res = optimise(model, cfg, design, compile=resolve(args.backend) == "c",
                    progress=_Display(args.quiet))
     if write:
