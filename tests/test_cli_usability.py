@@ -111,7 +111,8 @@ def test_optimise_without_compiler(tmp_path, design_file):
                         "--starts", "1", "--max-iter", "2", "--quiet", "--json"],
                        capture_output=True, text=True, cwd=REPO, env=no_compiler_env(tmp_path),
                        timeout=600)
-    assert r.returncode == 0, r.stderr
+    # 2 iterations need not pass the optimiser's re-check (exit 1 says so); it must run
+    assert r.returncode in (0, 1), r.stderr
     assert json.loads(r.stdout)["timing"]["compiled"] is False
     assert "Traceback" not in r.stderr
 
