@@ -214,10 +214,10 @@ def test_negative_seed_rejected(argv, capsys):
 def test_simulate_bounds_and_references(capsys, design_file):
     d = ["--design", design_file]
     cases = [
-        (["--substeps", "1000"], "--substeps must be 1 to 100"),
-        (["--substeps", "0"], "--substeps must be 1 to 100"),
-        # 5 ms / 1 substep: |lambda| h = 10.9 on the current loop's pole, RK4 diverges
-        (["--substeps", "1"], "RK4 unstable"),
+        (["--substeps", "1000"], "--substeps 1000"),
+        (["--substeps", "0"], "--substeps 0"),
+        # 5 ms in 1 substep: |lambda| h far beyond RK4's stability radius on the drive loops
+        (["--substeps", "1"], "unstable for RK4"),
         (["--duration", "1e9"], "GiB"),
         (["--duration", "nan"], "--duration"),
         (["--duration", "0"], "--duration"),

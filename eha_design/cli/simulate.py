@@ -19,6 +19,7 @@ import warnings
 
 from ..choices import Backend, Controller, Law
 from ..errors import ParameterError
+from ..sim.run import MAX_SUBSTEPS
 from ._common import add_backend, apply_backend, check_output_file, model_path, seed
 
 CONTROLLER_CHOICES = Controller.values()
@@ -49,9 +50,9 @@ def add_parser(sub) -> None:
     p.add_argument("--noise", type=float, default=0.0, help="position noise std [m]")
     p.add_argument("--seed", type=seed, default=0, help="noise seed (integer >= 0)")
     p.add_argument("--substeps", type=int, default=None,
-                   help=f"RK4 substeps per sample, 1 to {MAX_SUBSTEPS} (default: 10, raised "
-                   "to a multiple of the drive-loop rates); refused if the step h = Ts/N "
-                   "makes RK4 unstable on the plant's fastest mode (|lambda| h > 2.78)")
+                   help=f"RK4 substeps per sample, 1 to {MAX_SUBSTEPS} (default: from the "
+                   "fastest mode of the continuous part); refused if the step h = Ts/N makes "
+                   "RK4 unstable on that mode")
     add_backend(p, choices=Backend.values())
     p.add_argument("--json", action="store_true", help="print metrics and final state as JSON")
     p.add_argument("--csv", default=None, metavar="F", help="write every signal to a CSV file "
@@ -61,12 +62,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-#: Most RK4 substeps per sample: the step function is unrolled N times into one compiled
-#: graph, so compile time and memory grow with N (1000 took 204 s and 7.6 GB); 100 is 10x the
-#: default, whose RK4 error is already far below the model's accuracy.
-MAX_SUBSTEPS = 100
-#: RK4's stability limit on the negative real axis: |lambda| h <= 2.785.
-RK4_STABILITY = 2.78
 #: Fraction of the available memory one simulation may plan to use.
 MEMORY_FRACTION = 0.5
 #: Sines with fewer samples per period than this are warned about (10: the sampled reference
@@ -110,29 +105,16 @@ def _check_duration(duration: float, sample_time: float) -> None:
 
 
 def _check_substeps(n, model, design) -> None:
+    """``--substeps`` by :func:`eha_design.sim.run.check_substeps` (bounds and RK4 stability on
+    the fastest continuous mode), the message naming the option."""
     if n is None:
         return
-    if not 1 <= n <= MAX_SUBSTEPS:
-        raise ParameterError(f"--substeps must be 1 to {MAX_SUBSTEPS}; received {n}")
-    import numpy as np
+    from ..sim.run import check_substeps
 
-    from ..model.plant import linearize
-
-    m = model.motor
-    modes = {"the plant's fastest open-loop mode":
-             float(np.max(np.abs(linearize(model).poles()))),
-             # a continuous current loop with gain kp [V/A] moves the electrical pole to
-             # -(R + kp)/L (the back-EMF coupling is slow beside it)
-             "the current loop's electrical pole (R + kp)/L":
-             (m.resistance + design.current_loop.kp) / m.inductance}
-    what, fastest = max(modes.items(), key=lambda kv: kv[1])
-    h = design.sample_time / n
-    if fastest * h > RK4_STABILITY:
-        need = math.ceil(fastest * design.sample_time / RK4_STABILITY)
-        raise ParameterError(
-            f"--substeps {n}: h = Ts/{n} = {h:.3g} s makes RK4 unstable on {what}, "
-            f"|lambda| = {fastest:.4g} rad/s (|lambda| h = {fastest * h:.3g} > "
-            f"{RK4_STABILITY}); use at least {need}")
+    try:
+        check_substeps(n, model, design)
+    except ParameterError as exc:
+        raise ParameterError(f"--substeps {n}: {exc}") from None
 
 
 def _check_reference(controller: str, reference: str, sample_time: float) -> None:
