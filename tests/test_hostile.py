@@ -456,3 +456,19 @@ def test_shipped_models_within_typical_ranges():
     for name in ("wang2021", "compact_eha", "wang2021_as_printed"):
         assert not [f for f in plausibility(load_model(name))
                     if f.code == "outside_typical_range"], name
+
+
+@pytest.mark.parametrize("key", EXPORT_NAMES)
+def test_system_names_from_any_model_name(key, model):
+    """python-control rejects '.' in system names: every name gives a valid linearisation."""
+    from eha_design.model.plant import linearize
+
+    sys_ = linearize(_hostile(model, key))
+    assert sys_.name.startswith("eha_") and "." not in sys_.name
+    assert sys_.nstates == 5
+
+
+def test_info_of_a_dotted_name_through_the_cli(tmp_path, capsys):
+    path = write_model(tmp_path, meta__name="Li et al. 2018 EHA v1.2")
+    code, out, err = run_cli(["info", path], capsys)
+    assert code == 0 and "Li et al. 2018 EHA v1.2" in out, err
