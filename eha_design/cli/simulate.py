@@ -19,7 +19,6 @@ import warnings
 
 from ..choices import Backend, Controller, Law
 from ..errors import ParameterError
-from ..sim.run import MAX_SUBSTEPS
 from ._common import add_backend, apply_backend, check_output_file, model_path, seed
 
 CONTROLLER_CHOICES = Controller.values()
@@ -50,9 +49,9 @@ def add_parser(sub) -> None:
     p.add_argument("--noise", type=float, default=0.0, help="position noise std [m]")
     p.add_argument("--seed", type=seed, default=0, help="noise seed (integer >= 0)")
     p.add_argument("--substeps", type=int, default=None,
-                   help=f"RK4 substeps per sample, 1 to {MAX_SUBSTEPS} (default: from the "
-                   "fastest mode of the continuous part); refused if the step h = Ts/N makes "
-                   "RK4 unstable on that mode")
+                   help="RK4 substeps per sample, 1 to eha_design.sim.run.MAX_SUBSTEPS "
+                   "(default: from the fastest mode of the continuous part); refused if the "
+                   "step h = Ts/N makes RK4 unstable on that mode")
     add_backend(p, choices=Backend.values())
     p.add_argument("--json", action="store_true", help="print metrics and final state as JSON")
     p.add_argument("--csv", default=None, metavar="F", help="write every signal to a CSV file "
