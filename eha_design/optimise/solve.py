@@ -417,15 +417,16 @@ class _Progress(ca.Callback):
 
 @contextlib.contextmanager
 def _interruptible(cb: _Progress):
-    """Ctrl-C during an IPOPT solve stops it and raises KeyboardInterrupt afterwards: CasADi
-    swallows an exception raised inside the iteration callback, so the SIGINT handler flags
-    ``cb`` (whose next call stops IPOPT) and the flag is turned back into the interrupt."""
+    """Ctrl-C during an IPOPT solve stops it and raises KeyboardInterrupt afterwards. An
+    exception raised inside CasADi's iteration callback is swallowed (and can leave the
+    interpreter to re-kill itself with SIGINT at exit), so during the solve the SIGINT handler
+    only flags ``cb``, whose next call stops IPOPT; the flag becomes the interrupt here."""
     if threading.current_thread() is not threading.main_thread():
         yield  # signal handlers can only be set from the main thread
         return
+
     def handler(signum, frame):
         cb.interrupted = True
-        raise KeyboardInterrupt
     previous = signal.signal(signal.SIGINT, handler)
     try:
         yield
