@@ -20,6 +20,12 @@ import sys
 
 from ._common import add_backend, apply_backend
 
+__all__ = [
+    "add_parser",
+    "resolve_design",
+    "run",
+]
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("check", help="Stability checks of a design (Routh-Hurwitz, Lyapunov)",

@@ -13,6 +13,11 @@ import re
 #: Files ``reproduce`` writes into its folder.
 _OURS = re.compile(r"report\.(md|html)|results\.json|fig_[A-Za-z0-9_.+-]*\.png")
 
+__all__ = [
+    "add_parser",
+    "run",
+]
+
 
 def add_parser(sub) -> None:
     from ._common import add_backend

@@ -21,6 +21,15 @@ from ..choices import Backend, Controller, Law
 from ..errors import ParameterError
 from ._common import add_backend, apply_backend, check_output_file, model_path, seed
 
+__all__ = [
+    "CONTROLLER_CHOICES",
+    "JSON_METRICS",
+    "add_parser",
+    "limit_excursions",
+    "memory_estimate",
+    "run",
+]
+
 CONTROLLER_CHOICES = Controller.values()
 #: The metrics every --json output carries (SI units in the names).
 JSON_METRICS = ("overshoot_m", "overshoot_pct", "settling_time_s", "settling_time_first_entry_s",
@@ -162,15 +171,10 @@ def limit_excursions(model, res) -> list[str]:
     return out
 
 
-def _num(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return v
-
-
 def run(args) -> int:
     from ..model.params import load_model
     from ..sim.backend import resolve
+    from ..sim.results import jsonable
     from ..sim.run import EndStopWarning, simulate
     from ..tuning.resolve import design_for
 
@@ -200,7 +204,7 @@ def run(args) -> int:
                        max_voltage_V=float(abs(res.outputs["voltage"]).max()),
                        max_pressure_Pa=float(abs(res.dp).max()))
     else:
-        metrics = {k: _num(v) for k, v in res.metrics().to_dict().items()}
+        metrics = jsonable(res.metrics().to_dict())
     final = {name: float(res.state(name)[-1]) for name in res.state_names}
     excursions = limit_excursions(model, res)
     if csv:
@@ -216,7 +220,7 @@ def run(args) -> int:
                "metrics": metrics, "final": final, "events": res.events,
                "saturation": {k: bool(v.any()) for k, v in res.flags.items()},
                "limit_excursions": excursions, "backend": backend, "warnings": notes}
-        print(json.dumps(out, indent=2, allow_nan=False))
+        print(json.dumps(jsonable(out), indent=2, allow_nan=False))
         return 0
     unit = "motor voltage [V]" if args.controller == "open-loop" else "position [m]"
     print(f"model {model.name}, controller {args.controller}, reference {args.reference} "

@@ -28,6 +28,12 @@ _NUMBER = re.compile(r"[-+−]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?( / [-+−]?[\d
 #: A Markdown code span: `text` (no backtick inside).
 _CODE_SPAN = re.compile(r"`([^`]+)`")
 
+__all__ = [
+    "fmt",
+    "markdown_table",
+    "Report",
+]
+
 
 def fmt(value, digits: int = 3) -> str:
     """A number for a table: ``digits`` significant digits, ``inf`` as ∞, None as –."""
