@@ -21,6 +21,9 @@ from pathlib import Path
 from ..errors import ParameterError
 from ..sanitize import one_line
 
+__all__ = ["add_backend", "apply_backend", "check_output_dir", "check_output_file",
+           "model_path", "seed"]
+
 
 def add_backend(parser, choices=("c", "casadi")) -> None:
     """``--backend``: default C if a compiler is found, else CasADi's VM with one warning."""
