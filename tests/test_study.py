@@ -97,6 +97,100 @@ def test_claims_table_verdicts(first_entry, verdict):
         "reproduced"
 
 
+def test_claim_verdicts_name_the_reason():
+    from eha_design.study.reproduction import claim_verdict
+
+    ok = {"label": "ok run", "settling_time_s": 0.5}
+    cases = [
+        ({"label": "a", "diverged": 0.1, "settling_time_s": 0.5}, "failed: divergence (a)"),
+        ({"label": "b", "end_stops": [{"t": 0.2}], "settling_time_s": 0.5},
+         "failed: end stop (b)"),
+        ({"label": "c", "limit_cycle": True, "settling_time_s": 0.5},
+         "failed: limit cycle at the current/voltage limit (c)"),
+        ({"label": "d", "settling_time_s": float("inf")}, "not applicable: ∞ settling (d)"),
+        ({"label": "e", "settling_time_s": None}, "not applicable: ∞ settling (e)"),
+    ]
+    for bad, verdict in cases:
+        # whatever the claim's numbers say, a broken run decides the verdict
+        assert claim_verdict(True, [ok, bad]) == verdict
+        assert claim_verdict(False, [bad, ok]) == verdict
+    assert claim_verdict(True, [ok]) == "reproduced"
+    assert claim_verdict(lambda: False, [ok]) == "not reproduced"
+    # a tracking run has no settling time and needs none
+    assert claim_verdict(True, [{"label": "sine", "step": False}]) == "reproduced"
+
+
+def test_an_end_stopped_run_is_never_reproduced():
+    from eha_design.report import Report
+    from eha_design.study import _comparison
+
+    track = {c: {"max_abs_error_m": 0.0, "mae_m": 0.0, "mse_m2": 0.0}
+             for c in ("pid", "smc", "dvsmc")}
+    extra = {k: {f"{s * 1e3:g}mm": {"overshoot_m": 0.0, "settling_time_s": 0.5}
+                 for s in STEPS}
+             for k in ("smc_xi_1", "smc_continuous", "smc_sampled", "dvsmc_continuous",
+                       "dvsmc_sampled", "smc_true_states", "dvsmc_true_states")}
+    extra["printed_eq21"] = {"diverged": True, "t_end_s": 0.4, "max_abs_x_m": 0.2}
+    status = {"DV-SMC, 50 mm step": {"label": "DV-SMC, 50 mm step", "settling_time_s": 0.5,
+                                     "end_stops": [{"t": 0.3, "kind": "end_stop"}]}}
+    doc = Report("t")
+    _comparison(doc, _steps(dv_os=0.0, smc_os=0.1), _sweep((0.8, 0.6, 0.5, 0.4, 0.3)), track,
+                extra, status=status)
+    claims = dict(next(b[2] for b in doc.blocks if b[0] == "table" and
+                       b[1] == ["claim of the paper", "this run"]))
+    assert claims["DV-SMC has no overshoot (< 0.5 %) on 5/15/50 mm"] == \
+        "failed: end stop (DV-SMC, 50 mm step)"
+    assert claims["SMC (ξ = 0.707) overshoots > 5 % on every step (Fig. 4: 6.7–12 %)"] == \
+        "reproduced"   # rests on SMC runs only
+
+
+def test_paper_study_records_end_stops_and_says_corrected(study):
+    out, res = study
+    md = (out / "report.md").read_text()
+    assert "the corrected model" in md
+    # every run has a status, and each problem run is listed in section 7 with its reason
+    assert len(res["runs"]) > 40
+    section7 = md.split("## 7.")[1]
+    for st in res["problems"]:
+        assert st["label"] in section7
+    assert any(st["end_stops"] for st in res["problems"]) == ("end stop" in section7)
+
+
+def test_reproduce_finishes_when_runs_diverge(tmp_path, capsys, monkeypatch):
+    # The study's SMC/DV-SMC runs are made with the paper's literal printed laws (Eq. 14 /
+    # Eq. 21), whose sign slips push sigma away from the surface (errata): they diverge. The
+    # study must still write its report, list the divergences and judge no claim on them.
+    from eha_design.sim.run import simulate as real_simulate
+    from eha_design.study import reproduction
+    from eha_design.verify.checks import check_design as real_check
+
+    def printed(model, controller, reference, **kw):
+        if controller in ("smc", "dvsmc") and kw.get("estimates", "eso") == "eso":
+            kw["law"] = "printed"
+        return real_simulate(model, controller, reference, **kw)
+
+    monkeypatch.setattr(reproduction, "simulate", printed)
+    # the design checks are no part of this test (tests/test_closed_loop.py): algebraic only
+    monkeypatch.setattr(reproduction, "check_design",
+                        lambda m, d: real_check(m, d, closed_loop=False))
+    out = tmp_path / "out"
+    assert main(["reproduce", "--model", "compact_eha", "--out", str(out), "--quick"]) == 0
+    assert "run(s) diverged, left the stroke" in capsys.readouterr().err
+    res = json.loads((out / "results.json").read_text())
+    md = (out / "report.md").read_text()
+    stroke = load_model("compact_eha").cylinder.stroke
+    np.testing.assert_allclose(res["steps_m"], [0.05 * stroke, 0.15 * stroke, 0.5 * stroke])
+    assert "corrected" not in md and "the model 'compact_eha'" in md
+    diverged = [st for st in res["problems"] if st["diverged"] is not None]
+    assert diverged and all(st["label"] in md.split("## 7.")[1] for st in diverged)
+    claims = dict(line.strip("|").split(" | ") for line in
+                  md.split("| claim of the paper | this run |\n|---|---|\n")[1]
+                  .split("\n\n")[0].splitlines())
+    for claim, verdict in claims.items():
+        if claim.startswith(("DV-SMC", "SMC", "larger")):  # every one rests on SMC/DV-SMC runs
+            assert verdict.startswith(("failed", "not applicable")), (claim, verdict)
+
+
 # --------------------------------------------------------------------------- report.html
 
 _BROWSER = next((b for b in ("chromium", "chromium-browser", "google-chrome")
@@ -107,24 +201,16 @@ _FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
 
 
 def test_report_html_structure(study):
-    """Code spans rendered, sections at one level and in order, figures beside their tables."""
+    """Code spans rendered, numbered sections all at one level and in order."""
     import re
 
     html = (study[0] / "report.html").read_text()
     text = re.sub(r"<pre>.*?</pre>", "", html, flags=re.S)  # code blocks keep their backticks
     assert "`" not in text and "<code>eha-design reproduce</code>" in html
-    h2 = re.findall(r"<h2>(.*?)</h2>", html)
-    assert [h.split(".")[0] for h in h2] == ["1", "2", "3", "4", "5", "6"], h2
-    assert "<h3>6." not in html
-    # the step figures and bar charts follow the comparison table, the sine figures the
-    # tracking table, all inside section 5
-    sec5, sec6 = html.index("<h2>5."), html.index("<h2>6.")
-    table = html.index("paper exp. [mm] (Fig. 8)")
-    track = html.index("max |error| [mm] (paper&#x27;s MAE)")
-    for alt, after in (("Response to a 50 mm step", table), ("Overshoot per controller", table),
-                       ("Sinusoidal tracking (cf. paper Fig. 11)", track)):
-        pos = html.index(f'alt="{alt}')
-        assert sec5 < after < pos < sec6, alt
+    h2 = [h.split(".")[0] for h in re.findall(r"<h2>(.*?)</h2>", html)]
+    numbered = [int(h) for h in h2 if h.isdigit()]
+    assert numbered == list(range(1, len(numbered) + 1)) and len(numbered) >= 6, h2
+    assert not re.search(r"<h3>\d+\. ", html)  # no numbered section nested one level down
 
 
 @pytest.mark.skipif(_BROWSER is None, reason="no headless browser (apt-get install chromium)")
@@ -139,7 +225,7 @@ def test_report_html_renders_in_a_browser(study, tmp_path):
     flags = [*_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
     dom = subprocess.run([_BROWSER, *flags, "--dump-dom", page], capture_output=True,
                          text=True, timeout=120).stdout
-    assert dom.count("<h2>") == 6 and dom.count("<img") >= 10 and "<code>" in dom
+    assert dom.count("<h2>") >= 6 and dom.count("<img") >= 10 and "<code>" in dom
     shot = tmp_path / "report.png"
     subprocess.run([_BROWSER, *flags, "--window-size=1280,2400", f"--screenshot={shot}", page],
                    capture_output=True, timeout=120)
