@@ -76,7 +76,8 @@ class Law(Choice):
 
     CONTINUOUS = "continuous"  #: the continuous-time law at the sample instants
     PRINTED = "printed"  #: the law as printed in the paper (Eq. 14 / Eq. 21)
-    SAMPLED = "sampled"  #: the sampled-data law on the ZOH model
+    SAMPLED = "sampled"  #: the sampled-data law on the ZOH reduced model (with the ESO)
+    CASCADE = "cascade"  #: the sampled-data law on the ZOH cascade model, with its Kalman filter
 
 
 class Reaching(Choice):

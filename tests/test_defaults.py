@@ -1,11 +1,15 @@
 """The default design of a model reaches every step: a regression guard on the whole flow.
 
 Truth: the step targets themselves. Each model's 5/15/50 %-of-stroke steps under its own load
-(200 Hz, 40 Hz filter, 2.5 s) must end within 10 um of the target with a finite settling time,
-and DV-SMC must not overshoot more than the classical SMC (xi = 0.707). 20 um bounds the residual
-creep of the ESO's slow disturbance pole: `python benchmarks/bench_defaults.py` measured at most
-9.6 um (wang2021, 50 mm DV-SMC) and 5.0 um (compact_eha); a failed design misses by mm.
+(200 Hz, 40 Hz filter, 2.5 s) must end within 20 um of the target with a finite settling time,
+and DV-SMC must not overshoot more than the classical SMC with the paper's xi = 0.707 (the
+default SMC has xi = 1, the DV surface's value at e = 0; far from the target the DV surface is
+less damped, xi_min = 0.7, by design). 20 um was the bound of the paper laws' residual creep
+(ESO slow pole, 9.6 um measured); the default cascade law ends within 1e-14 m (measured), so
+the bound is loose for it: a failed design misses by mm.
 """
+
+import dataclasses
 
 import pytest
 
@@ -24,10 +28,40 @@ def test_default_design_reaches_every_step(name):
         for c, res in m.items():
             assert abs(res.x[-1] - step) < 20e-6, (name, c, step, res.x[-1])
             assert res.metrics().settling_time_s < 2.5, (name, c, step)
-        assert m["dvsmc"].metrics().overshoot_m <= m["smc"].metrics().overshoot_m + 1e-6
+        paper_smc = design.replace(smc=dataclasses.replace(design.smc, xi=0.707))
+        smc707 = simulate(model, "smc", step, duration=2.5, design=paper_smc)
+        assert m["dvsmc"].metrics().overshoot_m <= smc707.metrics().overshoot_m + 1e-6
 
 
 def test_fast_hydraulics_get_a_slowed_controller_model():
+    # (the paper laws only: the cascade law models the sampled plant exactly)
     # compact_eha's hydraulic mode (778 rad/s) is above Nyquist at 200 Hz (628 rad/s).
     assert design_for(load_model("compact_eha")).controller_time_scale < 1.0
     assert design_for(load_model("wang2021")).controller_time_scale == 1.0
+
+
+def test_default_cascade_design_meets_the_wang2021_goals(model):
+    """The issue-10 goals on wang2021 at 200 Hz with the 40 Hz filter (truth: the step target,
+    the held position, and the PID baseline on the same load step): DV-SMC settles the 50 mm
+    step (last entry into ±1 %) within 0.4 s with at most 0.5 % overshoot; a 5 -> 8 kN load
+    step while holding 50 mm moves the piston less than the PID baseline does (measured 2.00
+    against 2.52 mm, ``python benchmarks/bench_robustness.py``; 0.85 leaves room for the
+    integrator's 1 um) and is recovered (deviation below 5 % of its peak) within 0.5 s."""
+    import numpy as np
+
+    from eha_design.sim.references import Step
+
+    design = design_for(model)
+    assert design.law == "cascade"
+    res = simulate(model, "dvsmc", 0.05, duration=1.0, design=design)
+    m = res.metrics()
+    assert m.settling_time_s <= 0.4 and m.overshoot_m <= 0.005 * 0.05
+    k0 = int(0.3 / design.sample_time)
+    dev = {}
+    for c in ("dvsmc", "pid"):
+        r = simulate(model, c, 0.05, duration=1.0, design=design, x0=0.05,
+                     load=Step(8000.0, 0.3, 5000.0))
+        dev[c] = np.abs(r.x - 0.05)[k0:]
+    assert dev["dvsmc"].max() < 0.85 * dev["pid"].max()
+    late = np.flatnonzero(dev["dvsmc"] > 0.05 * dev["dvsmc"].max())
+    assert late[-1] * design.sample_time <= 0.5

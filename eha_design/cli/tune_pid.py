@@ -67,15 +67,17 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _targets(args):
-    """CascadeTargets from the command-line overrides (None if there are none)."""
+def _targets(args, model):
+    """CascadeTargets from the command-line overrides of the model's default targets (None if
+    there are none)."""
     from dataclasses import replace
 
     from ..tuning import CascadeTargets
+    from ..tuning.defaults import default_targets
 
     if all(getattr(args, name) is None for name in _TARGET_OPTIONS):
         return None
-    t = CascadeTargets()
+    t = default_targets(model)
     loops = {}
     for name in ("current", "speed", "position"):
         lt = getattr(t, name)
@@ -105,6 +107,7 @@ def run(args) -> int:
     from ..model.params import load_model
     from ..sim.results import jsonable
     from ..tuning import design_from_tuning, tune_cascade
+    from ..tuning.defaults import default_targets
     from ._common import check_output_dir, check_output_file, model_path
 
     write = check_output_file(args.write, "--write", (model_path(args.model),))
@@ -114,9 +117,10 @@ def run(args) -> int:
             for name in ("bode.png", "steps.png"):
                 check_output_file(folder / name, "--plot")
     model = load_model(args.model)
-    targets = _targets(args)
+    targets = _targets(args, model)
     # no targets given: exactly the model's default design (relaxing what cannot be met)
-    tuning = tune_cascade(model, targets, adapt=args.adapt or targets is None)
+    tuning = tune_cascade(model, default_targets(model) if targets is None else targets,
+                          adapt=args.adapt or targets is None)
     design = design_from_tuning(model, tuning)
     if write:
         design.write(write)

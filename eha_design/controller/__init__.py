@@ -4,6 +4,8 @@
 - :mod:`~eha_design.controller.laws`: sliding surfaces, reaching laws, SMC / DV-SMC derived
   symbolically (continuous, sampled-data and as printed);
 - :mod:`~eha_design.controller.observer`: the extended state observer (continuous, discrete);
+- :mod:`~eha_design.controller.cascade_law`: the sampled-data SMC / DV-SMC on the discrete
+  model of the whole cascade, with its Kalman filter (the default designs' law);
 - :mod:`~eha_design.controller.zoh`: zero-order-hold discretisation used by the sampled-data
   law and the discrete observer.
 """

@@ -66,6 +66,7 @@ import numpy as np
 
 from ..choices import Backend, Controller
 from ..controller import laws, observer
+from ..controller.cascade_design import cascade_data as _cascade_data
 from ..controller.design import Design
 from ..controller.laws import controller_coefficients, model_coefficients
 from ..diskcache import cached
@@ -74,7 +75,7 @@ from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
 from .backend import resolve as resolve_backend
-from .graph import IDX, N_CONT, N_PLANT_LOOP, N_STATE, OUT, gain_names
+from .graph import IDX, KF, N_CONT, N_PLANT_LOOP, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
 from .results import BatchResult, SimResult
 
@@ -133,9 +134,14 @@ _GAIN_CACHE: dict[tuple, np.ndarray] = {}
 GAIN_CACHE_SIZE = 4096
 
 
-def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarray:
+def gain_vector(design: Design, controller: str, model_coeffs=None, *,
+                law: str = "continuous", cascade_data=None) -> np.ndarray:
     """The ``gains`` input of the step function, in the order of
     :func:`eha_design.sim.graph.gain_names`.
+
+    ``law="cascade"``: the surface gains, the move weight, ``cascade_data`` (the controller's
+    model and Kalman gain, :func:`eha_design.controller.cascade_design.cascade_data`) and the
+    drive gains.
 
     The ESO gains are :func:`eha_design.observer.observer_gains`: with
     ``placement = "error"`` for the model-assisted ESO they depend on ``model_coeffs``
@@ -149,6 +155,12 @@ def gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarra
     """
     graph.check_controller(controller)
     # keyed by the design's content (frozen dataclasses): the ESO gains go through SymPy
+    if law == "cascade":
+        if cascade_data is None:
+            raise DesignError("gain_vector: law='cascade' needs cascade_data "
+                              "(eha_design.controller.cascade_design.cascade_data)")
+        return np.array([*laws.gain_vector(design, controller), design.cascade.move_weight,
+                         *cascade_data, *_inner_gains(design)], dtype=float)
     key = (design, controller, None if model_coeffs is None else
            tuple(np.asarray(model_coeffs, dtype=float).ravel().tolist()))
     hit = _GAIN_CACHE.get(key)
@@ -218,6 +230,9 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
     xc[IDX["zh1"]:IDX["zh4"] + 1] = [xp[0], xp[1], 0.0, fd0]
     if controller == "pid" and design.position_loop.ki > 0:
         xc[IDX["position_integral"]] = xp[3]
+    # the cascade law's Kalman estimate starts at the same rest state, holding the force
+    xc[KF][:N_PLANT_LOOP] = xc[:N_PLANT_LOOP]
+    xc[IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
     xc[IDX["previous_measurement"]] = xp[0]
     xc[IDX["previous_u_star"]] = xp[3]
     return xc
@@ -431,7 +446,8 @@ class Prepared:
     def eso_zoh(self):
         """The ESO's ZOH function for this structure (graph.eso_zoh_function)."""
         return graph.eso_zoh_function(self.controller, self.structure["variant"],
-                                      self.sample_time)
+                                      self.sample_time, self.structure["law"],
+                                      self.structure.get("horizon", 3))
 
     def runner(self):
         """The compiled C rollout of this structure (engine.compiled), found through the disk
@@ -474,11 +490,12 @@ def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction) 
 def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
             design: Design | None = None, *, load=None, x0: float = 0.0, plant_state=None,
             noise_std: float = 0.0, noise=None, seed: int | None = 0, n_sub: int | None = None,
-            law: str = "continuous", observer_input: str = "omega", feedback_filter: bool = True,
+            law: str | None = None, observer_input: str = "omega", feedback_filter: bool = True,
             friction: dict | None = None, speed_limit: float | None = None,
             speed_rate_limit: float | None = None, controller_model: Model | None = None,
             estimates: str = "eso") -> Prepared:
-    """The numeric inputs of one run (arguments as :func:`simulate`)."""
+    """The numeric inputs of one run (arguments as :func:`simulate`; ``law=None``: the
+    design's law for SMC / DV-SMC)."""
     graph.check_controller(controller)
     if design is None:  # python-control (0.9 s of import) is loaded only for a default design
         from ..tuning.resolve import design_for
@@ -524,6 +541,8 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         nz = np.random.default_rng(seed).normal(0.0, noise_std, K + 1) if noise_std > 0 \
             else np.zeros(K + 1)
     p = parameter_vector(model)
+    if law is None:  # the design's law for SMC / DV-SMC
+        law = design.law if controller in ("smc", "dvsmc") else "continuous"
     # the controller's model, slowed by design.controller_time_scale (1: the plant)
     cm = (controller_coefficients(model, design, p) if controller_model is None else
           controller_coefficients(controller_model, design))
@@ -538,6 +557,15 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         structure["filtered"] = False
     if controller in ("smc", "dvsmc"):
         structure["reaching"] = getattr(design, controller).reaching
+    cascade_data = None
+    if law == "cascade":
+        if design.cascade is None:
+            raise DesignError("law='cascade' needs a design with a [design.cascade] block")
+        structure["horizon"] = design.cascade.horizon
+        # the controller's model is the plant it believes in, not time-scaled (the ZOH model
+        # and the Kalman filter resolve modes above Nyquist)
+        cascade_data = _cascade_data(model if controller_model is None else controller_model,
+                                     design, controller, filtered=structure["filtered"])
     graph.Structure(controller, **structure)  # validates
     xc0 = initial_state(model, controller, design, x0=x0, F_L0=float(fl[0]), cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
@@ -547,7 +575,8 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
                    observer_input=observer_input, friction=friction, speed_limit=speed_limit,
                    speed_rate_limit=speed_rate_limit)
     return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
-                    gain_vector(design, controller, cm), cm, aux, options)
+                    gain_vector(design, controller, cm, law=law, cascade_data=cascade_data),
+                    cm, aux, options)
 
 
 def _load_samples(model: Model, load, t: np.ndarray) -> np.ndarray:

@@ -41,6 +41,7 @@ from ..sim import plots
 from ..sim.references import Sine
 from ..sim.results import jsonable
 from ..sim.run import EndStopWarning, simulate
+from ..tuning.defaults import paper_design
 from ..tuning.resolve import design_for
 from ..verify import errata
 from ..verify.checks import check_design
@@ -339,8 +340,11 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     doc.table(["item", "where", "verdict"], [[i.key, i.where, i.verdict] for i in items])
     tick("reduced form and errata")
 
-    # 3. Design and stability checks.
-    design = design_for(model)
+    # 3. Design and stability checks. The paper's controllers run as the paper ran them (the
+    # continuous laws with the ESO, paper_design); the toolkit's default cascade controllers
+    # run beside them (section 6).
+    default = design_for(model)
+    design = paper_design(model) if default.law == "cascade" else default
     rows = check_design(model, design)
     results["design"] = design.to_dict()
     results["checks"] = [r.to_dict() for r in rows]
@@ -472,6 +476,11 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
             extra[f"{c}_{law}"] = {_key(s): runs_log.run(
                 f"{LABELS[c]} {law} law, {_label(model, s)} step", c, s, duration=t_step,
                 design=design, law=law)[1] for s in STEPS_M}
+    if default.law == "cascade":  # the toolkit's default controllers on the same scenarios
+        for c in ("smc", "dvsmc"):
+            extra[f"{c}_cascade"] = {_key(s): runs_log.run(
+                f"{LABELS[c]} cascade law (default design), {_label(model, s)} step", c, s,
+                duration=t_step, design=default)[1] for s in STEPS_M}
     for c in ("smc", "dvsmc"):  # the law alone: true states instead of the ESO's estimates
         extra[f"{c}_true_states"] = {_key(s): runs_log.run(
             f"{LABELS[c]} true states, {_label(model, s)} step", c, s, duration=t_step,
@@ -594,7 +603,11 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
                        ("dvsmc_continuous", "DV-SMC, continuous law"),
                        ("dvsmc_sampled", "DV-SMC, sampled-data law"),
                        ("smc_true_states", "SMC, true states (no ESO)"),
-                       ("dvsmc_true_states", "DV-SMC, true states (no ESO)")):
+                       ("dvsmc_true_states", "DV-SMC, true states (no ESO)"),
+                       ("smc_cascade", "SMC ξ = 1, cascade law + Kalman (default design)"),
+                       ("dvsmc_cascade", "DV-SMC, cascade law + Kalman (default design)")):
+        if key not in extra:
+            continue
         brow.append([name] + [f"{fmt(_mm(extra[key][_key(s)]['overshoot_m']))} / "
                               f"{fmt(extra[key][_key(s)]['settling_time_s'])}"
                               for s in steps_m])
