@@ -190,3 +190,47 @@ def test_reproduce_finishes_when_runs_diverge(tmp_path, capsys, monkeypatch):
     for claim, verdict in claims.items():
         if claim.startswith(("DV-SMC", "SMC", "larger")):  # every one rests on SMC/DV-SMC runs
             assert verdict.startswith(("failed", "not applicable")), (claim, verdict)
+
+
+# --------------------------------------------------------------------------- report.html
+
+_BROWSER = next((b for b in ("chromium", "chromium-browser", "google-chrome")
+                 if __import__("shutil").which(b)), None)
+_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+          "--disable-background-networking", "--disable-component-update", "--disable-sync",
+          "--hide-scrollbars"]
+
+
+def test_report_html_structure(study):
+    """Code spans rendered, numbered sections all at one level and in order."""
+    import re
+
+    html = (study[0] / "report.html").read_text()
+    text = re.sub(r"<pre>.*?</pre>", "", html, flags=re.S)  # code blocks keep their backticks
+    assert "`" not in text and "<code>eha-design reproduce</code>" in html
+    h2 = [h.split(".")[0] for h in re.findall(r"<h2>(.*?)</h2>", html)]
+    numbered = [int(h) for h in h2 if h.isdigit()]
+    assert numbered == list(range(1, len(numbered) + 1)) and len(numbered) >= 6, h2
+    assert not re.search(r"<h3>\d+\. ", html)  # no numbered section nested one level down
+
+
+@pytest.mark.skipif(_BROWSER is None, reason="no headless browser (apt-get install chromium)")
+def test_report_html_renders_in_a_browser(study, tmp_path):
+    """Debian's chromium parses and draws report.html: the DOM has every section and figure,
+    and the screenshot is not blank."""
+    import subprocess
+
+    import matplotlib.image as mpimg
+
+    page = (study[0] / "report.html").resolve().as_uri()
+    flags = [*_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run([_BROWSER, *flags, "--dump-dom", page], capture_output=True,
+                         text=True, timeout=120).stdout
+    assert dom.count("<h2>") >= 6 and dom.count("<img") >= 10 and "<code>" in dom
+    shot = tmp_path / "report.png"
+    subprocess.run([_BROWSER, *flags, "--window-size=1280,2400", f"--screenshot={shot}", page],
+                   capture_output=True, timeout=120)
+    img = mpimg.imread(shot)
+    assert img.shape[:2] == (2400, 1280)
+    ink = (img[:, :, :3] < 0.5).any(axis=2).mean()  # dark pixels: text, lines, table borders
+    assert 0.005 < ink < 0.5, ink

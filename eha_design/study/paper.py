@@ -15,7 +15,7 @@ from __future__ import annotations
 
 __all__ = ["PAPER", "paper_value"]
 
-#: Published values (SPEC §8), the only numbers not computed here.
+#: Published values (docs/equations.md §8), the only numbers not computed here.
 PAPER = {
     "sim_overshoot_pct": {"smc": {0.05: 12.0, 0.015: 6.7, 0.005: 6.7},
                           "dvsmc": {0.05: 0.0, 0.015: 0.0, 0.005: 0.0}},

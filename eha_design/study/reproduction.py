@@ -8,7 +8,7 @@ xi = 1, the continuous vs the sampled-data-aware law, the literal printed Eq. 21
 delta) and writes ``report.md``, ``report.html``, ``results.json`` and the figures.
 
 Every number in the report is computed in the run, except those in the columns labelled
-"paper", which are the published values (SPEC §8) and are kept in :data:`PAPER`.
+"paper", which are the published values (docs/equations.md §8) and are kept in :data:`PAPER`.
 
 On ``wang2021`` the steps are the paper's 5/15/50 mm; on any other model they are 5/15/50 % of
 its stroke (:func:`steps_for`), with horizons from its rated bandwidth and command speed
@@ -596,7 +596,7 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
         "final approach of SMC and DV-SMC alike and removes their overshoot here; with the "
         "true states instead of the estimates (section 6, 'true states' rows) both overshoot "
         "and the DV surface's advantage can be judged on the law alone.")
-    doc.heading("6. Beyond the paper", level=3)
+    doc.heading("6. Beyond the paper")
     brow = []
     for key, name in (("smc_xi_1", "SMC ξ = 1"), ("smc_continuous", "SMC, continuous law"),
                        ("smc_sampled", "SMC, sampled-data law"),
