@@ -37,7 +37,6 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from ..errors import DesignError
 from ..model.plant import DYNAMIC_KEYS, plant_function
@@ -245,6 +244,9 @@ def _scales(model) -> np.ndarray:
 
 
 def _kalman(cmod: CascadeModel, Q: np.ndarray, R: np.ndarray):
+    # scipy.linalg only when a filter is designed (command-line start-up imports this module)
+    from scipy.linalg import solve_discrete_are
+
     Phi, C = cmod.Phi, cmod.C
     P = solve_discrete_are(Phi.T, C.T, Q, R)
     S = C @ P @ C.T + R
