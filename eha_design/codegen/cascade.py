@@ -74,7 +74,7 @@ _KALMAN_MEANINGS = {
 
 @dataclass(frozen=True)
 class Port:
-    """One entry of an input or output vector (as :class:`eha_design.codegen.export.Port`)."""
+    """One entry of an input or output vector (exported functions' ports, SymPy and CasADi)."""
 
     name: str
     unit: str

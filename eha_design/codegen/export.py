@@ -69,6 +69,7 @@ from ..model.symbolic import to_casadi
 from ..sanitize import c_comment_text, docstring_text, identifier
 from .cascade import (
     CascadeExport,
+    Port,
     cascade_c_source,
     cascade_functions,
     cascade_python_source,
@@ -105,15 +106,6 @@ _ESO_IN = (("zh1", "m", "ESO state: position estimate"),
                             "'integrator')"),
            ("y", "m", "measured piston position"),
            ("u_obs", "rad/s", "ESO input: motor speed (measured, or the command u*)"))
-
-
-@dataclass(frozen=True)
-class Port:
-    """One entry of an input or output vector."""
-
-    name: str
-    unit: str
-    meaning: str
 
 
 @dataclass(frozen=True)

@@ -361,8 +361,7 @@ def cascade_data(model, design, controller: str = "dvsmc", *, filtered: bool | N
     if kb is None:
         raise DesignError("the cascade law needs a [design.cascade] block")
     cmod = cascade_model(model, design, filtered=filtered)
-    key = (cmod.Phi.tobytes(), cmod.C.tobytes(), tuple(_scales(model)), kb.disturbance_rate,
-           kb.position_noise, kb.speed_noise, kb.current_noise, kb.horizon)
+    key = (*_kalman_key(model, cmod, kb), kb.horizon)
     return _data_cached(key, cmod, model, kb).copy()
 
 
@@ -380,10 +379,15 @@ def _data_cached(key, cmod, model, kb):
 _KAL: dict = {}
 
 
+def _kalman_key(model, cmod, kb) -> tuple:
+    """What the Kalman design depends on: the model (by content), the noise and the rate."""
+    return (cmod.Phi.tobytes(), cmod.C.tobytes(), tuple(_scales(model)), kb.disturbance_rate,
+            kb.position_noise, kb.speed_noise, kb.current_noise)
+
+
 def _kalman_cached(model, cmod, kb) -> KalmanDesign:
     """:func:`kalman_design` for the design's block, cached by the model's content."""
-    key = (cmod.Phi.tobytes(), cmod.C.tobytes(), tuple(_scales(model)), kb.disturbance_rate,
-           kb.position_noise, kb.speed_noise, kb.current_noise)
+    key = _kalman_key(model, cmod, kb)
     if key not in _KAL:
         if len(_KAL) > 256:
             _KAL.clear()
