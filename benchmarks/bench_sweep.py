@@ -47,11 +47,32 @@ def sweep_spec(runs: int):
         specs=(parse_spec("overshoot_pct<=1"), parse_spec("settling_time_s<=1")))
 
 
+def blocks(repeat: int) -> None:
+    """CPU time per run of one task of 1000 runs (``run_chunk`` in this process) against the
+    number of runs per compiled call; the minimum over ``repeat`` tries of each."""
+    from eha_design.sweep import run as sweep_run
+
+    job = sweep_run._build_job(sweep_spec(1000))
+    sweep_run.run_chunk(job, 0, 64)  # warm: library load
+    print(f"load average {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    for block in (16, 32, 64, 128, 256, 1000):
+        cpu = []
+        for _ in range(max(1, repeat)):
+            c0 = time.process_time()
+            sweep_run.run_chunk(job, 0, 1000, block=block)
+            cpu.append(time.process_time() - c0)
+        print(f"block={block} cpu_us_per_run={min(cpu) / 1000 * 1e6:.0f}")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10_000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--blocks", action="store_true",
+                    help="only: CPU per run of one 1000-run task against its block size")
     args = ap.parse_args(argv)
+    if args.blocks:
+        return blocks(args.repeat)
 
     from distributed import Client, LocalCluster
 

@@ -82,3 +82,84 @@ def test_plot_shows_every_run(batch):
               ax.get_legend().get_texts()]
     assert {"run 0", "run 1"} <= set(labels)
     plt.close(fig)
+
+
+# --------------------------------------------------------------------------- variants as arrays
+
+
+def _variant_values(model):
+    # every kind of per-plant input: parameters of p, of the equilibrium (load force, leakage,
+    # friction torque), of the limits (bus voltage) and of the friction check (mass)
+    return {"load.force": [3000.0, 6500.0, 0.0], "load.mass": [180.0, 250.0, 320.0],
+            "cylinder.leakage": [1e-12, 3e-12, 0.0], "motor.bus_voltage": [200.0, 270.0, 310.0],
+            "motor.friction_torque": [0.0, 0.05, 0.1]}
+
+
+@pytest.mark.parametrize("options", [
+    {},
+    {"load": 4000.0, "friction": {"coulomb": 50.0, "static": 80.0}},
+    {"load": "step:6000:0.1", "x0": 0.02, "speed_limit": 300.0},
+    {"plant_state": [0.01, 0.0, 3e6, 1.0, 2.0]},
+])
+def test_variant_arrays_equal_each_variant_model(model, options):
+    # Independent path: prepare_variant on each variant's own validated Model; the array form
+    # must give the same numbers bit for bit (same arithmetic, elementwise).
+    from eha_design.model.params import ModelArrays
+    from eha_design.sim.run import prepare, prepare_variant
+
+    tpl = prepare(model, "dvsmc", 0.03, 0.2, DESIGN, **options)
+    arrays = ModelArrays(model, _variant_values(model))
+    assert arrays.first_invalid() is None
+    got = prepare_variant(tpl, arrays)
+    for k in range(arrays.size):
+        want = prepare_variant(tpl, arrays.variant(k))
+        for name in ("xc0", "p", "aux", "F_L"):
+            a = getattr(got, name)
+            row = a[k] if a.ndim == getattr(want, name).ndim + 1 else a
+            assert np.array_equal(row, getattr(want, name)), (k, name)
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("load.mass", -1.0, "load.mass must be > 0"),
+    ("load.mass", 0.0, "load.mass must be > 0"),
+    ("cylinder.leakage", -1e-12, "cylinder.leakage must be >= 0"),
+    ("load.force", float("nan"), "load.force must be finite"),
+    ("motor.inertia", 1e-19, "magnitude"),
+    ("load.force", 1e19, "magnitude"),
+])
+def test_first_invalid_is_the_models_own_rule(model, key, value, message):
+    # Truth: Model.with_values (the dataclass validation) refuses the value, with its message;
+    # first_invalid finds that variant and accepts the valid ones beside it
+    from eha_design.errors import ParameterError
+    from eha_design.model.params import ModelArrays
+
+    nominal = model.value(key)
+    arrays = ModelArrays(model, {key: [nominal, value, nominal]})
+    assert arrays.first_invalid() == 1
+    with pytest.raises(ParameterError, match=message):
+        arrays.variant(1)
+    arrays.variant(0)
+    edge = ModelArrays(model, {key: [1e-18, 1e18]})
+    assert edge.first_invalid() is None  # the bounds of MAGNITUDE_RANGE are allowed
+    for k in range(2):
+        edge.variant(k)
+    zero = ModelArrays(model, {"cylinder.leakage": [0.0]})  # >= 0 fields allow 0
+    assert zero.first_invalid() is None
+    zero.variant(0)
+
+
+def test_rollout_into_reused_buffers_gives_the_same_numbers(model):
+    from eha_design.sim.engine import N_OUT
+    from eha_design.sim.graph import N_STATE
+    from eha_design.sim.run import prepare
+
+    tpl = prepare(model, "dvsmc", 0.03, 0.2, DESIGN)
+    r = tpl.runner()
+    B, K = 3, tpl.time.size
+    p = np.stack([tpl.p * s for s in (1.0, 1.1, 0.9)])
+    X, O, d = r.run(tpl.xc0, tpl.ref, tpl.F_L, tpl.noise, p, tpl.gains, tpl.cm, tpl.aux)
+    bufs = (np.full((B + 2, K, N_STATE), np.nan), np.full((B + 2, K, N_OUT), np.nan))
+    X2, O2, d2 = r.run(tpl.xc0, tpl.ref, tpl.F_L, tpl.noise, p, tpl.gains, tpl.cm, tpl.aux,
+                       out=bufs)
+    assert np.array_equal(X, X2) and np.array_equal(O, O2) and np.array_equal(d, d2)
+    assert np.shares_memory(X2, bufs[0])

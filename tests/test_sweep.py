@@ -128,6 +128,17 @@ def test_forms_are_validated_naming_the_input(model):
         apply_grid_point(_spec(model).design, {"dvsmc.xi_maxx": 0.5})
     with pytest.raises(ParameterError, match="sample 0 of the sweep.*load.mass"):
         sample_models(model, [parse_distribution("load.mass", "normal:-300:1")], 1)
+    # the sweep's own (array) path refuses the same draw with the same message, naming the
+    # first bad sample of the chunk: normal(100, 100) is negative 16 % of the time
+    spec = SweepSpec(model, None, runs=50, seed=0, duration=0.05,
+                     parameters=(parse_distribution("load.mass", "normal:100:100"),),
+                     scenarios=(parse_scenario("step:0.1"),))
+    mass = sample_values(model, spec.parameters, 0, range(50))["load.mass"]
+    first = int(np.argmax(mass <= 0))
+    assert mass[first] <= 0
+    with pytest.raises(ParameterError, match=f"sample {first} of the sweep.*load.mass must be "
+                                             "> 0"):
+        run_sweep(spec, inline=True)
 
 
 def test_samples_come_from_the_run_index_only(model):

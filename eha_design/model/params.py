@@ -38,6 +38,7 @@ __all__ = [
     "Load",
     "load_model",
     "Model",
+    "ModelArrays",
     "model_from_dict",
     "Motor",
     "parameter_keys",
@@ -210,6 +211,73 @@ class Model:
     def to_dict(self) -> dict[str, dict[str, float]]:
         """All physical values as ``{section: {key: value}}`` (SI units)."""
         return {s: getattr(self, s).to_dict() for s in _SECTIONS}
+
+
+class ModelArrays:
+    """``B`` variants of one model, read like a :class:`Model`: ``arrays.load.mass`` is an
+    array ``(B,)`` [SI] where ``values`` varies that parameter, else the model's float.
+
+    The array-aware formulas (:func:`eha_design.model.plant.equilibrium`,
+    :func:`eha_design.sim.run.initial_state`, ...) evaluate all ``B`` variants at once from it,
+    with the same arithmetic as on each :class:`Model` (so the same numbers, bit for bit).
+    The values are validated by the rules of the fields (:meth:`first_invalid`), not at
+    construction.
+
+    Examples
+    --------
+    >>> m = load_model("wang2021")
+    >>> v = ModelArrays(m, {"load.mass": [200.0, 300.0]})
+    >>> v.size, v.load.mass.tolist(), v.cylinder.area == m.cylinder.area
+    (2, [200.0, 300.0], True)
+    """
+
+    def __init__(self, model: Model, values: Mapping[str, Any]):
+        from types import SimpleNamespace
+
+        import numpy as np  # numpy only for batches (start-up of `eha-design info`)
+
+        self.model = model
+        self.name = model.name
+        self.values = {}
+        sizes = set()
+        for s in _SECTIONS:
+            setattr(self, s, SimpleNamespace(**getattr(model, s).to_dict()))
+        for key, v in values.items():
+            model.value(key)  # raises on an unknown key
+            arr = np.asarray(v, dtype=float).ravel()
+            sizes.add(arr.size)
+            section, _, attr = key.partition(".")
+            setattr(getattr(self, section), attr, arr)
+            self.values[key] = arr
+        if len(sizes) > 1:
+            raise ParameterError(f"ModelArrays: every varied parameter needs the same number "
+                                 f"of values; received sizes {sorted(sizes)}")
+        self.size = sizes.pop() if sizes else 1
+
+    def first_invalid(self) -> int | None:
+        """Index of the first variant with a value its field refuses (not finite, out of
+        :data:`MAGNITUDE_RANGE`, <= 0 where it must be > 0, < 0 where >= 0), or None.
+
+        The rules are those :class:`Model`'s sections apply (:class:`~eha_design.validate.
+        CheckedFields`); :meth:`variant` of that index raises the field's own message.
+        """
+        import numpy as np
+
+        ok = np.ones(self.size, dtype=bool)
+        lo, hi = MAGNITUDE_RANGE
+        for key, v in self.values.items():
+            section, _, attr = key.partition(".")
+            positive = _SECTIONS[section].__dataclass_fields__[attr].metadata["positive"]
+            a = np.abs(v)
+            with np.errstate(invalid="ignore"):
+                good = np.isfinite(v) & ((v == 0) | ((a >= lo) & (a <= hi)))
+                good &= (v > 0) if positive else (v >= 0)
+            ok &= good
+        return None if ok.all() else int(np.argmin(ok))
+
+    def variant(self, index: int) -> Model:
+        """Variant ``index`` as a validated :class:`Model` (:meth:`Model.with_values`)."""
+        return self.model.with_values({k: float(v[index]) for k, v in self.values.items()})
 
 
 def parameter_keys() -> list[str]:

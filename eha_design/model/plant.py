@@ -235,8 +235,12 @@ def parameter_subs(model: Model) -> dict[sp.Symbol, float]:
 
 
 def parameter_vector(model: Model) -> np.ndarray:
-    """The model's values in the order :data:`DYNAMIC_KEYS` (the CasADi input ``p``)."""
-    return np.array([getattr(getattr(model, s), n) for s, n in _DYNAMIC_PATHS], dtype=float)
+    """The model's values in the order :data:`DYNAMIC_KEYS` (the CasADi input ``p``); of a
+    :class:`~eha_design.model.params.ModelArrays`, one row per variant ``(B, 15)``."""
+    vals = [getattr(getattr(model, s), n) for s, n in _DYNAMIC_PATHS]
+    if isinstance(model, Model):
+        return np.array(vals, dtype=float)
+    return np.stack(np.broadcast_arrays(*vals, np.zeros(model.size)), axis=-1)[:, :-1]
 
 
 @cache
@@ -292,9 +296,11 @@ def equilibrium(model: Model, position: float = 0.0, F_L_value: float | None = N
 
     Force balance A dp = FL + Ff + Ks x; the pump turns just fast enough to make up the
     leakage (Dp omega = Lc dp); the motor torque balances the pump torque and friction;
-    the voltage drives that current against the back-EMF.
+    the voltage drives that current against the back-EMF. Of a
+    :class:`~eha_design.model.params.ModelArrays` (or with arrays ``F_L_value``,
+    ``F_f_value``), every variant at once: ``x`` is ``(B, 5)``, the rest ``(B,)``.
     """
-    if not 0.0 <= position <= model.cylinder.stroke:
+    if not 0.0 <= position <= np.min(model.cylinder.stroke):
         raise ParameterError(
             f"position must lie in the stroke [0, {model.cylinder.stroke}] m; received {position!r}"
         )
@@ -307,6 +313,9 @@ def equilibrium(model: Model, position: float = 0.0, F_L_value: float | None = N
         m.torque_constant
     )
     voltage = m.resistance * current + m.back_emf_constant * omega
+    if np.ndim(voltage):  # variants: one row each
+        cols = np.broadcast_arrays(position, 0.0, dp, omega, current, voltage)
+        return OperatingPoint(np.stack(cols[:5], axis=-1), voltage, fl, ff)
     return OperatingPoint(np.array([position, 0.0, dp, omega, current]), voltage, fl, ff)
 
 

@@ -25,6 +25,7 @@ True
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import threading
 from collections import OrderedDict
@@ -154,13 +155,17 @@ class CompiledRollout:
     def __reduce__(self):
         return _restore_rollout, (str(self.path), self.source, self.flags)
 
-    def run(self, xc0, ref, fl, noise, p, g, cm, aux, *, threads: int = 1):
+    def run(self, xc0, ref, fl, noise, p, g, cm, aux, *, threads: int = 1, out=None):
         """Roll ``B`` runs of ``K`` samples.
 
         Each argument is 1 run (shared) or ``B`` runs stacked along the first axis:
         ``xc0 (B, N_STATE)``, ``ref (B, K, 4)``, ``fl (B, K)``, ``noise (B, K)``, ``p (B, 15)``,
         ``g (B, ng)``, ``cm (B, 4)``, ``aux (B, n_aux)``. Returns ``X (B, K, N_STATE)``,
         ``OUT (B, K, N_OUT)`` and the number of samples completed per run.
+
+        ``out``: arrays ``(X, OUT)`` of at least ``B * K`` rows to write into (C-contiguous
+        float64, reused across calls: no new pages to fault in); the returned ``X`` and
+        ``OUT`` are then views of their first ``B`` runs.
         """
         ref = np.asarray(ref, dtype=float)
         K = ref.shape[-2]
@@ -177,8 +182,12 @@ class CompiledRollout:
             if stride and a.shape[0] != B:
                 raise SimulationError(f"batch inputs disagree on the number of runs: {a.shape[0]} "
                                       f"and {B}")
-        X = np.empty((B, K, N_STATE))
-        OUT = np.empty((B, K, N_OUT))
+        if out is None:
+            X = np.empty((B, K, N_STATE))
+            OUT = np.empty((B, K, N_OUT))
+        else:
+            X, OUT = (_view(buf, (B, K, n)) for buf, n in zip(out, (N_STATE, N_OUT),
+                                                                strict=True))
         done = np.zeros(B, dtype=np.int64)
         threads = max(1, min(int(threads), B))
         chunks = [np.arange(B)] if threads == 1 else np.array_split(np.arange(B), threads)
@@ -201,6 +210,15 @@ class CompiledRollout:
         if any(c != 0 for c in codes):
             raise SimulationError("the compiled rollout could not allocate its work memory")
         return X, OUT, done
+
+
+def _view(buf: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """The first ``prod(shape)`` elements of ``buf`` as an array of ``shape`` (a view)."""
+    n = math.prod(shape)
+    if not (buf.dtype == np.float64 and buf.flags.c_contiguous and buf.size >= n):
+        raise SimulationError(f"out buffers must be C-contiguous float64 of at least {n} "
+                              f"elements; received {buf.dtype}, {buf.size}")
+    return buf.reshape(-1)[:n].reshape(shape)
 
 
 def compiled(step: ca.Function, eso_zoh: ca.Function, flags: tuple[str, ...] = CFLAGS

@@ -219,22 +219,26 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
             raise ParameterError(f"initial_state must be 5 finite numbers [x, v, dp, omega, i]; "
                                  f"received {plant_state!r}")
         U0 = model.motor.resistance * xp[4] + model.motor.back_emf_constant * xp[3]
-    xc = np.zeros(N_STATE)
-    xc[:5] = xp
-    xc[IDX["speed_integral"]] = xp[4]
-    xc[IDX["current_integral"]] = U0
-    xc[IDX["filter_y"]] = xp[0]
-    g3, A1 = cm[0], cm[1]
+    # ``...``: one state (N_STATE,) or, of a ModelArrays, one row per variant (B, N_STATE)
+    xc = np.zeros((N_STATE,) if isinstance(model, Model) else (model.size, N_STATE))
+    xc[..., :5] = xp
+    xc[..., IDX["speed_integral"]] = xp[..., 4]
+    xc[..., IDX["current_integral"]] = U0
+    xc[..., IDX["filter_y"]] = xp[..., 0]
+    g3, A1 = cm[..., 0], cm[..., 1]
     variant = design.observer.variant
-    fd0 = -g3 * xp[3] - (A1 * xp[0] if variant == "model" else 0.0)
-    xc[IDX["zh1"]:IDX["zh4"] + 1] = [xp[0], xp[1], 0.0, fd0]
+    fd0 = -g3 * xp[..., 3] - (A1 * xp[..., 0] if variant == "model" else 0.0)
+    xc[..., IDX["zh1"]] = xp[..., 0]
+    xc[..., IDX["zh1"] + 1] = xp[..., 1]
+    xc[..., IDX["zh1"] + 2] = 0.0
+    xc[..., IDX["zh4"]] = fd0
     if controller == "pid" and design.position_loop.ki > 0:
-        xc[IDX["position_integral"]] = xp[3]
+        xc[..., IDX["position_integral"]] = xp[..., 3]
     # the cascade law's Kalman estimate starts at the same rest state, holding the force
-    xc[KF][:N_PLANT_LOOP] = xc[:N_PLANT_LOOP]
-    xc[IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
-    xc[IDX["previous_measurement"]] = xp[0]
-    xc[IDX["previous_u_star"]] = xp[3]
+    xc[..., KF][..., :N_PLANT_LOOP] = xc[..., :N_PLANT_LOOP]
+    xc[..., IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
+    xc[..., IDX["previous_measurement"]] = xp[..., 0]
+    xc[..., IDX["previous_u_star"]] = xp[..., 3]
     return xc
 
 
@@ -476,15 +480,18 @@ def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction) 
         raise ParameterError(f"friction velocities must be > 0 m/s; received stribeck_velocity="
                              f"{vs!r}, regularisation_velocity={veps!r}")
     wlim = m.bus_voltage / m.back_emf_constant if speed_limit is None else float(speed_limit)
-    if not wlim > 0:
+    if not np.all(wlim > 0):
         raise ParameterError(f"speed_limit must be > 0 rad/s; received {speed_limit!r}")
     rate = math.inf if speed_rate_limit is None else float(speed_rate_limit)
     if not rate > 0:
         raise ParameterError(f"speed_rate_limit must be > 0 rad/s^2; received "
                              f"{speed_rate_limit!r}")
-    return np.array([m.bus_voltage, m.current_limit, wlim, rate,
-                     2 * math.pi * max(design.feedback_filter_hz, 1e-9),
-                     model.load.static_friction, fc, fs, vs, veps, 0.0])
+    vals = [m.bus_voltage, m.current_limit, wlim, rate,
+            2 * math.pi * max(design.feedback_filter_hz, 1e-9),
+            model.load.static_friction, fc, fs, vs, veps, 0.0]
+    if isinstance(model, Model):
+        return np.array(vals)
+    return np.stack(np.broadcast_arrays(*vals, np.zeros(model.size)), axis=-1)[:, :-1]
 
 
 def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
@@ -580,22 +587,33 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
 
 
 def _load_samples(model: Model, load, t: np.ndarray) -> np.ndarray:
-    """The load force FL [N] at the samples ``t`` (default the model's constant load)."""
-    load_profile = as_profile(model.load.force if load is None else load, name="load",
-                              initial=model.load.force)
-    if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
-        load_profile = Constant(float(load))
-    return load_profile.value(t)
+    """The load force FL [N] at the samples ``t`` (default the model's constant load); of a
+    :class:`~eha_design.model.params.ModelArrays` whose load force varies, one row per
+    variant ``(B, len(t))`` unless ``load`` is a number (the same for all)."""
+    force = model.load.force
+    numeric = isinstance(load, int | float) and not isinstance(load, bool)
+    if np.ndim(force) and not numeric:
+        if load is None:  # a constant: the same numbers as Step(force).value(t)
+            return np.repeat(force[:, None], t.size, axis=1)
+        return np.array([as_profile(load, name="load", initial=float(f)).value(t)
+                         for f in force])
+    if numeric:
+        as_profile(load, name="load")  # validated (and worded) as any load
+        return Constant(float(load)).value(t)
+    return as_profile(force if load is None else load, name="load", initial=force).value(t)
 
 
 def _check_friction(model: Model, aux: np.ndarray, h: float, friction) -> None:
     if friction:
-        slope = aux[7] / aux[9]
-        if slope * h / model.load.mass > 2.5:
+        slope = aux[..., 7] / aux[..., 9]
+        stiff = slope * h / model.load.mass
+        if np.any(stiff > 2.5):
+            k = np.unravel_index(np.argmax(stiff), np.shape(stiff))  # the worst variant
+            mass = np.broadcast_to(model.load.mass, np.shape(stiff))[k]
             raise ParameterError(
                 f"friction regularisation too stiff for RK4 with h = {h:g} s: static/v_eps = "
-                f"{slope:g} N/(m/s) needs regularisation_velocity >= "
-                f"{aux[7] * h / (2.5 * model.load.mass):.3g} m/s or more substeps")
+                f"{np.asarray(slope)[k]:g} N/(m/s) needs regularisation_velocity >= "
+                f"{np.asarray(aux[..., 7])[k] * h / (2.5 * mass):.3g} m/s or more substeps")
 
 
 def prepare_variant(prep: Prepared, model: Model) -> Prepared:
@@ -609,6 +627,12 @@ def prepare_variant(prep: Prepared, model: Model) -> Prepared:
     ``prep``, at a fraction of its cost (no reference sampling, no gain computation), which
     is what batches and sweeps of plant variations need.
 
+    ``model`` may be a :class:`~eha_design.model.params.ModelArrays` of ``B`` variants: then
+    ``xc0``, ``p`` and ``aux`` have one row per variant (and ``F_L`` too if the load force
+    varies), the numbers of each row those of the variant's :class:`Model` (the same
+    arithmetic, elementwise), ready for :meth:`~eha_design.sim.engine.CompiledRollout.run`.
+    Its values must have passed :meth:`~eha_design.model.params.ModelArrays.first_invalid`.
+
     Raises
     ------
     ParameterError
@@ -619,11 +643,14 @@ def prepare_variant(prep: Prepared, model: Model) -> Prepared:
     if not o:
         raise ParameterError("prepare_variant needs a Prepared made by prepare()")
     design = o["design"]
-    if not 0.0 <= o["x0"] <= model.cylinder.stroke:
-        raise ParameterError(f"x0 must lie in the stroke [0, {model.cylinder.stroke}] m; "
-                             f"received {o['x0']!r}")
+    stroke = model.cylinder.stroke
+    if not 0.0 <= o["x0"] <= np.min(stroke):
+        k = int(np.argmin(stroke))
+        raise ParameterError(f"x0 must lie in the stroke [0, {np.ravel(stroke)[k]}] m"
+                             f"{f' (variant {k})' if np.ndim(stroke) else ''}; received "
+                             f"{o['x0']!r}")
     fl = _load_samples(model, o["load"], prep.time)
-    xc0 = initial_state(model, prep.controller, design, x0=o["x0"], F_L0=float(fl[0]),
+    xc0 = initial_state(model, prep.controller, design, x0=o["x0"], F_L0=fl[..., 0],
                         cm=prep.cm, plant_state=o["plant_state"],
                         observer_input=o["observer_input"])
     aux = _aux(model, design, o["speed_limit"], o["speed_rate_limit"], o["friction"])

@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, SimulationError
-from ..sim.engine import default_threads
+from ..model.params import ModelArrays
+from ..sim.engine import N_OUT, default_threads
 from ..sim.graph import OUT
 from ..sim.metrics import trapezoid
 from ..sim.references import Sine
@@ -154,45 +155,80 @@ def _noise(job: _Job, j: np.ndarray, k: int, n: int) -> np.ndarray:
     return out
 
 
-def run_chunk(job: _Job, start: int, stop: int) -> dict[str, np.ndarray]:
-    """Metrics of runs ``start .. stop - 1`` (the body of one Dask task)."""
+#: Runs per compiled call inside a task: a block's states, outputs and metric temporaries
+#: stay in the CPU cache and reuse their memory (``python benchmarks/bench_sweep.py --blocks``
+#: measures the CPU per run against the block size).
+BLOCK = 64
+
+
+def run_chunk(job: _Job, start: int, stop: int, *, block: int = BLOCK
+              ) -> dict[str, np.ndarray]:
+    """Metrics of runs ``start .. stop - 1`` (the body of one Dask task).
+
+    The plant samples of the chunk are drawn, validated and turned into the compiled inputs
+    as arrays (:class:`eha_design.model.params.ModelArrays`,
+    :func:`eha_design.sim.run.prepare_variant`), then rolled and measured in blocks of
+    ``block`` runs; each run's numbers depend on its own index only.
+    """
     idx = np.arange(start, stop, dtype=np.int64)
     d_idx, j_idx = idx // job.runs, idx % job.runs
     uniq, inverse = np.unique(j_idx, return_inverse=True)
+    out: dict[str, np.ndarray] = {"run": idx, "design": d_idx, "sample": j_idx}
+    plants = job.model
     if job.distributions:
         vals = sample_values(job.model, job.distributions, job.seed, uniq)
-        models = [vary_model(job.model, {k: float(v[i]) for k, v in vals.items()}, int(jj))
-                  for i, jj in enumerate(uniq)]
-    else:
-        vals, models = {}, [job.model] * uniq.size
-    out: dict[str, np.ndarray] = {"run": idx, "design": d_idx, "sample": j_idx}
-    for key, v in vals.items():
-        out[key] = v[inverse]
+        plants = ModelArrays(job.model, vals)
+        bad = plants.first_invalid()
+        if bad is not None:  # the field's own message, naming the sample
+            vary_model(job.model, {k: float(v[bad]) for k, v in vals.items()}, int(uniq[bad]))
+            raise AssertionError(f"ModelArrays.first_invalid flagged sample {uniq[bad]}, "
+                                 "which the model accepts")
+        for key, v in vals.items():
+            out[key] = v[inverse]
+    gains = job.gains[d_idx] if len(job.gains) > 1 else job.gains[0]
     for sj in job.scenarios:
         tpl = sj.template
-        variants = [prepare_variant(tpl, m) for m in models]
-        xc0, p, aux, fl = (np.array([getattr(variants[i], name) for i in inverse])
-                           for name in ("xc0", "p", "aux", "F_L"))
+        var = prepare_variant(tpl, plants)
+        # per-run rows (a shared 1-D input stays shared: stride 0 in the compiled call)
+        xc0, p, aux, fl = (a[inverse] if a.ndim == 2 else a
+                           for a in (var.xc0, var.p, var.aux, var.F_L))
         if sj.load_step:
-            fl = fl + sj.load_step * (tpl.time >= sj.load_time)[None, :]
-        noise = _noise(job, j_idx, sj.index, tpl.time.size) if job.noise_std > 0 \
-            else tpl.noise
-        X, O, _ = job.runner.run(xc0, tpl.ref, fl, noise, p, job.gains[d_idx], tpl.cm, aux,
-                                 threads=1)
-        states = np.concatenate([xc0[:, None, :], X[:, :-1]], axis=1)
-        for name, v in _metrics(job, sj, tpl.time, states, O, tpl.ref[:, 0]).items():
-            out[f"{sj.scenario.name}/{name}"] = v
+            fl = fl + sj.load_step * (tpl.time >= sj.load_time)
+        parts = []
+        n_block = min(block, idx.size)
+        bufs = (np.empty((n_block, tpl.time.size, xc0.shape[-1])),
+                np.empty((n_block, tpl.time.size, N_OUT)))
+        for a in range(0, idx.size, block):
+            rows = slice(a, min(a + block, idx.size))
+
+            def rows_of(arr, ndim=1, rows=rows):
+                return arr[rows] if arr.ndim > ndim else arr
+
+            noise = (_noise(job, j_idx[rows], sj.index, tpl.time.size) if job.noise_std > 0
+                     else tpl.noise)
+            x0 = np.broadcast_to(rows_of(xc0), (rows.stop - rows.start, xc0.shape[-1]))
+            X, O, done = job.runner.run(x0, tpl.ref, rows_of(fl), noise, rows_of(p),
+                                        rows_of(gains), tpl.cm, rows_of(aux), threads=1,
+                                        out=bufs)
+            parts.append(_metrics(job, sj, tpl.time, x0, X, O, done, tpl.ref[:, 0]))
+        for name in parts[0]:
+            out[f"{sj.scenario.name}/{name}"] = np.concatenate([q[name] for q in parts])
     return out
 
 
-def _metrics(job: _Job, sj: _ScenarioJob, t, states, O, ref) -> dict[str, np.ndarray]:
+def _metrics(job: _Job, sj: _ScenarioJob, t, xc0, X, O, done, ref) -> dict[str, np.ndarray]:
+    """Metrics of one block: ``X`` the states after each sample, so the state at ``t_k`` is
+    ``xc0`` for k = 0 and ``X[:, k - 1]`` after; only the plant states are read."""
+    K = X.shape[1]
+    states = np.concatenate([xc0[:, None, :5], X[:, :-1, :5]], axis=1)
     x = states[:, :, 0]
     B = x.shape[0]
+    # a run whose state became non-finite stopped there (NaN after): done < K exactly when
+    # a non-finite state falls at one of t_1 .. t_K-1 (the compiled loop checks every state)
+    diverged = done < K
     with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(states).all(axis=2)
         for j, lim in job.limits.items():
-            bad |= np.abs(states[:, :, j]) > lim
-    diverged = bad.any(axis=1)
+            diverged |= (np.abs(states[:, :, j]) > lim).any(axis=1)
     stroke = job.stroke
     with np.errstate(invalid="ignore"):
         outside = ((x < -1e-6) | (x > stroke + 1e-6)).any(axis=1)
