@@ -357,3 +357,24 @@ def test_bad_references_are_errors_naming_the_reason(model, design):
         simulate(model, "dvsmc", 0.5, duration=0.1, design=design)
     with pytest.raises(ParameterError, match="open-loop voltage must lie within"):
         simulate(model, "open-loop", "voltage:1000", duration=0.1, design=design)
+
+
+def test_prepare_memo_follows_the_model_object(model, design):
+    # prepare() memoises the per-plant inputs by model identity; truth: the closed-form
+    # holding state A dp = FL + Ff (plant.equilibrium) of each model, including new objects
+    # created after old ones were freed (an id may be reused: the weak reference must tell)
+    for force in (3000.0, 4000.0, 3000.0, 5500.0):
+        m = model.with_values({"load.force": force})
+        a = prepare(m, "dvsmc", 0.01, 0.05, design)
+        b = prepare(m, "dvsmc", 0.02, 0.1, design)  # a hit: other reference and duration
+        want = equilibrium(m, 0.0).x
+        assert np.array_equal(a.xc0[:5], want) and np.array_equal(b.xc0[:5], want)
+        a.xc0[:] = np.nan  # each call owns its arrays: the memo is not changed through them
+        a.gains[:] = np.nan
+        c = prepare(m, "dvsmc", 0.01, 0.05, design)
+        assert np.array_equal(c.xc0, b.xc0) and np.isfinite(c.gains).all()
+        del m, a, b, c
+    # options that change the per-plant inputs are part of the key
+    hold = prepare(model, "dvsmc", 0.01, 0.05, design, x0=0.02)
+    assert hold.xc0[0] == 0.02
+    assert prepare(model, "dvsmc", 0.01, 0.05, design).xc0[0] == 0.0

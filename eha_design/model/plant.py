@@ -246,7 +246,16 @@ def parameter_vector(model: Model) -> np.ndarray:
 @cache
 def coefficient_function() -> ca.Function:
     """``cm(p[15]) -> [g3, A1, A2, A3]``, the reduced form of :func:`reduced_form` as a CasADi
-    function of the plant parameters (order :data:`DYNAMIC_KEYS`, :func:`parameter_vector`)."""
+    function of the plant parameters (order :data:`DYNAMIC_KEYS`, :func:`parameter_vector`).
+
+    Cached on disk (:mod:`eha_design.diskcache`, keyed by the code): a new process evaluates
+    a new plant without the SymPy derivation (0.3-2 s with its imports)."""
+    from ..diskcache import cached
+
+    return cached("coefficient_function", (), _coefficient_function)
+
+
+def _coefficient_function() -> ca.Function:
     red = reduced_form()
     return casadi_function("model_coeffs", [("p", [P[k] for k in DYNAMIC_KEYS])],
                            [("cm", [red.g3, red.A1, red.A2, red.A3])])

@@ -177,7 +177,7 @@ class CompiledRollout:
                 arrays.append((a, 0))
             else:
                 B = max(B, a.shape[0])
-                arrays.append((a, int(np.prod(a.shape[1:]))))
+                arrays.append((a, math.prod(a.shape[1:])))  # not np.prod: 3 us per call
         for a, stride in arrays:
             if stride and a.shape[0] != B:
                 raise SimulationError(f"batch inputs disagree on the number of runs: {a.shape[0]} "

@@ -58,6 +58,8 @@ import inspect
 import math
 import time as _time
 import warnings
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from functools import cache
 
@@ -547,6 +549,62 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
             raise ParameterError(f"noise_std must be >= 0 m; received {noise_std!r}")
         nz = np.random.default_rng(seed).normal(0.0, noise_std, K + 1) if noise_std > 0 \
             else np.zeros(K + 1)
+    opts = dict(x0=x0, plant_state=plant_state, n_sub=n_sub, law=law,
+                observer_input=observer_input, feedback_filter=feedback_filter,
+                friction=friction, speed_limit=speed_limit, speed_rate_limit=speed_rate_limit,
+                controller_model=controller_model, estimates=estimates)
+    structure, p, cm, xc0, aux, gains = _plant_inputs(model, controller, design, float(fl[0]),
+                                                      **opts)
+    options = dict(design=design, load=load, x0=x0, plant_state=plant_state,
+                   observer_input=observer_input, friction=friction, speed_limit=speed_limit,
+                   speed_rate_limit=speed_rate_limit)
+    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p, gains, cm, aux, options)
+
+
+#: The per-plant inputs of recent :func:`prepare` calls (:func:`_plant_inputs`), keyed by the
+#: identity of the model objects (frozen: their values cannot change; a weak reference checks
+#: that the object is still the one keyed) and by the design and options they depend on.
+_PLANT_MEMO: OrderedDict[tuple, tuple] = OrderedDict()
+#: Entries of :data:`_PLANT_MEMO` (least recently used dropped first).
+PLANT_MEMO_SIZE = 64
+
+
+def _plant_inputs(model: Model, controller: str, design: Design, F_L0: float, **opts):
+    """``(structure, p, cm, xc0, aux, gains)`` of :func:`prepare`: what depends on the plant,
+    the design and the run options but not on the reference, the duration or the noise.
+
+    Memoised (:data:`_PLANT_MEMO`): a loop of runs on one model and design (other references,
+    durations, loads with the same initial value) computes them once; each call gets its
+    own copies.
+    """
+    cmodel = opts["controller_model"]
+    try:
+        ps, fr = opts["plant_state"], opts["friction"]
+        key = (id(model), id(cmodel), design, controller, F_L0,
+               None if ps is None else tuple(np.asarray(ps, dtype=float).ravel().tolist()),
+               None if fr is None else tuple(sorted(dict(fr).items())),
+               *((k, v) for k, v in opts.items()
+                 if k not in ("plant_state", "friction", "controller_model")))
+        hash(key)
+    except (TypeError, ValueError):  # an input the computation itself will refuse or cannot key
+        key = None
+    hit = _PLANT_MEMO.get(key) if key is not None else None
+    if hit is not None and hit[0]() is model and (cmodel is None or hit[1]() is cmodel):
+        _PLANT_MEMO.move_to_end(key)
+        structure, *arrays = hit[2]
+        return (dict(structure), *(a.copy() for a in arrays))
+    out = _compute_plant_inputs(model, controller, design, F_L0, **opts)
+    if key is not None:
+        _PLANT_MEMO[key] = (weakref.ref(model), None if cmodel is None else weakref.ref(cmodel),
+                            (dict(out[0]), *(a.copy() for a in out[1:])))
+        while len(_PLANT_MEMO) > PLANT_MEMO_SIZE:
+            _PLANT_MEMO.popitem(last=False)
+    return out
+
+
+def _compute_plant_inputs(model: Model, controller: str, design: Design, F_L0: float, *, x0,
+                          plant_state, n_sub, law, observer_input, feedback_filter, friction,
+                          speed_limit, speed_rate_limit, controller_model, estimates):
     p = parameter_vector(model)
     if law is None:  # the design's law for SMC / DV-SMC
         law = design.law if controller in ("smc", "dvsmc") else "continuous"
@@ -574,16 +632,12 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         cascade_data = _cascade_data(model if controller_model is None else controller_model,
                                      design, controller, filtered=structure["filtered"])
     graph.Structure(controller, **structure)  # validates
-    xc0 = initial_state(model, controller, design, x0=x0, F_L0=float(fl[0]), cm=cm,
+    xc0 = initial_state(model, controller, design, x0=x0, F_L0=F_L0, cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
     aux = _aux(model, design, speed_limit, speed_rate_limit, friction)
-    _check_friction(model, aux, Ts / structure["n_sub"], friction)
-    options = dict(design=design, load=load, x0=x0, plant_state=plant_state,
-                   observer_input=observer_input, friction=friction, speed_limit=speed_limit,
-                   speed_rate_limit=speed_rate_limit)
-    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
-                    gain_vector(design, controller, cm, law=law, cascade_data=cascade_data),
-                    cm, aux, options)
+    _check_friction(model, aux, design.sample_time / structure["n_sub"], friction)
+    gains = gain_vector(design, controller, cm, law=law, cascade_data=cascade_data)
+    return structure, p, cm, xc0, aux, gains
 
 
 def _load_samples(model: Model, load, t: np.ndarray) -> np.ndarray:
