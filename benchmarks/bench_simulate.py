@@ -49,8 +49,10 @@ import sympy as sp
 
 from eha_design import laws, observer, plant
 from eha_design.design import Design, DVSMCGains, ObserverGains, PIDGains, SMCGains
+from eha_design.model.params import ModelArrays
 from eha_design.params import load_model
 from eha_design.sim import engine
+from eha_design.sim import run as sim_run
 from eha_design.simulate import prepare, prepare_variant, simulate, simulate_batch
 
 STEP = 0.05  # m
@@ -287,6 +289,11 @@ def main(argv=None) -> None:
         t_full.append(a)
         t_roll.append(b)
         ratio.append(a / b)
+    def cold():  # the per-plant memo of prepare() emptied: a plant seen for the first time
+        sim_run._PLANT_MEMO.clear()
+        return simulate(model, "dvsmc", STEP, DURATION, design)
+
+    t_cold = [best_of(cold, 20) for _ in range(R)]
     t_vm = repeats(lambda: simulate(model, "dvsmc", STEP, DURATION, design,
                                     backend="casadi"), max(2, R // 2), 2)
     tf = statistics.median(t_full)
@@ -295,12 +302,16 @@ def main(argv=None) -> None:
     print(f"engine compiled rollout:  {spread(t_roll, 1e3, '{:.3f}')} ms -> "
           f"{spread([DURATION / t for t in t_roll])} simulated s per wall s (C call only); "
           f"simulate() / C call = {spread(ratio, 1, '{:.2f}')}")
+    print(f"engine simulate(), new plant each call (per-plant memo of prepare() emptied): "
+          f"{spread(t_cold, 1e3, '{:.3f}')} ms -> "
+          f"{spread([DURATION / t for t in t_cold])} simulated s per wall s")
     print(f"engine CasADi VM backend: {spread(t_vm, 1e3, '{:.1f}')} ms -> "
           f"{spread([DURATION / t for t in t_vm])} simulated s per wall s, "
           f"{statistics.median(t_vm) / tf:.0f}x the C backend")
     figures["simulate"] = (f"`simulate()` of a 1 s closed loop: {tf * 1e3:.3f} ms, "
                            f"{DURATION / tf:.0f} simulated s per wall s (C call alone "
-                           f"{DURATION / statistics.median(t_roll):.0f})")
+                           f"{DURATION / statistics.median(t_roll):.0f}; a new plant each "
+                           f"call {DURATION / statistics.median(t_cold):.0f})")
     figures["vm"] = f"CasADi VM backend: {statistics.median(t_vm) / tf:.0f}x slower than C"
 
     # ---------------------------------------------------------------- reference trajectory
@@ -368,6 +379,15 @@ def main(argv=None) -> None:
     t0 = time.perf_counter()
     preps = [prepare_variant(prep, m) for m in models]
     t_prep = time.perf_counter() - t0
+    values = {k: np.array([m.value(k) for m in models]) for k in
+              ("load.force", "load.mass", "cylinder.leakage", "cylinder.bulk_modulus")}
+    t0 = time.perf_counter()
+    arrays = ModelArrays(model, values)
+    assert arrays.first_invalid() is None
+    var = prepare_variant(prep, arrays)
+    t_arr = time.perf_counter() - t0
+    same = all(np.array_equal(getattr(var, k), np.array([getattr(p, k) for p in preps]))
+               for k in ("xc0", "F_L", "p", "aux"))
     stacked = {k: np.array([getattr(p, k) for p in preps]) for k in ("xc0", "F_L", "p", "aux")}
     bargs = (stacked["xc0"], prep.ref, stacked["F_L"], prep.noise, stacked["p"], prep.gains,
              prep.cm, stacked["aux"])
@@ -390,7 +410,9 @@ def main(argv=None) -> None:
           f"(the GIL is released by ctypes, so the threads can run concurrently)")
     print(f"  preparing the {B} plant variations (prepare_variant): {t_prep:.3f} s = "
           f"{t_prep / B * 1e6:.0f} us per run, vs {statistics.median(t1s) / B * 1e6:.0f} us "
-          f"per run for the rollout")
+          f"per run for the rollout; as arrays (ModelArrays, validated, one prepare_variant "
+          f"call, as a sweep task does): {t_arr / B * 1e6:.1f} us per run, the same numbers: "
+          f"{same}")
     t0 = time.perf_counter()
     simulate_batch(model, "dvsmc", STEP, DURATION, design, models=models,
                    controller_model=model)
@@ -399,7 +421,8 @@ def main(argv=None) -> None:
     figures["batch"] = (f"batch of {B} one-second runs: {statistics.median(t1s):.3f} s on 1 "
                         f"thread, speed-up {statistics.median(pair):.2f}x on {threads} (process "
                         f"CPU/wall {statistics.median(cpu):.2f}); preparation "
-                        f"{t_prep / B * 1e6:.0f} us per run; simulate_batch() end to end "
+                        f"{t_prep / B * 1e6:.0f} us per run ({t_arr / B * 1e6:.1f} as arrays); "
+                        f"simulate_batch() end to end "
                         f"{t_sb:.2f} s")
 
     # ---------------------------------------------------------------- command line

@@ -163,3 +163,17 @@ def test_rollout_into_reused_buffers_gives_the_same_numbers(model):
                        out=bufs)
     assert np.array_equal(X, X2) and np.array_equal(O, O2) and np.array_equal(d, d2)
     assert np.shares_memory(X2, bufs[0])
+
+
+def test_batch_of_plants_under_one_controller_model(model):
+    # the array preparation of simulate_batch(controller_model=...) against its truth, one
+    # simulate() per plant with the same controller's model (tolerances as
+    # test_each_run_is_the_single_simulation: the same compiled graph, round-off only)
+    models = [model.with_values({"load.force": f, "load.mass": m})
+              for f, m in ((3000.0, 200.0), (6000.0, 280.0), (4500.0, 320.0))]
+    runs = simulate_batch(model, "dvsmc", 0.015, 0.2, DESIGN, models=models,
+                          controller_model=model, threads=2)
+    for k, m in enumerate(models):
+        one = simulate(m, "dvsmc", 0.015, 0.2, DESIGN, controller_model=model)
+        np.testing.assert_allclose(runs[k].states, one.states, rtol=1e-12, atol=1e-12)
+        assert runs[k].outputs["F_L"][0] == m.load.force

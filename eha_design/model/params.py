@@ -254,6 +254,24 @@ class ModelArrays:
                                  f"of values; received sizes {sorted(sizes)}")
         self.size = sizes.pop() if sizes else 1
 
+    @classmethod
+    def from_models(cls, model: Model, models) -> ModelArrays:
+        """The variants ``models`` (validated :class:`Model` objects) as arrays over
+        ``model``: every parameter in which some variant differs from ``model``."""
+        import numpy as np
+
+        models = list(models)
+        values = {}
+        for s, section in _SECTIONS.items():
+            rows = [getattr(m, s) for m in models]
+            for f in fields(section):
+                v = np.array([getattr(r, f.name) for r in rows], dtype=float)
+                if not np.all(v == getattr(getattr(model, s), f.name)):
+                    values[f"{s}.{f.name}"] = v
+        out = cls(model, values)
+        out.size = len(models)
+        return out
+
     def first_invalid(self) -> int | None:
         """Index of the first variant with a value its field refuses (not finite, out of
         :data:`MAGNITUDE_RANGE`, <= 0 where it must be > 0, < 0 where >= 0), or None.

@@ -73,7 +73,7 @@ from ..controller.design import Design
 from ..controller.laws import controller_coefficients, model_coefficients
 from ..diskcache import cached
 from ..errors import DesignError, ParameterError, SimulationError
-from ..model.params import Model
+from ..model.params import Model, ModelArrays
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
 from .backend import resolve as resolve_backend
@@ -933,37 +933,43 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
     check_options("simulate_batch", options)
     models = [model] if models is None else list(models)
     if options.get("controller_model") is not None:
-        # one controller's model for every run: only the per-plant inputs differ
+        # one controller's model for every run: only the per-plant inputs differ, prepared
+        # for all runs at once as arrays (the numbers of prepare_variant on each model)
         first = prepare(models[0], controller, reference, duration, design, **options)
-        preps = [first] + [prepare_variant(first, m) for m in models[1:]]
+        var = (prepare_variant(first, ModelArrays.from_models(models[0], models))
+               if len(models) > 1 else first)
+        per_run = {name: getattr(var, name) for name in ("xc0", "F_L", "p", "aux", "cm")}
+        n_runs = len(models)
     else:  # each run's controller knows its own plant
         preps = [prepare(m, controller, reference, duration, design, **options) for m in models]
-    B = max(len(preps), 1 if gains is None else len(gains))
-    if len(preps) not in (1, B):
-        raise ParameterError(f"models ({len(preps)}) and gains ({B}) must have the same count")
-    g = np.array([preps[0].gains] * B if gains is None else gains, dtype=float)
-    if g.shape != (B, preps[0].gains.size):
-        raise ParameterError(f"gains must have shape ({B}, {preps[0].gains.size}); received "
+        first, n_runs = preps[0], len(preps)
+        per_run = {name: (np.array([getattr(q, name) for q in preps]) if n_runs > 1
+                          else getattr(first, name)) for name in ("xc0", "F_L", "p", "aux", "cm")}
+    B = max(n_runs, 1 if gains is None else len(gains))
+    if n_runs not in (1, B):
+        raise ParameterError(f"models ({n_runs}) and gains ({B}) must have the same count")
+    g = np.array([first.gains] * B if gains is None else gains, dtype=float)
+    if g.shape != (B, first.gains.size):
+        raise ParameterError(f"gains must have shape ({B}, {first.gains.size}); received "
                              f"{g.shape}")
-    stack = (lambda f: np.array([f(p) for p in preps])) if len(preps) > 1 else \
-        (lambda f: f(preps[0]))
-    runner = preps[0].runner()
-    X, O, _ = runner.run(stack(lambda p: p.xc0), preps[0].ref, stack(lambda p: p.F_L),
-                         preps[0].noise, stack(lambda p: p.p), g, stack(lambda p: p.cm),
-                         stack(lambda p: p.aux),
+    runner = first.runner()
+    X, O, _ = runner.run(per_run["xc0"], first.ref, per_run["F_L"], first.noise, per_run["p"],
+                         g, per_run["cm"], per_run["aux"],
                          threads=engine.default_threads() if threads is None else threads)
-    xc0 = stack(lambda p: p.xc0)
-    xc0 = np.broadcast_to(xc0, (B, N_STATE))
+    xc0 = np.broadcast_to(per_run["xc0"], (B, N_STATE))
     X = np.concatenate([xc0[:, None, :], X[:, :-1]], axis=1)
     if raw:
-        return preps[0].time, X, O
+        return first.time, X, O
 
     def build(k: int) -> SimResult:
-        prep = dataclasses.replace(preps[k if len(preps) > 1 else 0], gains=g[k])
+        # run k's own inputs: a row of each per-run array (a shared input as it is)
+        rows = {name: (a[k] if a.ndim > getattr(first, name).ndim else a)
+                for name, a in per_run.items()}
+        prep = dataclasses.replace(first, gains=g[k], **rows)
         # assemble reads the states after each sample but the last: X[k] shifted by one
         after = np.vstack([X[k, 1:], X[k, -1:]])
         return assemble(models[k if len(models) > 1 else 0], design, prep, after, O[k],
                         on_divergence="return")
 
-    return BatchResult(preps[0].time, X, O, build)
+    return BatchResult(first.time, X, O, build)
 
