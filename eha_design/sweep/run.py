@@ -5,9 +5,10 @@
 design point, and checks that the grid changes only gains (one compiled structure serves the
 whole sweep). The runs ``i = d * runs + j`` (design point ``d``, plant sample ``j``) are cut
 into chunks; each chunk is one Dask task (:func:`run_chunk`) that draws its samples
-(:func:`eha_design.sweep.spec.sample_values`), builds the per-plant inputs
-(:func:`eha_design.simulate.prepare_variant`), rolls each scenario as one compiled batch and
-returns only the metrics. The compiled library travels as its path plus its C source
+(:func:`eha_design.sweep.spec.sample_values`), validates them and builds the per-plant inputs
+of all of them at once as arrays (:class:`eha_design.model.params.ModelArrays`,
+:func:`eha_design.simulate.prepare_variant`), rolls each scenario through the compiled batch
+in blocks of :data:`BLOCK` runs and returns only the metrics. The compiled library travels as its path plus its C source
 (:class:`eha_design.sim.engine.CompiledRollout`), so a worker never rebuilds the CasADi graph.
 
 Execution: a ``dask.distributed`` ``Client`` (given), or one connected to ``scheduler``
