@@ -20,6 +20,7 @@ from eha_design.controller.cascade_design import (
     noise_levels,
 )
 from eha_design.controller.cascade_law import (
+    KALMAN_IDX,
     MOVE_WEIGHT,
     NK,
     U_PREV,
@@ -122,7 +123,8 @@ def test_sign_flow_stops_at_zero():
 
 def test_cascade_model_is_the_graph_rhs(model, design):
     """The continuous model A X + B u + c0 equals the graph's own right-hand side at random
-    states (the unsaturated cascade is linear: agreement to rounding)."""
+    states (the unsaturated cascade is linear: agreement to rounding); the command-offset state
+    d is what the drive receives on top of u, so the graph is fed u + d."""
     cm = cascade_model(model, design)
     f = graph.drive_rhs_function(True)
     rng = np.random.default_rng(3)
@@ -134,9 +136,13 @@ def test_cascade_model_is_the_graph_rhs(model, design):
     for _ in range(5):
         c = rng.normal(size=9) * scale
         u, F, Q = rng.normal() * 100, 5000 * rng.uniform(), 1e-6 * rng.normal()
-        dc = np.asarray(f(c=c, u=u, force=F, flow=Q, p=p, loop_gains=kg, omega_c=wc)["dc"],
-                        dtype=float).ravel()
-        X = np.concatenate([c, [F, Q]])
+        d = rng.normal() * 30
+        dc = np.asarray(f(c=c, u=u + d, force=F, flow=Q, p=p, loop_gains=kg,
+                          omega_c=wc)["dc"], dtype=float).ravel()
+        X = np.zeros(NK)
+        X[:9] = c
+        X[KALMAN_IDX["force"]], X[KALMAN_IDX["flow"]] = F, Q
+        X[KALMAN_IDX["command_offset"]] = d
         lin = (cm.A @ X + cm.B * u + cm.c0)[:9]
         np.testing.assert_allclose(lin, dc, rtol=1e-9, atol=1e-9 * np.abs(dc).max())
 
@@ -145,7 +151,8 @@ def test_zoh_matches_integration(model, design):
     """Phi, Gamma equal an accurate integration of the continuous model over one sample."""
     cm = cascade_model(model, design)
     rng = np.random.default_rng(4)
-    X0 = rng.normal(size=NK) * np.array([0.05, 0.1, 1e6, 100, 5, 5, 50, 0.05, 0.1, 5e3, 1e-6])
+    X0 = rng.normal(size=NK) * np.array([0.05, 0.1, 1e6, 100, 5, 5, 50, 0.05, 0.1, 5e3, 1e-6,
+                                         30])
     u = 250.0
     sol = solve_ivp(lambda _t, x: cm.A @ x + cm.B * u + cm.c0, (0, cm.Ts), X0, rtol=1e-11,
                     atol=1e-14, method="Radau")
@@ -190,15 +197,16 @@ def test_limits_inside_the_law(model, design):
     rng = np.random.default_rng(5)
     for _ in range(50):
         xp = rng.normal(size=NK) * np.array([0.02, 0.1, 2e6, 200, 5, 5, 50, 0.02, 0.1, 3e3,
-                                              1e-7])
+                                              1e-7, 30])
         ref = [rng.uniform(0, 0.1), 0, 0, 0]
         u, _, xh = f(ref, np.asarray(cm.C @ xp), xp, rng.normal() * 200, data,
                      [g.omega_n, g.xi_min, g.xi_max, g.delta, g.epsilon, g.phi, g.k_exp],
                      kb.move_weight, [w_lim, i_lim], kps, 1e300, design.current_loop.kp)
         u, xh = float(u), np.asarray(xh).ravel()
         assert abs(u) <= w_lim * (1 + 1e-12)
-        i_ref = kps * (u - xh[3]) + xh[5]
-        centre = xh[3] - xh[5] / kps
+        d = xh[KALMAN_IDX["command_offset"]]  # the drive receives u + d
+        i_ref = kps * (u + d - xh[3]) + xh[5]
+        centre = xh[3] - d - xh[5] / kps
         if abs(centre) <= w_lim + i_lim / kps:  # the interval at j = 0 meets the speed limit
             assert abs(i_ref) <= i_lim * (1 + 1e-9)
 

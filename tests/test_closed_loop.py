@@ -214,12 +214,6 @@ def test_check_passes_exactly_the_designs_whose_runs_settle_in_the_stroke(model_
             continue
         ok, loop, _ = _loop_verdict(model, design, controller)
         truth = perturbed_runs_settle(model, design, controller)
-        if label == "default" and design.law == "cascade" and ok and not truth:
-            # KNOWN GAP (issue 10/11 left open, NOTES.md): the cascade law is not offset-free
-            # under a gain error at the plant input (x0.9 already leaves 0.4 mm on a 15 mm
-            # step; x0.75 / x1.5 run away), which the linear margins (Ms 1.72) do not reveal;
-            # the check passes it. Recorded here so that fixing either side shows up.
-            continue
         seen.add(ok)
         assert ok == truth, (model_name, controller, label, [
             (r.name, r.value, r.detail) for r in failures(loop)])

@@ -142,8 +142,8 @@ def test_inputs_exercise_the_limits_and_the_linear_region(exported):
         clipped = 0
         for x in rows:
             x = np.asarray(x)
-            u = float(fn.core(x[0:4], x[4:7], x[7:18], x[18], *consts)[0])
-            u_free = float(fn.core(x[0:4], x[4:7], x[7:18], x[18], *loose)[0])
+            u = float(fn.core(x[0:4], x[4:7], x[7:7 + NK], x[7 + NK], *consts)[0])
+            u_free = float(fn.core(x[0:4], x[4:7], x[7:7 + NK], x[7 + NK], *loose)[0])
             clipped += u != u_free
         assert 0.1 * len(rows) < clipped < 0.9 * len(rows)
 

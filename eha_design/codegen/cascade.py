@@ -19,8 +19,8 @@ weight, the limits, the drive-loop gains) are inputs of that function. The expor
   :attr:`CascadeExport.casadi`); the exported module embeds the function serialized by CasADi
   and the numbers as lists, and needs ``casadi`` to run.
 
-``in`` = [xd, xd1, xd2, xd3, y_position, omega, i, x_prev[11], u_prev] (19),
-``out`` = [u, sigma, x_hat[11]] (13); units in the manifest (:func:`cascade_ports`).
+``in`` = [xd, xd1, xd2, xd3, y_position, omega, i, x_prev[12], u_prev] (20),
+``out`` = [u, sigma, x_hat[12]] (14); units in the manifest (:func:`cascade_ports`).
 
 Examples
 --------
@@ -69,7 +69,8 @@ _KALMAN_MEANINGS = {
     "current_integral": "current-loop integral term", "filter_y": "feedback filter output",
     "filter_dy": "feedback filter output rate",
     "force": "disturbance: force opposing extension (load + constant friction)",
-    "flow": "disturbance: unmodelled flow of the pressure equation"}
+    "flow": "disturbance: unmodelled flow of the pressure equation",
+    "command_offset": "disturbance: offset of the speed command the drive receives"}
 
 
 @dataclass(frozen=True)

@@ -8,9 +8,10 @@ Jacobians from its CasADi function (generated from the SymPy plant,
 them in matrix form (the same equations the simulation integrates; ``tests/test_cascade_law.py``
 checks the model against the simulation graph's own right-hand side,
 :func:`eha_design.sim.graph.drive_rhs_function`); the ZOH over one sample follows from the
-matrix exponential (:func:`eha_design.controller.zoh.zoh`). Two offset-free
-disturbance states complete it: the force opposing extension (load plus constant friction) [N]
-and the unmodelled flow term ``Q_un`` [m^3/s], both held constant by the model.
+matrix exponential (:func:`eha_design.controller.zoh.zoh`). Three offset-free
+disturbance states complete it: the force opposing extension (load plus constant friction) [N],
+the unmodelled flow term ``Q_un`` [m^3/s] and an offset of the speed command [rad/s], all held
+constant by the model (one per measurement: see :data:`~.cascade_law.KALMAN_LABELS`).
 
 :func:`kalman_design` gives the steady-state Kalman gain of that model in current-estimator form
 from stated noise levels: measurement noise of the position, the motor speed and the current,
@@ -26,7 +27,7 @@ Examples
 >>> model = load_model("wang2021")
 >>> cm = cascade_model(model, design_for(model))
 >>> cm.Phi.shape
-(11, 11)
+(12, 12)
 """
 
 from __future__ import annotations
@@ -53,6 +54,9 @@ from .cascade_law import (
     data_size,
 )
 from .zoh import zoh
+
+#: The Kalman states held constant by the model (random walks of the process noise).
+DISTURBANCES = ("force", "flow", "command_offset")
 
 __all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "cascade_data", "cascade_model",
            "controller_data", "loop_analysis",
@@ -176,6 +180,7 @@ def _cascade_model(key) -> CascadeModel:
     A[:n9, :n9] = A9
     A[:n9, KALMAN_IDX["force"]] = BF
     A[:n9, KALMAN_IDX["flow"]] = BQ
+    A[:n9, KALMAN_IDX["command_offset"]] = Bu
     if not filt:
         # the filter is not in the loop: give its (unmeasured, unused) states a decay so the
         # model stays detectable
@@ -240,7 +245,7 @@ def _scales(model) -> np.ndarray:
     stroke = model.cylinder.stroke
     return np.array([stroke, r.speed, r.pressure, w_max, m.current_limit, m.current_limit,
                      m.bus_voltage, stroke, r.speed, r.force,
-                     model.pump.displacement * w_max])
+                     model.pump.displacement * w_max, w_max])
 
 
 def _kalman(cmod: CascadeModel, Q: np.ndarray, R: np.ndarray):
@@ -264,7 +269,7 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
     Measurement noise ``R = diag(noise^2)``; process noise ``Q = diag((w s)^2)`` with ``s`` the
     natural magnitude of each state (stroke, rated speed and pressure, no-load speed, current
     limit, bus voltage, rated force, full pump flow) and ``w = plant_noise`` for the nine drive
-    states (model error per sample) and ``w = rho`` for the two disturbances, ``rho`` found by
+    states (model error per sample) and ``w = rho`` for the three disturbances, ``rho`` found by
     bisection (log scale) so that the slowest error pole has the decay rate ``target_rate``
     (or as close as the model allows: the result states what was reached).
 
@@ -287,7 +292,8 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
 
     def attempt(log_rho):
         w = np.full(NK, plant_noise)
-        w[KALMAN_IDX["force"]] = w[KALMAN_IDX["flow"]] = 10.0**log_rho
+        for name in DISTURBANCES:
+            w[KALMAN_IDX[name]] = 10.0**log_rho
         Q = np.diag((w * s) ** 2)
         try:
             M, z = _kalman(cmod, Q, R)
@@ -302,7 +308,7 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
         return float(np.min(E_used))
 
     lo, hi = -12.0, 0.0
-    best = None
+    best = reached = None  # the last attempt; the last one that reached the target
     for _ in range(40):
         mid = 0.5 * (lo + hi)
         M, z, rates, Q = attempt(mid)
@@ -311,10 +317,11 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
         if r < target_rate:
             lo = mid
         else:
-            hi = mid
+            hi, reached = mid, best
         if hi - lo < 1e-3:
             break
-    M, z, rates, Q, log_rho, r = best
+    # the smallest weight found whose slowest mode is at least the target rate, if any
+    M, z, rates, Q, log_rho, r = reached or best
     return KalmanDesign(M, z, rates, r, float(target_rate), 10.0**log_rho, R, Q)
 
 

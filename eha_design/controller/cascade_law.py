@@ -257,12 +257,16 @@ def cascade_law(surface_kind: str = "dvsmc", reaching: str = "sat",
 
 #: The states of the controller's model of the cascade (and of its Kalman filter): the nine
 #: continuous states the simulation integrates within a sample (plant, speed- and current-loop
-#: integral terms, feedback filter) and two offset-free disturbance states, held constant by the
-#: model: the force opposing extension ``F_L + F_f`` [N] and the unmodelled flow term ``Q_un``
-#: [m^3/s] of the pressure equation.
+#: integral terms, feedback filter) and three offset-free disturbance states, held constant by
+#: the model: the force opposing extension ``F_L + F_f`` [N], the unmodelled flow term ``Q_un``
+#: [m^3/s] of the pressure equation and an offset of the speed command ``u*`` [rad/s] (what
+#: the drive really receives is ``u* + d``). Three disturbances for three measurements is what
+#: makes the estimate offset-free: at a steady state the predicted measurements then equal the
+#: measured ones for any constant model error (a gain error at the drive input included),
+#: which two disturbances cannot promise (docs/controllers.md).
 KALMAN_LABELS = ("x", "v", "dp", "omega", "i", "speed_integral", "current_integral",
-                 "filter_y", "filter_dy", "force", "flow")
-KALMAN_UNITS = ("m", "m/s", "Pa", "rad/s", "A", "A", "V", "m", "m/s", "N", "m^3/s")
+                 "filter_y", "filter_dy", "force", "flow", "command_offset")
+KALMAN_UNITS = ("m", "m/s", "Pa", "rad/s", "A", "A", "V", "m", "m/s", "N", "m^3/s", "rad/s")
 NK = len(KALMAN_LABELS)
 KALMAN_IDX = {name: k for k, name in enumerate(KALMAN_LABELS)}
 #: Measurements a drive has, in this order: position (through the feedback filter when there is
@@ -283,7 +287,7 @@ def data_layout(horizon: int = HORIZON) -> dict[str, tuple[int, tuple[int, int]]
       constant terms, e.g. a friction torque, over one sample);
     - ``Gamma`` (NK x 1): the ZOH input column of the held command u [rad/s];
     - ``M`` (NK x 3): the Kalman gain (current-estimator form) on :data:`MEASUREMENTS`;
-    - ``P{j}`` (5 x NK+1), ``H{j}`` (5 x 1), j = 0..horizon: the :data:`PREDICTED` quantities at
+    - ``P{j}`` (7 x NK+1), ``H{j}`` (7 x 1), j = 0..horizon: the :data:`PREDICTED` quantities at
       ``k + j`` are ``P_j [X_hat; 1] + H_j u``.
     """
     _check_horizon(horizon)
@@ -323,7 +327,8 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     2. the prediction ``P_j [X_hat; 1] + H_j u`` and the least-squares command of
        :func:`cascade_law` on the reaching-law targets;
     3. the bounds ``|u| <= limits[0]`` (speed [rad/s]), ``|i_ref[k+j]| <= limits[1]``
-       (current [A], ``i_ref = kp_speed (u - omega) + I_w``) and ``|U[k+j]| <= voltage_limit``
+       (current [A], ``i_ref = kp_speed (u + d - omega) + I_w`` with ``d`` the estimated
+       command offset) and ``|U[k+j]| <= voltage_limit``
        (the current loop's voltage [V], ``U = kp_current (i_ref - i) + I_i``: the speed the bus
        can sustain under load, often well below ``U_bus / Ke``) for j = 0..horizon,
        intersected in order and an interval dropped if it would empty the intersection; the
@@ -388,8 +393,9 @@ def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
     rows = [(z0, ca.SX.zeros(len(PREDICTED), 1))] + list(zip(fj, hj, strict=True))
     w, iw = PREDICTED.index("omega"), PREDICTED.index("speed_integral")
     ic, ii = PREDICTED.index("i"), PREDICTED.index("current_integral")
+    d = xh[KALMAN_IDX["command_offset"]]  # the drive receives u + d (held over the horizon)
     for f, h in rows:
-        a_i, b_i = -kps * f[w] + f[iw], kps * (1 - h[w]) + h[iw]  # current reference
+        a_i, b_i = kps * (d - f[w]) + f[iw], kps * (1 - h[w]) + h[iw]  # current reference
         a_u, b_u = kpc * (a_i - f[ic]) + f[ii], kpc * (b_i - h[ic]) + h[ii]  # voltage
         for a, b, limit in ((a_i, b_i, lim[1]), (a_u, b_u, u_max)):
             ok = ca.fabs(b) > 1e-12 * ca.fmax(ca.fabs(kps) + ca.fabs(kpc), 1e-300)

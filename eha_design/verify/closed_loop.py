@@ -29,6 +29,11 @@ holds for any controller the graph builds.
    speed and rated bandwidth (:func:`run_horizon`): each must not diverge, stay within the stroke,
    settle (last entry into ±1 %) by the settle time, overshoot at most the limit, and be off
    every limit (current, voltage, speed, rate) over the last third of the run (no limit cycle).
+4. :func:`perturbed_runs`: the same steps on the loop perturbed at the plant input as the
+   limits promise to tolerate (:data:`ROBUSTNESS_CASES`: gain x0.75 and x1.5, one more sample
+   of delay): each must stay finite and within the stroke and settle by the same time. The
+   linear margins alone miss what the drive limits do to a perturbed loop (a Nyquist-rate
+   limit cycle at the current limit under a gain of 1.5 on aerospace_fcs_20kn, measured).
 
 :func:`closed_loop_checks` turns both into :class:`eha_design.checks.CheckResult` rows, each
 naming the quantity, its value and its limit (:class:`LoopLimits`, configurable).
@@ -55,11 +60,6 @@ import numpy as np
 from ..errors import DesignError, ParameterError
 from ..sim import graph
 
-__all__ = ["DEFAULT_CONTROLLERS", "LIMIT_FLAGS", "STEP_FRACTIONS", "LoopLimits",
-           "LoopLinearisation", "LoopMargins", "StepRun", "closed_loop_checks", "command_speed",
-           "linearise_loop", "loop_margins", "loop_step", "margins_from_loop", "run_horizon",
-           "verification_runs"]
-
 __all__ = [
     "DEFAULT_CONTROLLERS",
     "LIMIT_FLAGS",
@@ -73,6 +73,9 @@ __all__ = [
     "LoopLinearisation",
     "LoopMargins",
     "margins_from_loop",
+    "perturbed_runs",
+    "PerturbedRun",
+    "ROBUSTNESS_CASES",
     "run_horizon",
     "StepRun",
     "verification_runs",
@@ -588,6 +591,88 @@ def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTION
     return runs
 
 
+#: What the loop limits promise to tolerate at the plant input, run as perturbed plants:
+#: ``(label, gain, extra samples of delay)``. ``Ms <= 2`` guarantees stability for any gain in
+#: (2/3, 2) at the plant input and the delay margin one sample of extra delay, for the linear
+#: loop; the limits (current, voltage, speed) are not linear, so the check runs them.
+ROBUSTNESS_CASES = (("plant-input gain x0.75", 0.75, 0), ("plant-input gain x1.5", 1.5, 0),
+                    ("one more sample of delay", 1.0, 1))
+
+
+@dataclass
+class PerturbedRun:
+    """One verification step on a perturbed loop (:data:`ROBUSTNESS_CASES`)."""
+
+    case: str
+    fraction: float
+    target_m: float
+    duration_s: float
+    settle_by_s: float
+    settling_time_s: float
+    finite: bool
+    within_stroke: bool
+
+    def to_dict(self) -> dict:
+        ts = self.settling_time_s
+        return {"case": self.case, "fraction_of_stroke": self.fraction,
+                "target_m": self.target_m, "duration_s": self.duration_s,
+                "settle_by_s": self.settle_by_s,
+                "settling_time_s": ts if math.isfinite(ts) else str(ts),
+                "finite": self.finite, "within_stroke": self.within_stroke}
+
+
+def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
+                   limits: LoopLimits | None = None, cases=ROBUSTNESS_CASES,
+                   stroke_tolerance: float = 1e-6) -> list[PerturbedRun]:
+    """The verification steps of :func:`verification_runs` with the loop perturbed at the plant
+    input (``du_star``): the held motor-speed reference multiplied by ``gain``, or the previous
+    sample's command applied (one more sample of delay), limits active, from rest at 0.
+
+    Each run lasts twice :func:`run_horizon`'s nominal settle time; it passes if it stays
+    finite, within the stroke (``stroke_tolerance`` [m]) and settles (last entry
+    ±``settle_band``) within the run: the robustness the margins promise is stability, not
+    the nominal performance (a perturbed loop may settle later than the nominal deadline).
+    """
+    from ..sim.metrics import settling_time_last_entry
+    from ..sim.run import prepare
+
+    lim = limits or LoopLimits()
+    stroke = model.cylinder.stroke
+    out = []
+    for fr in fractions:
+        target = float(fr) * stroke
+        settle_by = run_horizon(model, fr, lim)[0]
+        T = 2.0 * settle_by
+        step, _ = loop_step(model, design, controller, target)
+        prep = prepare(model, controller, target, duration=T, design=design)
+        K = prep.ref.shape[0] - 1
+        t = np.arange(K + 1) * prep.sample_time
+        xs, up = ca.SX.sym("xc", step.size1_in("xc")), ca.SX.sym("u_prev")
+        ins = {"xc": xs, "ref": ca.SX.sym("ref", 4), "F_L": ca.SX.sym("F_L"), "noise": 0,
+               "p": prep.p, "gains": prep.gains, "cm": prep.cm, "aux": prep.aux}
+        extra = [n for n in step.name_in() if n not in ins and n != "du_star"]
+        if extra:
+            raise DesignError(f"closed-loop check: the step function has inputs {extra} that "
+                              f"the robustness runs do not provide")
+        u_c = step(**ins, du_star=0)["out"][graph.OUT["u_star"]]
+        x0 = np.r_[prep.xc0, prep.xc0[graph.IDX["previous_u_star"]]]
+        for label, gain, delay in cases:
+            u_p = up if delay else gain * u_c
+            nxt = step(**ins, du_star=u_p - u_c)["xc_next"]
+            f = ca.Function("perturbed", [ca.vertcat(xs, up), ins["ref"], ins["F_L"]],
+                            [ca.vertcat(nxt, u_c)])
+            X = np.asarray(f.mapaccum(K)(x0, prep.ref[:K].T, prep.F_L[None, :K]))
+            x = np.r_[prep.xc0[0], X[0]]
+            finite = bool(np.isfinite(X).all())
+            inside = finite and bool(x.min() >= -stroke_tolerance
+                                     and x.max() <= stroke + stroke_tolerance)
+            ts = (settling_time_last_entry(t, x, target, band=lim.settle_band,
+                                           step=target - float(x[0])) if finite else math.inf)
+            out.append(PerturbedRun(label, float(fr), target, float(t[-1]), settle_by,
+                                    float(ts), finite, inside))
+    return out
+
+
 # --------------------------------------------------------------------------- verdicts
 
 
@@ -658,6 +743,18 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
             continue
         steps = verification_runs(model, design, c, fractions=fractions, limits=limits,
                                   **options)
+        if not options:  # the perturbed runs use the design's own structure only
+            robust = perturbed_runs(model, design, c, fractions=fractions, limits=limits)
+            d["robustness_runs"] = [r.to_dict() for r in robust]
+            for r in robust:
+                ok = r.finite and r.within_stroke and r.settling_time_s <= r.duration_s
+                out.append(CheckResult(
+                    f"{tag}: {r.fraction * 100:g} % step with {r.case} settles within the "
+                    f"stroke in its {r.duration_s:.3g} s run", r.settling_time_s, ok,
+                    ("the state diverged" if not r.finite else
+                     "left the stroke" if not r.within_stroke else
+                     f"settling time {r.settling_time_s:.4g} s; limit {r.duration_s:.4g} s")
+                    + " (what Ms and the delay margin promise to tolerate)"))
         d["runs"] = [s.to_dict() for s in steps]
         if keep_runs is not None:
             keep_runs[c] = [s.result for s in steps]
