@@ -162,7 +162,10 @@ def perturbed_runs_settle(model, design, controller, *, duration=3.0,
             x = np.r_[prep.xc0[0], X[0]]
             if not np.isfinite(X).all():
                 return False
-            if x.min() < -1e-6 or x.max() > model.cylinder.stroke + 1e-6:
+            # within the stroke to 0.1 % of it: the runs start on the retracted end, into
+            # which a hold command off by the gain error sinks by micrometres
+            tol = 1e-3 * model.cylinder.stroke
+            if x.min() < -tol or x.max() > model.cylinder.stroke + tol:
                 return False
             if not math.isfinite(settling_time_last_entry(t, x, target, band=0.01)):
                 return False

@@ -153,15 +153,14 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       :func:`eha_design.controller.cascade_design.noise_levels`; horizon 3 samples.
     * The move penalty ``lambda`` and the disturbance rate (``kd * omega_n``) are chosen, with
       ``base`` given (a design carrying the tuned inner loops), from the grid
-      :data:`CASCADE_MOVE_WEIGHTS` x :data:`CASCADE_DISTURBANCE_FACTORS` as the pair with the
-      smallest input-sensitivity peak Ms of the linear sampled loop on the model
+      :data:`CASCADE_MOVE_WEIGHTS` x :data:`CASCADE_DISTURBANCE_FACTORS`: the largest ``kd``
+      (the fastest load rejection) among the pairs whose input-sensitivity peak is within
+      :data:`CASCADE_MS_TOLERANCE` of the smallest Ms of the linear sampled loop on the model
       (:func:`eha_design.controller.cascade_design.loop_analysis`: plant, inner loops, filter,
-      ZOH, Kalman,
-      law), among those whose loop is stable and whose linear step response overshoots at
-      most :data:`CASCADE_LINEAR_OVERSHOOT` (the penalty slows the command: on wang2021 with
-      kd = 2, lambda = 3 gives Ms 1.67 but 10.7 % overshoot, lambda = 1 Ms 2.06 and 0.45 %,
-      lambda = 0.3 Ms 3.04 and none). No pole of the observer is then slower than
-      ``min(kd) * omega_n``.
+      ZOH, Kalman, law), among those whose loop is stable and whose linear step response
+      overshoots at most :data:`CASCADE_LINEAR_OVERSHOOT` (the penalty slows the command: a
+      larger lambda lowers Ms and adds overshoot; docs/controllers.md has the measured
+      table). No pole of the observer is then slower than ``min(kd) * omega_n``.
     """
     from ..controller.cascade_design import loop_analysis, noise_levels
     from ..model.derived import derived_quantities
@@ -183,8 +182,9 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     if base is None:
         return out
     # rank: stable and not overshooting first, then stable, then by Ms (a model no pair
-    # stabilises still gets a design, which the closed-loop check then fails, naming why)
-    best = None
+    # stabilises still gets a design, which the closed-loop check then fails, naming why);
+    # within CASCADE_MS_TOLERANCE of the best Ms of the first class, the largest kd
+    found = []
     for lam in CASCADE_MOVE_WEIGHTS:
         for kd in CASCADE_DISTURBANCE_FACTORS:
             trial = {**out, "move_weight": lam, "disturbance_rate": _round(kd * omega_n)}
@@ -193,11 +193,14 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
             except DesignError:
                 continue
             stable = la.spectral_radius < 1
-            rank = (not (stable and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT),
-                    not stable, la.ms if math.isfinite(la.ms) else math.inf)
-            if best is None or rank < best[0]:
-                best = (rank, {**trial, "ms": la.ms})
-    return out if best is None else best[1]
+            ms = la.ms if math.isfinite(la.ms) else math.inf
+            cls = (not (stable and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT), not stable)
+            found.append((cls, ms, kd, {**trial, "ms": la.ms}))
+    if not found:
+        return out
+    cls0, ms0 = min((f[0], f[1]) for f in found)
+    near = [f for f in found if f[0] == cls0 and f[1] <= (1 + CASCADE_MS_TOLERANCE) * ms0]
+    return max(near, key=lambda f: (f[2], -f[1]))[3]
 
 
 def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
@@ -215,10 +218,16 @@ def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
 
 #: The grid of the default design's move penalty lambda [-] and disturbance-rate factor kd.
 CASCADE_MOVE_WEIGHTS = (0.0, 0.3, 0.6, 0.8)
-#: (Ms is not monotonic in kd: on wang2021 with lambda = 0.6, kd = 1.75 / 1.9 / 2.0 give Ms
-#: 1.94 / 1.85 / 2.46, the peak moving between 80 rad/s and the Nyquist frequency; hence the
-#: fine grid near 2.)
-CASCADE_DISTURBANCE_FACTORS = (1.0, 1.25, 1.5, 1.75, 1.9, 2.0)
+#: (With the command-offset disturbance state Ms hardly depends on kd: on wang2021 with
+#: lambda = 0.8, kd = 1 / 2 / 4 give Ms 1.424 / 1.433 / 1.432. It stops at 2: an estimate
+#: faster than that chases the law's own transients when the plant differs from the model;
+#: with kd = 4 a plant-input gain of 1.5 dips wang2021's 5 % step 5.7 mm below its start,
+#: kd = 1 lets aerospace_fcs_20kn limit-cycle at the current limit under the same gain;
+#: docs/controllers.md.)
+CASCADE_DISTURBANCE_FACTORS = (1.0, 1.5, 2.0)
+#: Pairs whose Ms is within this fraction of the smallest count as equally robust; among them
+#: the fastest disturbance estimate is taken (load rejection), then the smallest Ms.
+CASCADE_MS_TOLERANCE = 0.02
 #: Largest overshoot of the linear loop's step response the default design accepts [-].
 CASCADE_LINEAR_OVERSHOOT = 1e-3
 #: omega_n times the loop delay of :func:`loop_delay` for the cascade law's default.

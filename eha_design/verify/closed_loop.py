@@ -74,6 +74,7 @@ __all__ = [
     "LoopMargins",
     "margins_from_loop",
     "perturbed_runs",
+    "PERTURBED_STROKE_TOLERANCE",
     "PerturbedRun",
     "ROBUSTNESS_CASES",
     "run_horizon",
@@ -621,15 +622,23 @@ class PerturbedRun:
                 "finite": self.finite, "within_stroke": self.within_stroke}
 
 
+#: How far [fraction of the stroke] a perturbed run may pass an end of the stroke: the runs
+#: start at rest at the retracted end, where a loop whose hold command is off by the gain
+#: error sinks by micrometres into the end cap before the disturbance estimate catches up
+#: (8 um on wang2021 under a gain of 0.75, measured); a real end stop holds it there.
+PERTURBED_STROKE_TOLERANCE = 1e-3
+
+
 def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
                    limits: LoopLimits | None = None, cases=ROBUSTNESS_CASES,
-                   stroke_tolerance: float = 1e-6) -> list[PerturbedRun]:
+                   stroke_tolerance: float | None = None) -> list[PerturbedRun]:
     """The verification steps of :func:`verification_runs` with the loop perturbed at the plant
     input (``du_star``): the held motor-speed reference multiplied by ``gain``, or the previous
     sample's command applied (one more sample of delay), limits active, from rest at 0.
 
     Each run lasts twice :func:`run_horizon`'s nominal settle time; it passes if it stays
-    finite, within the stroke (``stroke_tolerance`` [m]) and settles (last entry
+    finite, within the stroke (``stroke_tolerance`` [m], default
+    :data:`PERTURBED_STROKE_TOLERANCE` of the stroke) and settles (last entry
     ±``settle_band``) within the run: the robustness the margins promise is stability, not
     the nominal performance (a perturbed loop may settle later than the nominal deadline).
     """
@@ -638,6 +647,8 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
 
     lim = limits or LoopLimits()
     stroke = model.cylinder.stroke
+    if stroke_tolerance is None:
+        stroke_tolerance = PERTURBED_STROKE_TOLERANCE * stroke
     out = []
     for fr in fractions:
         target = float(fr) * stroke
