@@ -8,8 +8,9 @@ into chunks; each chunk is one Dask task (:func:`run_chunk`) that draws its samp
 (:func:`eha_design.sweep.spec.sample_values`), validates them and builds the per-plant inputs
 of all of them at once as arrays (:class:`eha_design.model.params.ModelArrays`,
 :func:`eha_design.simulate.prepare_variant`), rolls each scenario through the compiled batch
-in blocks of :data:`BLOCK` runs and returns only the metrics. The compiled library travels as its path plus its C source
-(:class:`eha_design.sim.engine.CompiledRollout`), so a worker never rebuilds the CasADi graph.
+in blocks of :data:`BLOCK` runs and returns only the metrics. The compiled library travels as
+its path plus its C source (:class:`eha_design.sim.engine.CompiledRollout`), so a worker never
+rebuilds the CasADi graph.
 
 Execution: a ``dask.distributed`` ``Client`` (given), or one connected to ``scheduler``
 (an address such as ``tcp://10.0.0.5:8786``), or by default a ``LocalCluster`` with one
