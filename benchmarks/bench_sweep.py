@@ -1,16 +1,18 @@
 """Benchmark of a Monte Carlo sweep on Dask: 10,000 one-second closed-loop runs end to end.
 
-The sweep (:func:`eha_design.sweep.run_sweep`): the default design of ``wang2021``, DV-SMC,
-a 50 %-of-stroke step (50 mm), 1 s per run, the plant scattered (load mass ±20 %, load force
-3-7 kN, leakage ±20 %, bulk modulus ±20 %, all uniform), specs overshoot <= 1 % and settling
-(last entry ±1 %) <= 1 s. End to end means what :func:`run_sweep` times: the templates and
+The sweep (:func:`eha_design.sweep.run_sweep`): the default design of ``wang2021``, DV-SMC
+(the default design's law: the cascade law with its Kalman filter), a 50 %-of-stroke step
+(50 mm), 1 s per run, the plant scattered (load mass ±20 %, load force 3-7 kN, leakage ±20 %,
+bulk modulus ±20 %, all uniform), specs overshoot <= 1 % and settling (last entry ±1 %) <= 1 s.
+End to end means what :func:`run_sweep` times: the templates and
 gains in this process, then per task the sampling, the per-plant inputs, the compiled batch
 and the metrics, and the table assembled here. The cluster's start-up (worker processes,
 imports, the first load of the compiled library) is timed apart.
 
 The same sweep runs on a ``LocalCluster`` of 1 and of 2 single-threaded worker processes,
 alternately ``--repeat`` times (the machine may be shared: ratios come from the same run,
-paired, and the spread is printed); the two tables must be bit-identical. The last line::
+paired, and the spread is printed, with the process CPU time and the cores the machine gave
+each configuration, CPU / wall); the two tables must be bit-identical. The last line::
 
     runs=N wall_s=X runs_per_s=X workers=N speedup_2_workers=X
 
@@ -21,6 +23,7 @@ Run::
 
     python benchmarks/bench_sweep.py              # 10,000 runs, 3 repeats
     python benchmarks/bench_sweep.py --runs 2000 --repeat 2
+    python benchmarks/bench_sweep.py --blocks     # CPU per run of one task against its block size
 """
 
 from __future__ import annotations
@@ -114,7 +117,8 @@ def main(argv=None) -> None:
                 y = res.yield_()
                 print(f"  repeat {rep + 1}, {nw} worker(s): {res.wall_s:.2f} s, "
                       f"{len(res) / res.wall_s:.0f} runs/s, CPU {cpu:.2f} s "
-                      f"({cpu / len(res) * 1e6:.0f} us per run), yield {y}")
+                      f"({cpu / len(res) * 1e6:.0f} us per run; cores used CPU / wall "
+                      f"{cpu / res.wall_s:.2f} of {nw}), yield {y}")
     finally:
         for cluster, client in clusters.values():
             client.close()
@@ -128,6 +132,12 @@ def main(argv=None) -> None:
           f"{', '.join(f'{t:.2f}' for t in times[2])} s; paired speed-ups "
           f"{', '.join(f'{r:.2f}' for r in ratios)}; load average at end "
           f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    used = {nw: statistics.median([c / t for c, t in zip(cpus[nw], times[nw], strict=True)])
+            for nw in (1, 2)}
+    print(f"cores the machine gave the sweep (CPU / wall, median): {used[1]:.2f} with 1 worker, "
+          f"{used[2]:.2f} with 2, ratio {used[2] / used[1]:.2f} (at equal CPU per run the "
+          f"wall-time speed-up is this ratio: it measures the machine's load as much as the "
+          f"sweep)")
     c2 = statistics.median(cpus[2])
     print(f"CPU time of the 2-worker sweep {c2:.2f} s: on 2 otherwise idle cores its wall time "
           f"cannot be below {c2 / 2:.2f} s (CPU / 2, a bound, not a measurement)")
