@@ -378,3 +378,23 @@ def test_prepare_memo_follows_the_model_object(model, design):
     hold = prepare(model, "dvsmc", 0.01, 0.05, design, x0=0.02)
     assert hold.xc0[0] == 0.02
     assert prepare(model, "dvsmc", 0.01, 0.05, design).xc0[0] == 0.0
+
+
+def test_simulate_from_threads_gives_the_sequential_results(model, design):
+    # the per-plant memo is shared by threads; truth: the same runs one after the other
+    from concurrent.futures import ThreadPoolExecutor
+
+    from eha_design.sim import run as sim_run
+
+    models = [model.with_values({"load.force": 3000.0 + 500.0 * k}) for k in range(6)]
+    want = [simulate(m, "dvsmc", 0.01, 0.05, design).states for m in models]
+    old = sim_run.PLANT_MEMO_SIZE
+    sim_run.PLANT_MEMO_SIZE = 2  # entries evicted while other threads look them up
+    try:
+        with ThreadPoolExecutor(4) as pool:
+            got = list(pool.map(lambda m: simulate(m, "dvsmc", 0.01, 0.05, design).states,
+                                models * 5))
+    finally:
+        sim_run.PLANT_MEMO_SIZE = old
+    for k, states in enumerate(got):
+        assert np.array_equal(states, want[k % len(models)])

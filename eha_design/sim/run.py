@@ -56,6 +56,7 @@ import dataclasses
 import difflib
 import inspect
 import math
+import threading
 import time as _time
 import warnings
 import weakref
@@ -567,6 +568,7 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
 _PLANT_MEMO: OrderedDict[tuple, tuple] = OrderedDict()
 #: Entries of :data:`_PLANT_MEMO` (least recently used dropped first).
 PLANT_MEMO_SIZE = 64
+_PLANT_LOCK = threading.Lock()
 
 
 def _plant_inputs(model: Model, controller: str, design: Design, F_L0: float, **opts):
@@ -588,17 +590,20 @@ def _plant_inputs(model: Model, controller: str, design: Design, F_L0: float, **
         hash(key)
     except (TypeError, ValueError):  # an input the computation itself will refuse or cannot key
         key = None
-    hit = _PLANT_MEMO.get(key) if key is not None else None
-    if hit is not None and hit[0]() is model and (cmodel is None or hit[1]() is cmodel):
-        _PLANT_MEMO.move_to_end(key)
-        structure, *arrays = hit[2]
-        return (dict(structure), *(a.copy() for a in arrays))
+    with _PLANT_LOCK:  # simulate() may run in several threads
+        hit = _PLANT_MEMO.get(key) if key is not None else None
+        if hit is not None and hit[0]() is model and (cmodel is None or hit[1]() is cmodel):
+            _PLANT_MEMO.move_to_end(key)
+            structure, *arrays = hit[2]
+            return (dict(structure), *(a.copy() for a in arrays))
     out = _compute_plant_inputs(model, controller, design, F_L0, **opts)
     if key is not None:
-        _PLANT_MEMO[key] = (weakref.ref(model), None if cmodel is None else weakref.ref(cmodel),
-                            (dict(out[0]), *(a.copy() for a in out[1:])))
-        while len(_PLANT_MEMO) > PLANT_MEMO_SIZE:
-            _PLANT_MEMO.popitem(last=False)
+        entry = (weakref.ref(model), None if cmodel is None else weakref.ref(cmodel),
+                 (dict(out[0]), *(a.copy() for a in out[1:])))
+        with _PLANT_LOCK:
+            _PLANT_MEMO[key] = entry
+            while len(_PLANT_MEMO) > PLANT_MEMO_SIZE:
+                _PLANT_MEMO.popitem(last=False)
     return out
 
 
