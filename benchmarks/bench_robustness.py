@@ -8,9 +8,10 @@ what the model assumes. Scenarios on each plant:
   at 0: overshoot [% of the step] and settling (last entry into ±1 %) [s];
 - a sine of amplitude 10 % of the stroke at 0.5 Hz from rest at 0 (10 mm on wang2021), 4 s:
   max |error| after the first second [mm];
-- a load step of +60 % of the plant's load (5 -> 8 kN on wang2021) at 0.5 s while holding
-  half the stroke: peak deviation [mm] and recovery (last time the deviation exceeds 5 % of its
-  peak, after the step) [s].
+- a load step of +60 % of the model's load (5 -> 8 kN on wang2021; the same +3 kN on top of
+  each plant's own load, e.g. 10 -> 13 kN on "load x2") at 0.5 s while holding half the
+  stroke: peak deviation [mm] and recovery (last time the deviation exceeds 5 % of its peak,
+  after the step) [s].
 
 The last line::
 
@@ -62,7 +63,7 @@ def run(plant, model, design, controller):
     out["sine_mm"] = 1e3 * float(np.max(np.abs(r.x - r.reference)[int(1.0 / Ts):]))
     x0 = 0.5 * S
     r = simulate(plant, controller, x0, duration=1.5, design=design, x0=x0,
-                 load=Step(1.6 * plant.load.force, 0.5, plant.load.force),
+                 load=Step(plant.load.force + 0.6 * model.load.force, 0.5, plant.load.force),
                  controller_model=model, on_divergence="return")
     dev = np.abs(r.x - x0)[int(0.5 / Ts):]
     above = np.flatnonzero(dev > 0.05 * dev.max())

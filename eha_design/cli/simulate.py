@@ -52,9 +52,10 @@ def add_parser(sub) -> None:
     p.add_argument("--design", default=None, help="design TOML file (its [design] section)")
     p.add_argument("--load", type=float, default=None, help="load force FL [N]; default model's")
     p.add_argument("--x0", type=float, default=0.0, help="initial position [m]")
-    p.add_argument("--law", choices=Law.values(), default="continuous",
-                   help="SMC/DV-SMC law: derived continuous law, paper's printed Eq. 14/21, "
-                   "or the sampled-data law")
+    p.add_argument("--law", choices=Law.values(), default=None,
+                   help="SMC/DV-SMC law (default: the design's, the cascade law for a default "
+                   "design): derived continuous law, paper's printed Eq. 14/21, the "
+                   "sampled-data law or the cascade law")
     p.add_argument("--noise", type=float, default=0.0, help="position noise std [m]")
     p.add_argument("--seed", type=seed, default=0, help="noise seed (integer >= 0)")
     p.add_argument("--substeps", type=int, default=None,
@@ -216,7 +217,8 @@ def run(args) -> int:
     if args.json:
         out = {"model": model.name, "controller": args.controller, "reference": args.reference,
                "duration_s": args.duration, "sample_time_s": design.sample_time,
-               "design_source": design.source or "model/design file", "law": args.law,
+               "design_source": design.source or "model/design file",
+               "law": args.law or design.law,
                "metrics": metrics, "final": final, "events": res.events,
                "saturation": {k: bool(v.any()) for k, v in res.flags.items()},
                "limit_excursions": excursions, "backend": backend, "warnings": notes}
