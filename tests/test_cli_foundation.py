@@ -88,3 +88,22 @@ def test_malformed_model_file_exits_2(capsys, tmp_path):
     bad.write_text("[motor\n")
     code, _, err = run(capsys, "info", str(bad))
     assert code == 2 and "malformed TOML" in err and str(bad) in err
+
+
+def test_simulate_runs_the_designs_law_by_default(capsys, model):
+    """Without --law the command line runs what simulate() runs for the default design (the
+    cascade law), the same numbers; --law continuous runs another law (different numbers)."""
+    from eha_design.sim.run import simulate
+
+    assert main(["simulate", model.name, "--controller", "dvsmc", "--reference", "step:0.01",
+                 "--duration", "0.3", "--json", "--backend", "casadi"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["law"] == "cascade"
+    ref = simulate(model, "dvsmc", 0.01, duration=0.3, backend="casadi")
+    # same graph, same backend: equal to rounding
+    assert out["final"]["x"] == pytest.approx(float(ref.x[-1]), rel=1e-9, abs=1e-12)
+    assert main(["simulate", model.name, "--controller", "dvsmc", "--reference", "step:0.01",
+                 "--duration", "0.3", "--json", "--backend", "casadi",
+                 "--law", "continuous"]) == 0
+    other = json.loads(capsys.readouterr().out)
+    assert other["law"] == "continuous" and other["final"]["x"] != out["final"]["x"]
