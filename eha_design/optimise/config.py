@@ -16,7 +16,11 @@ with that section, or from the defaults; command-line flags override it
     load = 5000.0               # N, load force (default: the model's load.force)
     n_sub = 5                   # RK4 substeps per sample inside the NLP; default: from the
                                 # fastest mode of the continuous part (scenarios.nlp_substeps)
-    law = "continuous"          # "continuous" | "sampled" (the DV-SMC law variant)
+    law = "cascade"             # "cascade" (the default design's law: the law's gains and
+                                # lambda by IPOPT, the Kalman disturbance rate on a grid,
+                                # eha_design.optimise.cascade) | "continuous" | "sampled" (the
+                                # paper's laws with the ESO, from tuning.defaults.paper_design);
+                                # default: the starting design's law
     starts = 4                  # multistart, at most: the design's gains, then the
                                 # (starts - 1) best of 10 (starts - 1) seeded Latin-hypercube
                                 # points, run in order until one passes every re-check
@@ -118,6 +122,7 @@ from ..validate import number as _number
 
 __all__ = [
     "BASELINES",
+    "CASCADE_VARIABLES",
     "CONTROLLERS",
     "DEFAULT_BOUNDS",
     "LAWS",
@@ -145,11 +150,17 @@ VARIABLES = {
     "dvsmc": ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "omega0"),
     "smc": ("omega_n", "xi", "epsilon", "phi", "omega0"),
 }
+#: Decision variables of the cascade law (eha_design.optimise.cascade): the surface and
+#: reaching gains and the move penalty lambda (its Kalman filter is the outer stage).
+CASCADE_VARIABLES = {
+    "dvsmc": ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "move_weight"),
+    "smc": ("omega_n", "xi", "epsilon", "phi", "move_weight"),
+}
 #: How each variable is scaled to [0, 1]: "log" (spans decades) or "lin".
 SCALE = {"omega_n": "log", "xi_min": "lin", "xi_max": "lin", "xi": "lin", "delta": "log",
-         "epsilon": "log", "phi": "log", "omega0": "log"}
+         "epsilon": "log", "phi": "log", "omega0": "log", "move_weight": "lin"}
 UNITS = {"omega_n": "rad/s", "xi_min": "-", "xi_max": "-", "xi": "-", "delta": "1/m^2",
-         "epsilon": "m/s^3", "phi": "m/s^2", "omega0": "rad/s"}
+         "epsilon": "m/s^3", "phi": "m/s^2", "omega0": "rad/s", "move_weight": "-"}
 DEFAULT_BOUNDS = {"omega_n": (3.0, 60.0), "xi_min": (0.0, 1.5), "xi_max": (0.0, 1.5),
                   "xi": (0.05, 2.0), "delta": (1e2, 1e8), "epsilon": (1e-2, 1e4),
                   "phi": (1e-3, 50.0), "omega0": (10.0, 150.0)}
@@ -157,7 +168,7 @@ DEFAULT_BOUNDS = {"omega_n": (3.0, 60.0), "xi_min": (0.0, 1.5), "xi_max": (0.0, 
 ROBUST_KEYS = {"bulk_modulus": "cylinder.bulk_modulus", "mass": "load.mass",
                "leakage": "cylinder.leakage", "load": "load.force"}
 BASELINES = ("none", "differential-evolution", "nelder-mead")
-LAWS = (Law.CONTINUOUS.value, Law.SAMPLED.value)
+LAWS = (Law.CASCADE.value, Law.CONTINUOUS.value, Law.SAMPLED.value)
 
 
 def _steps(where: str, value: Any, what: str) -> tuple[float, ...]:
@@ -320,7 +331,7 @@ class OptimiseConfig:
     load: float | None = None
     sine: SineScenario | None = None
     n_sub: int | None = None
-    law: str = "continuous"
+    law: str | None = None
     starts: int = 4
     seed: int = 0
     max_iter: int = 60
@@ -338,7 +349,8 @@ class OptimiseConfig:
 
     def __post_init__(self) -> None:
         _choice("optimise.controller", self.controller, CONTROLLERS)
-        _choice("optimise.law", self.law, LAWS)
+        if self.law is not None:
+            _choice("optimise.law", self.law, LAWS)
         _choice("optimise.baseline", self.baseline, BASELINES)
         _choice("optimise.eso_placement", self.eso_placement, ("design", "base", "error"))
         if self.horizon is not None:
@@ -364,11 +376,12 @@ class OptimiseConfig:
             object.__setattr__(self, name, _integer(f"optimise.{name}", getattr(self, name), lo))
         object.__setattr__(self, "seed", _integer("optimise.seed", self.seed, 0))
         object.__setattr__(self, "tol", _number("optimise.tol", self.tol, positive=True))
-        names = VARIABLES[self.controller]
+        names = self.variables_for(self.law, fixed=False) if self.law is not None else tuple(
+            dict.fromkeys(VARIABLES[self.controller] + CASCADE_VARIABLES[self.controller]))
         fix = tuple(self.fix)
         for n in fix:
             _choice("optimise.fix[]", n, names)
-        if len(set(fix)) == len(names):
+        if set(self.variables_for(self.law, fixed=False)) <= set(fix):
             raise ParameterError("optimise.fix holds every decision variable; nothing to optimise")
         object.__setattr__(self, "fix", fix)
         bounds = {}
@@ -382,19 +395,30 @@ class OptimiseConfig:
             if SCALE[n] == "log" and not lo > 0:
                 raise ParameterError(f"optimise.bounds.{n} low must be > 0 {UNITS[n]} (searched "
                                      f"on a log scale); received {b!r}")
+            if n == "move_weight" and lo < 0:
+                raise ParameterError(f"optimise.bounds.move_weight low must be >= 0 (a negative "
+                                     f"move penalty rewards moves); received {b!r}")
             if n in ("xi_min", "xi_max", "xi") and lo < 0:
                 raise ParameterError(f"optimise.bounds.{n} low must be >= 0 (negative damping "
                                      f"is not Hurwitz); received {b!r}")
             bounds[n] = (lo, hi)
         object.__setattr__(self, "bounds", bounds)
 
+    def variables_for(self, law: str | None, fixed: bool = True) -> tuple[str, ...]:
+        """The decision variables of ``law`` (None: "cascade", the default design's), minus
+        ``fix`` unless ``fixed`` is False."""
+        names = (CASCADE_VARIABLES if law in (None, "cascade") else VARIABLES)[self.controller]
+        return tuple(n for n in names if not fixed or n not in self.fix)
+
     @property
     def variables(self) -> tuple[str, ...]:
-        """The decision variables (the controller's, minus ``fix``)."""
-        return tuple(n for n in VARIABLES[self.controller] if n not in self.fix)
+        """The decision variables of the configured law (the controller's, minus ``fix``)."""
+        return self.variables_for(self.law)
 
     def bound(self, name: str) -> tuple[float, float]:
-        """``(low, high)`` of a decision variable [SI]."""
+        """``(low, high)`` of a paper-law decision variable [SI] (the cascade law's default
+        bounds are relative to its start design: :func:`eha_design.optimise.cascade.
+        cascade_bounds`)."""
         return self.bounds.get(name, DEFAULT_BOUNDS[name])
 
     def replace(self, **changes) -> OptimiseConfig:
@@ -412,7 +436,9 @@ class OptimiseConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-ready), every bound filled in."""
         d = dataclasses.asdict(self)
-        d["bounds"] = {n: list(self.bound(n)) for n in VARIABLES[self.controller]}
+        d["bounds"] = ({n: list(self.bound(n)) for n in VARIABLES[self.controller]}
+                       if self.law in ("continuous", "sampled") else
+                       {n: list(b) for n, b in self.bounds.items()})
         d["steps"] = None if self.steps is None else list(self.steps)
         d["step_fractions"] = list(self.step_fractions)
         d["fix"] = list(self.fix)

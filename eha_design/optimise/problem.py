@@ -296,6 +296,12 @@ class Problem:
     """
 
     def __init__(self, model: Model, config: OptimiseConfig, design: Design):
+        if config.law is None:  # the starting design's paper law
+            config = config.replace(law=design.law if design.law in ("continuous", "sampled")
+                                    else "continuous")
+        if config.law == "cascade":
+            raise DesignError("Problem is the paper laws' NLP; the cascade law's is "
+                              "eha_design.optimise.cascade.CascadeProblem")
         self.model, self.config, self.design = model, config, design
         c = config
         self.controller = c.controller

@@ -144,6 +144,12 @@ class OptimisationResult:
     failures: list[str] = field(default_factory=list)
     #: The scenarios actually run: step sizes [m], horizon [s], NLP substeps.
     scenario: dict = field(default_factory=dict)
+    #: Cascade law only: the IPOPT stage at the start's disturbance rate (NLP and true cost,
+    #: wall time; what the derivative-free baseline is compared with).
+    stage1: dict | None = None
+    #: Cascade law only: the linear loop's Ms and delay small-gain value before and after,
+    #: their NLP bounds and the disturbance rates screened.
+    loop: dict | None = None
 
     @property
     def passed(self) -> bool:
@@ -193,6 +199,8 @@ class OptimisationResult:
                 else self.baseline.true.objective},
             "variations": self.variations,
             "tradeoff": self.tradeoff,
+            "stage1": self.stage1,
+            "loop": self.loop,
             "timing": self.timing,
             "notes": self.notes,
             "config": self.config.to_dict(),
@@ -205,12 +213,29 @@ class OptimisationResult:
 
 
 
-def _start_design(model, design):
-    """The design the optimiser starts from: it tunes the paper's laws with the ESO, so a
-    cascade-law design (the default) is replaced by the paper design of the same model (the
-    same tuned inner loops, :func:`eha_design.tuning.defaults.paper_design`)."""
+def _law(config: OptimiseConfig, design: Design | None) -> str:
+    """The law to optimise: ``config.law``, else the starting design's ("cascade" for the
+    default design; a paper-law design keeps its law)."""
+    if config.law is not None:
+        return config.law
+    if design is None or design.law == "cascade":
+        return "cascade"
+    return design.law if design.law in ("continuous", "sampled") else "continuous"
+
+
+def _start_design(model, design, law: str = "continuous"):
+    """The design the optimiser starts from. The cascade law: ``design`` (default
+    :func:`eha_design.tuning.resolve.design_for`). The paper's laws with the ESO: a
+    cascade-law design is replaced by the paper design of the same model (the same tuned inner
+    loops, :func:`eha_design.tuning.defaults.paper_design`)."""
     if design is None:
         design = design_for(model)
+    if law == "cascade":
+        if design.law != "cascade":
+            raise DesignError(f"optimise law 'cascade' needs a cascade-law design; the design's "
+                              f"law is {design.law!r} (set optimise.law to it, or start from "
+                              "the default design)")
+        return design
     if design.law == "cascade":
         base = paper_design(model)
         design = base.replace(position_loop=design.position_loop,
@@ -229,6 +254,9 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     divergence.
     """
     c = problem.config
+    # the cascade law drives the motor at the limits it predicts: the drive's clips of the
+    # voltage and the current reference are part of the design there, not violations
+    clips = getattr(problem, "law", None) != "cascade"
     runs, violations, positions = [], [], []
     costs = [[] for _ in problem.variations]
     w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])
@@ -259,9 +287,9 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
                "max_pressure_Pa": float(np.max(np.abs(res.dp))),
                "voltage_saturated": bool(res.flags["voltage_saturated"].any()),
                "current_limited": bool(res.flags["current_limited"].any())}
-        if lim["voltage_saturated"]:
+        if clips and lim["voltage_saturated"]:
             bad.append(f"voltage saturated at the {bus:g} V bus")
-        if lim["current_limited"] or lim["max_current_A"] > ilim:
+        if (clips and lim["current_limited"]) or lim["max_current_A"] > ilim:
             bad.append(f"current beyond the {ilim:g} A limit")
         if lim["max_pressure_Pa"] > plim:
             bad.append(f"pressure beyond {plim:g} Pa")
@@ -479,9 +507,15 @@ def prepare_problem(model: Model, config: OptimiseConfig | None = None,
                     progress=None) -> tuple[Problem, Compiled, _Progress]:
     """Build and compile the problem (see :func:`optimise`)."""
     config = config_for(model) if config is None else config
-    design = _start_design(model, design)
+    law = _law(config, design)
+    design = _start_design(model, design, law)
     t0 = time.perf_counter()
-    problem = Problem(model, config, design)
+    if law == "cascade":
+        from .cascade import CascadeProblem
+
+        problem = CascadeProblem(model, config, design)
+    else:
+        problem = Problem(model, config.replace(law=law), design)
     nx = len(problem.names) + (1 if problem.epigraph else 0)
     cb = _Progress(nx, problem.lbg, problem.ubg, problem.P.size)
     _say(progress, f"problem: {len(problem.names)} gains, {len(problem.runs)} runs, "
@@ -609,7 +643,18 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     """
     t_all = time.perf_counter()
     config = config_for(model) if config is None else config
-    design = _start_design(model, design)
+    law = _law(config, design)
+    design = _start_design(model, design, law)
+    if law == "cascade":
+        from .cascade import optimise_cascade
+
+        if config.robust.enabled:
+            raise DesignError("optimise: the robust set is implemented for the paper laws "
+                              "only (law = 'continuous' or 'sampled'); the cascade law's "
+                              "optimiser is nominal")
+        return optimise_cascade(model, config.replace(law="cascade"), design,
+                                compile=compile, progress=progress)
+    config = config.replace(law=law)
     nominal = None
     first = None
     if config.robust.enabled:
