@@ -56,7 +56,11 @@ def test_defaults_are_stroke_relative_scenarios():
     cfg = OptimiseConfig()
     assert cfg.steps is None and cfg.horizon is None and cfg.n_sub is None
     assert cfg.step_fractions == (0.05, 0.15, 0.5)
-    assert cfg.variables == ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "omega0")
+    # the default design's law is the cascade law; the paper laws name their own variables
+    assert cfg.variables == ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi",
+                             "move_weight")
+    assert cfg.replace(law="continuous").variables == ("omega_n", "xi_min", "xi_max", "delta",
+                                                       "epsilon", "phi", "omega0")
     assert cfg.bound("delta") == (1e2, 1e8)
 
 
@@ -326,7 +330,7 @@ def test_optimised_design_respects_every_limit_on_the_true_loop(model, result):
 
 def test_result_json_has_gains_costs_and_scenarios(result):
     d = json.loads(json.dumps(result.to_dict(), allow_nan=False))
-    assert set(d["gains_after"]) == set(OptimiseConfig().variables)
+    assert set(d["gains_after"]) == set(OptimiseConfig(law="continuous").variables)
     assert d["cost_after"]["true"] < d["cost_before"]["true"]
     (s,) = d["scenarios"]
     for key in ("overshoot_m", "settling_time_s"):
@@ -346,8 +350,9 @@ def test_written_design_is_accepted_by_simulate(tmp_path, model, result):
 
 def test_cli_json_and_write(tmp_path, capsys):
     out = tmp_path / "cli.toml"
-    code = main(["optimise", "wang2021", "--scenarios", "0.015", "--horizon", "0.3",
-                 "--starts", "1", "--max-iter", "25", "--json", "--quiet", "--write", str(out)])
+    code = main(["optimise", "wang2021", "--law", "continuous", "--scenarios", "0.015",
+                 "--horizon", "0.3", "--starts", "1", "--max-iter", "25", "--json", "--quiet",
+                 "--write", str(out)])
     assert code == 0
     d = json.loads(capsys.readouterr().out)
     assert d["ok"] and d["failures"] == []
@@ -364,7 +369,8 @@ def test_cli_json_succeeds_on_a_very_different_model(capsys):
     # Two starts: the first (from the default design) ends with a loop whose linearisation
     # is slightly unstable (spectral radius 1.004, a 50 Hz mode), which the closed-loop check
     # rejects; the second passes.
-    code = main(["optimise", "compact_eha", "--scenarios", "15%", "--starts", "2",
+    code = main(["optimise", "compact_eha", "--law", "continuous", "--scenarios", "15%",
+                 "--starts", "2",
                  "--max-iter", "25", "--json", "--quiet"])
     d = json.loads(capsys.readouterr().out)
     assert code == 0 and d["ok"] and d["failures"] == []
@@ -393,9 +399,9 @@ def test_impossible_configuration_is_reported_failed_and_not_written(tmp_path, c
     # 40 kN on wang2021: holding it needs FL/A = 40e3 / 1.134e-3 = 35 MPa, over three times
     # the rated 11 MPa, so no gain can meet the pressure limit (by hand).
     out = tmp_path / "never.toml"
-    code = main(["optimise", "wang2021", "--scenarios", "0.015", "--horizon", "0.3",
-                 "--starts", "1", "--max-iter", "25", "--load", "40000", "--json", "--quiet",
-                 "--write", str(out)])
+    code = main(["optimise", "wang2021", "--law", "continuous", "--scenarios", "0.015",
+                 "--horizon", "0.3", "--starts", "1", "--max-iter", "25", "--load", "40000",
+                 "--json", "--quiet", "--write", str(out)])
     cap = capsys.readouterr()
     d = json.loads(cap.out)
     assert code == 1 and not out.exists()

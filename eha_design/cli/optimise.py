@@ -1,8 +1,16 @@
-"""`eha-design optimise`: optimise the DV-SMC (or SMC) and ESO gains with CasADi and IPOPT.
+"""`eha-design optimise`: optimise the DV-SMC (or SMC) gains with CasADi and IPOPT.
+
+The default design runs the cascade law: its surface and reaching gains and the move penalty
+are optimised by IPOPT through the rolled closed-loop graph, its Kalman disturbance rate on a
+grid (:mod:`eha_design.optimise.cascade`). ``--law continuous`` (or ``sampled``) optimises the
+paper's laws with the ESO from the paper design (:func:`eha_design.tuning.defaults.
+paper_design`) instead.
 
 Examples::
 
     eha-design optimise wang2021
+    eha-design optimise compact_eha --json --write optimised.toml
+    eha-design optimise wang2021 --law continuous
     eha-design optimise wang2021 --scenarios 0.005,0.015,0.05,sine:0.01:1 --json
     eha-design optimise wang2021 --robust --write optimised.toml
     eha-design optimise wang2021 --baseline differential-evolution --weights overshoot=5
@@ -14,9 +22,10 @@ goes to stderr; ``--json`` prints the result (optimal gains, cost before and aft
 scenario's overshoot and settling time before and after, limits, checks) on stdout.
 ``--write`` saves the optimised design as a ``[design]`` file that ``simulate --design`` and
 ``export`` read, only if the result passed its re-check (:func:`eha_design.optimise.solve.
-recheck`: 3x the horizon on the true loop, settled, in the stroke, off the limits, no worse
-than the default design). A failed result prints its reasons on stderr, writes nothing and
-exits with code 1.
+recheck`: 3x the horizon on the true loop, settled, in the stroke, off the limits, better
+than the default design; and the design checks, :func:`eha_design.verify.checks.check_design`).
+A failed result prints one line with its first reason on stderr, writes nothing and exits with
+code 1 (every reason is in the ``--json`` output, ``failures``).
 """
 
 from __future__ import annotations
@@ -42,14 +51,20 @@ BASELINES = ("none", "differential-evolution", "nelder-mead")
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("optimise", help="Optimise the DV-SMC and observer gains with CasADi",
+    p = sub.add_parser("optimise", help="Optimise the DV-SMC / SMC gains with CasADi",
                        description="Optimise omega_n, xi_min, xi_max, delta, epsilon, phi and "
-                       "the ESO bandwidth omega0 (SI units) by IPOPT with AD gradients through "
-                       "the closed-loop simulation, under voltage, current and pressure limits.")
+                       "the move penalty of the cascade law (and its Kalman disturbance rate "
+                       "on a grid), or with --law continuous the paper law's gains and the ESO "
+                       "bandwidth omega0 (SI units), by IPOPT with AD gradients through the "
+                       "closed-loop simulation, under current, pressure and loop-robustness "
+                       "limits.")
     p.add_argument("model", nargs="?", default="wang2021", help="model file or shipped name")
     p.add_argument("--design", default=None, help="starting design file ([design] section)")
     p.add_argument("--config", default=None, help="TOML file with an [optimise] section")
     p.add_argument("--controller", choices=("dvsmc", "smc"), default=None)
+    p.add_argument("--law", choices=("cascade", "continuous", "sampled"), default=None,
+                   help="the law to optimise (default: the design's: cascade for the default "
+                   "design; continuous/sampled: the paper's laws with the ESO)")
     p.add_argument("--scenarios", default=None, metavar="LIST",
                    help="comma-separated steps in %% of the stroke (default 5%%,15%%,50%%) or "
                    "in m (e.g. 0.005,0.015,0.05; 'paper' = those), optionally with one "
@@ -172,7 +187,8 @@ def build_config(args, model):
         ch["controller"] = args.controller
     if args.scenarios:
         ch.update(parse_scenarios(args.scenarios))
-    for flag, key in (("horizon", "horizon"), ("load", "load"), ("starts", "starts"),
+    for flag, key in (("law", "law"), ("horizon", "horizon"), ("load", "load"),
+                      ("starts", "starts"),
                       ("max_iter", "max_iter"), ("seed", "seed"), ("baseline", "baseline"),
                       ("placement", "eso_placement")):
         if getattr(args, flag) is not None:
@@ -315,9 +331,9 @@ def run(args) -> int:
 
 
 def _failed(res, args) -> None:
-    """Say on stderr why the result failed (and that nothing was written)."""
-    print("eha-design optimise: the optimised design FAILED the re-check:", file=sys.stderr)
-    for f in res.failures:
-        print(f"  - {f}", file=sys.stderr)
-    if args.write:
-        print(f"  {args.write} was not written", file=sys.stderr)
+    """Say on stderr, in one line, why the result failed (and that nothing was written)."""
+    more = len(res.failures) - 1
+    written = f"; {args.write} was not written" if args.write else ""
+    print(f"eha-design optimise: FAILED: {res.failures[0]}"
+          + (f" (+{more} more reason(s) in --json 'failures')" if more > 0 else "") + written,
+          file=sys.stderr)

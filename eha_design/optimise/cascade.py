@@ -65,9 +65,18 @@ from ..sim.graph import OUT, gain_names
 from ..sim.run import prepare
 from ..verify.checks import KALMAN_MIN_RATE_FRACTION
 from ..verify.closed_loop import LoopLimits
-from .config import CASCADE_VARIABLES, SCALE, UNITS, OptimiseConfig
-from .problem import Run, SmoothOps, _ks, _Pack, _to_gain, _to_unit, _variations, _violation, \
-    run_terms
+from .config import SCALE, UNITS, OptimiseConfig
+from .problem import (
+    Run,
+    SmoothOps,
+    _ks,
+    _Pack,
+    _to_gain,
+    _to_unit,
+    _variations,
+    _violation,
+    run_terms,
+)
 from .scenarios import horizon_for, nlp_substeps, step_sizes
 
 __all__ = ["BACKTRACK", "CONSTRAINT_NAMES", "N_FREQ", "RATE_FACTORS", "CascadeProblem",
@@ -91,6 +100,9 @@ BACKTRACK = (0.5, 0.25)
 #: their delay margin is 1.7-1.9 samples; an unconstrained wang2021 optimum with a delay
 #: margin of 0.95 samples had 29.5.)
 DELAYED_MS_FACTOR = 2.0
+#: Slack of the rows that restate a design check's limit exactly (IPOPT meets a constraint
+#: to ~1e-5 relative; the check does not forgive that).
+ROW_SLACK = 1e-3
 #: KS sharpness of the loop rows (values near 1: conservative by <= ln(240)/200 = 2.7 %).
 LOOP_KS_RHO = 200.0
 
@@ -466,7 +478,7 @@ class CascadeProblem:
         self.stability_names.append(f"omega_n <= slowest Kalman error rate / "
                                     f"{KALMAN_MIN_RATE_FRACTION:g}")
         s_lb.append(-np.inf)
-        s_ub.append(1.0)
+        s_ub.append(1.0 - ROW_SLACK)
         # the design check's sampled boundary layer, (k_exp + epsilon/phi) Ts <= 1
         stab.append((Gu[gi["k_exp"]] + Gu[gi["epsilon"]] / Gu[gi["phi"]]) * self.Ts
                     / s.max_reaching_Ts)
