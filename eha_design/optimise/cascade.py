@@ -22,17 +22,24 @@ and its Kalman gain are numbers in the same vector (``data0..``), computed outsi
 max in the NLP, exact on the re-simulation), mean over the runs.
 
 **Constraints.** Per run, KS aggregates of the motor current ``|i| / current_limit`` and the
-pressure ``|dp| / p_rated`` within ``limits.margin``, and the surface at the last sample within
-``stability.terminal_band`` of the step (as the paper-law NLP). The drive's own clips of the
-current reference and the voltage are not constrained: the cascade law drives the motor at the
-limits it predicts, by design (the default design touches them on every large step). Then the
-linear sampled loop at rest (plant, inner loops, filter, ZOH, Kalman, law:
-:func:`loop_response`), differentiable in the gains: its input sensitivity peak ``Ms = max
-|S_i(e^{jw})|`` over the frequency grid :data:`N_FREQ`, and the small-gain bound of one sample
-of extra delay ``max |T_i(e^{jw})| |1 - e^{-jw d}|`` (``d`` = ``LoopLimits.delay_margin_samples``;
-``< 1`` is sufficient for stability with that delay), each as a KS aggregate bounded by the
-larger of its limit (``LoopLimits.ms_max``, 1) and the start design's value: the optimiser may
-not make the loop less robust than the start, nor less robust than the limits allow. The
+pressure ``|dp| / p_rated`` within ``limits.margin``. The drive's own clips of the current
+reference and the voltage are not constrained: the cascade law drives the motor at the limits
+it predicts, by design (the default design touches them on every large step). No terminal row
+on the surface (the paper-law NLP has one): the cascade law's sigma is computed from the
+Kalman estimates, which at rest carry the model's offsets (the press's default design ends
+its steps settled with ``|sigma|`` 1.1-31 times the settling band's); settling is what the
+re-check over three horizons verifies on the true loop. Then the linear sampled loop at rest
+(plant, inner loops, filter, ZOH, Kalman, law: :func:`loop_response`), differentiable in the
+gains: the peaks of ``|S_i(e^{jw})|`` over the frequency grid :data:`N_FREQ` of the loop
+itself (Ms) and of the loop with half and all of ``LoopLimits.delay_margin_samples`` of extra
+plant-input delay (a loop whose delay margin is below that delay has the rotated Nyquist curve
+through -1 for some delay up to it, so these peaks grow without bound as the margin
+approaches it), each as a KS aggregate bounded by the larger of its limit (``ms_max``,
+:data:`DELAYED_MS_FACTOR` ``ms_max``) and the start design's own value; the design checks'
+``(k_exp + epsilon/phi) Ts <= stability.max_reaching_Ts``, the damping at ``e = 0`` and the
+Kalman filter's slowest error mode ``>= KALMAN_MIN_RATE_FRACTION omega_n`` (the filter's rate is
+a parameter). Where the start design misses a limit, its own value is the bound: the optimiser
+may not make the loop less robust than the start, nor less robust than the limits allow. The
 closed-loop check of the result (:mod:`eha_design.verify.closed_loop`) is the authority; these
 rows keep IPOPT where it is likely to pass.
 
@@ -82,6 +89,15 @@ from .scenarios import horizon_for, nlp_substeps, step_sizes
 __all__ = ["BACKTRACK", "CONSTRAINT_NAMES", "N_FREQ", "RATE_FACTORS", "CascadeProblem",
            "cascade_bounds", "frequency_grid", "loop_response"]
 
+#: IPOPT starts of the first stage when the configuration leaves it open: the start design's
+#: gains only (the tuned default, which the result must beat; each solve costs seconds and
+#: the outer stage adds one more). ``optimise.starts`` adds screened random points.
+CASCADE_STARTS = 1
+#: IPOPT iterations per solve when the configuration leaves it open. Measured on compact_eha
+#: (default problem, compiled): the first stage reached NLP cost 0.037223 in 30 iterations
+#: and 0.037217 in 60 (both stopped at the limit, the best feasible iterate kept), and the
+#: written design was the same; 30 halves the search time.
+CASCADE_MAX_ITER = 30
 #: Path constraints of every run (KS aggregates, normalised by the limit).
 CONSTRAINT_NAMES = ("current", "pressure")
 #: Frequencies of the loop rows: log-spaced below 0.3 rad/sample (the low-frequency peaks of
@@ -237,6 +253,10 @@ class CascadeProblem:
             raise DesignError("the cascade optimiser needs a design with law = 'cascade' and "
                               f"a [design.cascade] block; received law {design.law!r}")
         c = config if config.law == "cascade" else config.replace(law="cascade")
+        if c.starts is None:
+            c = c.replace(starts=CASCADE_STARTS)
+        if c.max_iter is None:
+            c = c.replace(max_iter=CASCADE_MAX_ITER)
         self.model, self.config, self.design = model, c, design
         self.controller = c.controller
         block = getattr(design, c.controller)
@@ -375,7 +395,7 @@ class CascadeProblem:
         L = loop_response(self.variations[0].model, self._rate_design(rate), self.controller,
                           data, self.w)
         self.P[self._slot(self._h_loop)] = _loop_pack(L)
-        self.P[self._slot(self._h_kal)] = self._slowest_rate(rate)
+        self.P[self._slot(self._h_kal)] = self._slowest_rate(rate) * self._kalman_relief
         self.rate = float(rate)
 
     def _slowest_rate(self, rate: float) -> float:
@@ -405,7 +425,13 @@ class CascadeProblem:
         L = loop_response(nominal, self.design, self.controller,
                           self.base_gains[slice(*self._data_slice)], self.w)
         self._h_loop = pack.add(_loop_pack(L))
-        self._h_kal = pack.add([self._slowest_rate(self.rate)])
+        # the Kalman row's normaliser: the slowest error rate, relieved to the start's own
+        # ratio where the start misses the check's limit (no worse than the start)
+        slowest0 = self._slowest_rate(self.rate)
+        ratio0 = KALMAN_MIN_RATE_FRACTION * float(block_gain(self.design, self.controller,
+                                                             "omega_n")) / slowest0
+        self._kalman_relief = max(1.0, ratio0 * (1 + 2 * ROW_SLACK))
+        self._h_kal = pack.add([slowest0 * self._kalman_relief])
         peaks, ks0 = self._loop_at(self.base_gains, L)
         self.loop_start = peaks
         # bounds on the KS aggregates (above the max by <= ln(nf)/rho): the limit, or the
@@ -432,8 +458,7 @@ class CascadeProblem:
         G = ca.MX.sym("G", len(self.gain_order))
         weights = pack.view(P, h_w)
         smooth = SmoothOps(c.smoothing.abs_eps, c.smoothing.ks_rho)
-        rollouts, terms, costs, path, terminal = {}, [], [[] for _ in self.variations], [], []
-        wn = G[gi["omega_n"]]
+        rollouts, terms, costs, path = {}, [], [[] for _ in self.variations], []
         for r, hd in zip(self.runs, handles, strict=True):
             if r.K not in rollouts:
                 rollouts[r.K] = engine.rollout_function(step, r.K)
@@ -449,13 +474,11 @@ class CascadeProblem:
             costs[r.variation].append(ca.dot(weights, ca.vertcat(*t)))
             for row in (X[4, :] / lim[0], X[2, :] / lim[1]):
                 path.append(_ks(ca.horzcat(row, -row), c.limits.ks_rho))
-            terminal.append(O[OUT["sigma"], r.K - 1]
-                            / (wn**2 * c.stability.terminal_band * r.size))
         self.n_path_rows = len(path)
         Jv = ca.vertcat(*[sum(cs) / len(cs) for cs in costs])
         terms = ca.horzcat(*terms).T
         loop = self._loop_rows(G, gi, pack.view(P, self._h_loop), P)
-        rows = ca.vertcat(*path, *terminal, *loop)
+        rows = ca.vertcat(*path, *loop)
         core = ca.Function("eha_opt_cascade_core", [G, P], [Jv, terms, rows],
                            ["gains", "P"], ["J", "terms", "path"])
         Gu, val = self.gains_expr(u, pack.view(P, self._h_base))
@@ -475,8 +498,10 @@ class CascadeProblem:
         # KALMAN_MIN_RATE_FRACTION omega_n (the filter's rate is a parameter here)
         kal = pack.view(P, self._h_kal)
         stab.append(KALMAN_MIN_RATE_FRACTION * Gu[gi["omega_n"]] / kal[0])
-        self.stability_names.append(f"omega_n <= slowest Kalman error rate / "
-                                    f"{KALMAN_MIN_RATE_FRACTION:g}")
+        self.stability_names.append(
+            f"omega_n <= slowest Kalman error rate / {KALMAN_MIN_RATE_FRACTION:g}"
+            + (f" (x {self._kalman_relief:.4g}: the start misses it)"
+               if self._kalman_relief > 1 else ""))
         s_lb.append(-np.inf)
         s_ub.append(1.0 - ROW_SLACK)
         # the design check's sampled boundary layer, (k_exp + epsilon/phi) Ts <= 1
@@ -486,18 +511,14 @@ class CascadeProblem:
         s_lb.append(-np.inf)
         s_ub.append(1.0)
         m = c.limits.margin
-        nt = len(terminal)
-        lbg = np.concatenate([-m * np.ones(len(path)), -np.ones(nt), [-np.inf] * len(loop),
-                              s_lb])
-        ubg = np.concatenate([m * np.ones(len(path)), np.ones(nt), [1.0] * len(loop), s_ub])
+        lbg = np.concatenate([-m * np.ones(len(path)), [-np.inf] * len(loop), s_lb])
+        ubg = np.concatenate([m * np.ones(len(path)), [1.0] * len(loop), s_ub])
         self.row_names = ([f"{r.label}: {q} within {m:g} of its limit" for r in self.runs
                            for q in CONSTRAINT_NAMES]
-                          + [f"{r.label}: surface at the end within the settling band"
-                             for r in self.runs]
                           + [f"linear loop |S_i| with {t:g} sample(s) of extra delay <= {b:.4g}"
                              for t, b in zip(self.delays, self.loop_bounds, strict=True)]
                           + self.stability_names)
-        self.n_terminal_rows = nt + len(loop)
+        self.n_terminal_rows = len(loop)
         g = ca.vertcat(rows_u, *stab)
         nv = len(self.variations)
         if self.epigraph:
@@ -565,6 +586,11 @@ class CascadeProblem:
         r = self.eval_theta(np.asarray(u)[: len(self.names)], self.P)
         return {"objective": float(r[0]), "violation": float(r[1]),
                 "J": np.asarray(r[2]).ravel(), "terms": np.asarray(r[3])}
+
+
+def block_gain(design: Design, controller: str, name: str) -> float:
+    """A gain of the design's ``controller`` block."""
+    return float(getattr(getattr(design, controller), name))
 
 
 def _ks_numeric(v, rho: float) -> float:
@@ -794,6 +820,8 @@ def optimise_cascade(model: Model, config: OptimiseConfig, design: Design, *,
         loop={"extra_delay_samples": list(problem.delays),
               "sensitivity_peak_before": problem.loop_start,
               "sensitivity_peak_after": loop_after, "bounds": problem.loop_bounds,
+              "checks_failed_before": [r.name for r in start_checks
+                                       if r.required and not r.passed],
               "rates_screened": screened})
 
 

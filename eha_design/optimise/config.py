@@ -23,9 +23,13 @@ with that section, or from the defaults; command-line flags override it
                                 # default: the starting design's law
     starts = 4                  # multistart, at most: the design's gains, then the
                                 # (starts - 1) best of 10 (starts - 1) seeded Latin-hypercube
+                                # points (default 4 for the paper laws; 1 for the cascade law,
+                                # whose start is the tuned default design and whose outer
+                                # stage adds one more solve)
                                 # points, run in order until one passes every re-check
     seed = 0
-    max_iter = 60               # IPOPT iterations per start
+    max_iter = 60               # IPOPT iterations per start (default 60 for the paper laws,
+                                # 30 for the cascade law: eha_design.optimise.cascade)
     tol = 1e-6                  # IPOPT tolerance (on the scaled problem)
     fix = []                    # decision variables held at the design's value
     eso_placement = "design"    # omega0 -> ESO gains as design.observer.placement: "base"
@@ -332,9 +336,9 @@ class OptimiseConfig:
     sine: SineScenario | None = None
     n_sub: int | None = None
     law: str | None = None
-    starts: int = 4
+    starts: int | None = None
     seed: int = 0
-    max_iter: int = 60
+    max_iter: int | None = None
     tol: float = 1e-6
     fix: tuple[str, ...] = ()
     eso_placement: str = "design"
@@ -373,6 +377,8 @@ class OptimiseConfig:
         if self.n_sub is not None:
             object.__setattr__(self, "n_sub", _integer("optimise.n_sub", self.n_sub, 1))
         for name, lo in (("starts", 1), ("max_iter", 1), ("baseline_evaluations", 1)):
+            if name in ("starts", "max_iter") and getattr(self, name) is None:
+                continue
             object.__setattr__(self, name, _integer(f"optimise.{name}", getattr(self, name), lo))
         object.__setattr__(self, "seed", _integer("optimise.seed", self.seed, 0))
         object.__setattr__(self, "tol", _number("optimise.tol", self.tol, positive=True))
@@ -381,8 +387,10 @@ class OptimiseConfig:
         fix = tuple(self.fix)
         for n in fix:
             _choice("optimise.fix[]", n, names)
-        if set(self.variables_for(self.law, fixed=False)) <= set(fix):
-            raise ParameterError("optimise.fix holds every decision variable; nothing to optimise")
+        for law in ((self.law,) if self.law is not None else ("cascade", "continuous")):
+            if set(self.variables_for(law, fixed=False)) <= set(fix):
+                raise ParameterError(f"optimise.fix holds every decision variable of the "
+                                     f"{law} law; nothing to optimise")
         object.__setattr__(self, "fix", fix)
         bounds = {}
         for n, b in dict(self.bounds).items():

@@ -299,6 +299,10 @@ class Problem:
         if config.law is None:  # the starting design's paper law
             config = config.replace(law=design.law if design.law in ("continuous", "sampled")
                                     else "continuous")
+        if config.starts is None:
+            config = config.replace(starts=PAPER_STARTS)
+        if config.max_iter is None:
+            config = config.replace(max_iter=PAPER_MAX_ITER)
         if config.law == "cascade":
             raise DesignError("Problem is the paper laws' NLP; the cascade law's is "
                               "eha_design.optimise.cascade.CascadeProblem")
@@ -653,6 +657,11 @@ class Problem:
         return {"objective": float(r[0]), "J": np.asarray(r[1]).ravel(),
                 "terms": np.asarray(r[2]), "max_path": float(np.max(np.abs(path)))}
 
+
+#: Multistart count of the paper laws' NLP when the configuration leaves it open.
+PAPER_STARTS = 4
+#: IPOPT iterations per start of the paper laws' NLP when the configuration leaves it open.
+PAPER_MAX_ITER = 60
 
 #: Epigraph form for the nominal problem too (minimise ``t`` subject to ``J <= t``; the
 #: worst case over the robust set always uses it). It saves IPOPT the reverse-mode gradient of
