@@ -74,12 +74,12 @@ from ..verify.checks import KALMAN_MIN_RATE_FRACTION
 from ..verify.closed_loop import LoopLimits
 from .config import SCALE, UNITS, OptimiseConfig
 from .problem import (
+    GainScaling,
     Run,
     SmoothOps,
     _ks,
     _Pack,
     _to_gain,
-    _to_unit,
     _variations,
     _violation,
     run_terms,
@@ -116,6 +116,9 @@ BACKTRACK = (0.5, 0.25)
 #: their delay margin is 1.7-1.9 samples; an unconstrained wang2021 optimum with a delay
 #: margin of 0.95 samples had 29.5.)
 DELAYED_MS_FACTOR = 2.0
+#: Weight of the exterior quadratic penalty on the limits beyond ``limits.margin`` (the
+#: derivative-free baseline's constraint penalty, solve.BASELINE_PENALTY, is 1e3 too).
+PATH_PENALTY = 1e3
 #: Slack of the rows that restate a design check's limit exactly (IPOPT meets a constraint
 #: to ~1e-5 relative; the check does not forgive that).
 ROW_SLACK = 1e-3
@@ -238,7 +241,7 @@ def _loop_values(uy, ux, uu, L, delays, w) -> list:
     return out
 
 
-class CascadeProblem:
+class CascadeProblem(GainScaling):
     """The cascade-law NLP for ``model`` under ``config``, from ``design`` (module docstring).
 
     The same interface as :class:`eha_design.optimise.problem.Problem` (what
@@ -283,8 +286,10 @@ class CascadeProblem:
         self.rate = float(design.cascade.disturbance_rate)
         self.runs = self._runs()
         self.base_gains = np.asarray(self.runs[0].prep.gains, dtype=float)
-        self.worst = c.robust.enabled and c.robust.mode == "worst" and len(self.variations) > 1
-        self.epigraph = self.worst
+        if c.robust.enabled:
+            raise DesignError("the cascade optimiser is nominal: optimise.robust is implemented "
+                              "for the paper laws (law = 'continuous' or 'sampled')")
+        self.worst, self.epigraph = False, False
         self.w = frequency_grid()
         d = float(self.loop_limits.delay_margin_samples)
         #: extra plant-input delays of the loop rows [samples]: none (Ms), half and all of the
@@ -338,30 +343,12 @@ class CascadeProblem:
             g[idx[n]] = val[n]
         return ca.vertcat(*g), val
 
-    def gains(self, u) -> dict[str, float]:
-        """Decision variables in SI units at the scaled point ``u``."""
-        u = np.asarray(u, dtype=float).ravel()[: len(self.names)]
-        return {n: float(_to_gain(n, u[k], self.lower[k], self.upper[k]))
-                for k, n in enumerate(self.names)}
-
-    def unit(self, values: dict[str, float]) -> np.ndarray:
-        """The scaled point of gains in SI units (each clipped into its bounds: a start only)."""
-        out = []
-        for k, n in enumerate(self.names):
-            g = min(max(values[n], self.lower[k]), self.upper[k])
-            out.append(_to_unit(n, g, self.lower[k], self.upper[k]))
-        return np.array(out)
-
     def design_values(self, design: Design | None = None) -> dict[str, float]:
         """The decision variables' values in a design."""
         design = self.design if design is None else design
         block = getattr(design, self.controller)
         return {n: float(design.cascade.move_weight if n == "move_weight"
                          else getattr(block, n)) for n in self.names}
-
-    def start(self) -> np.ndarray:
-        """The scaled point of the design's gains (clipped into the bounds)."""
-        return self.unit(self.design_values())
 
     def full_gains(self, u) -> np.ndarray:
         """The step function's gain vector at the scaled point ``u`` (current rate)."""
@@ -378,10 +365,6 @@ class CascadeProblem:
                                  move_weight=vals.get("move_weight", kb.move_weight))
         return self.design.replace(**{self.controller: cls(**kw)}, cascade=cg,
                                    source=source or self.design.source)
-
-    def _pressure(self, run: Run) -> float:
-        lim = self.config.limits.pressure
-        return self.variations[run.variation].model.ratings.pressure if lim is None else lim
 
     # ------------------------------------------------------------------ outer stage
     def set_rate(self, rate: float) -> None:
@@ -478,12 +461,23 @@ class CascadeProblem:
         Jv = ca.vertcat(*[sum(cs) / len(cs) for cs in costs])
         terms = ca.horzcat(*terms).T
         loop = self._loop_rows(G, gi, pack.view(P, self._h_loop), P)
-        rows = ca.vertcat(*path, *loop)
-        core = ca.Function("eha_opt_cascade_core", [G, P], [Jv, terms, rows],
-                           ["gains", "P"], ["J", "terms", "path"])
+        m = c.limits.margin
+        path = ca.vertcat(*path)
+        # the limits as an exterior quadratic penalty on the objective: zero inside the
+        # margin, so the optimum is unchanged where they are inactive, and no constraint row
+        # through the rollouts (whose forward-mode Jacobian cost IPOPT 70 % of its time,
+        # wang2021: 2.9 of 4.2 s)
+        pen = PATH_PENALTY * ca.sumsqr(ca.fmax(0, path - m))
+        # two functions, so that the constraint Jacobian (the loop rows) does not
+        # differentiate the rollouts (CasADi differentiates every output of a called function)
+        core = ca.Function("eha_opt_cascade_core", [G, P], [Jv, terms, pen, path],
+                           ["gains", "P"], ["J", "terms", "penalty", "path"])
+        loop_f = ca.Function("eha_opt_cascade_loop", [G, P], [ca.vertcat(*loop)],
+                             ["gains", "P"], ["loop"])
         Gu, val = self.gains_expr(u, pack.view(P, self._h_base))
         self._gain_fn = ca.Function("eha_opt_cascade_gains", [u, P], [Gu])
-        Jv_u, terms_u, rows_u = core(Gu, P)
+        Jv_u, terms_u, pen_u, _ = core(Gu, P)
+        rows_u = loop_f(Gu, P)
         stab, self.stability_names, s_lb, s_ub = [], [], [], []
         s = c.stability
         if self.controller == "dvsmc":
@@ -510,34 +504,25 @@ class CascadeProblem:
         self.stability_names.append(f"(k_exp + epsilon/phi) Ts <= {s.max_reaching_Ts:g}")
         s_lb.append(-np.inf)
         s_ub.append(1.0)
-        m = c.limits.margin
-        lbg = np.concatenate([-m * np.ones(len(path)), [-np.inf] * len(loop), s_lb])
-        ubg = np.concatenate([m * np.ones(len(path)), [1.0] * len(loop), s_ub])
-        self.row_names = ([f"{r.label}: {q} within {m:g} of its limit" for r in self.runs
-                           for q in CONSTRAINT_NAMES]
-                          + [f"linear loop |S_i| with {t:g} sample(s) of extra delay <= {b:.4g}"
-                             for t, b in zip(self.delays, self.loop_bounds, strict=True)]
+        lbg = np.concatenate([[-np.inf] * len(loop), s_lb])
+        ubg = np.concatenate([[1.0] * len(loop), s_ub])
+        self.path_names = [f"{r.label}: {q} within {m:g} of its limit (penalty)"
+                           for r in self.runs for q in CONSTRAINT_NAMES]
+        self.row_names = ([f"linear loop |S_i| with {t:g} sample(s) of extra delay <= {b:.4g}"
+                           for t, b in zip(self.delays, self.loop_bounds, strict=True)]
                           + self.stability_names)
         self.n_terminal_rows = len(loop)
         g = ca.vertcat(rows_u, *stab)
         nv = len(self.variations)
-        if self.epigraph:
-            tvar = ca.MX.sym("t")
-            x_nlp, f = ca.vertcat(u, tvar), tvar
-            g = ca.vertcat(g, Jv_u - tvar)
-            lbg = np.concatenate([lbg, -np.inf * np.ones(nv)])
-            ubg = np.concatenate([ubg, np.zeros(nv)])
-        else:
-            x_nlp, f = u, ca.sum1(Jv_u) / nv
-        self.nlp = {"x": x_nlp, "p": P, "f": f, "g": g}
+        obj_u = ca.sum1(Jv_u) / nv + pen_u
+        Jg, _, pen_g, path_g = core(G, P)
+        obj_G = ca.sum1(Jg) / nv + pen_g
+        self.nlp = {"x": u, "p": P, "f": obj_u, "g": g}
         self.lbg, self.ubg = lbg, ubg
-        obj_u = ca.mmax(Jv_u) if self.worst else ca.sum1(Jv_u) / nv
-        obj_G = ca.mmax(Jv) if self.worst else ca.sum1(Jv) / nv
-        nrow = rows_u.numel() + len(stab)
-        viol = _violation(ca.vertcat(rows_u, *stab), lbg[:nrow], ubg[:nrow])
+        viol = _violation(g, lbg, ubg)
         self.eval_theta = ca.Function("eha_opt_eval", [u, P], [obj_u, viol, Jv_u, terms_u],
                                       ["theta", "P"], ["objective", "violation", "J", "terms"])
-        self.eval_gains = ca.Function("eha_opt_eval_gains", [G, P], [obj_G, Jv, terms, rows],
+        self.eval_gains = ca.Function("eha_opt_eval_gains", [G, P], [obj_G, Jv, terms, path_g],
                                       ["gains", "P"], ["objective", "J", "terms", "path"])
         self.grad_theta = ca.Function("eha_opt_grad", [u, P], [obj_u, ca.gradient(obj_u, u)],
                                       ["theta", "P"], ["objective", "gradient"])
@@ -580,12 +565,6 @@ class CascadeProblem:
         ``u`` (current disturbance rate)."""
         return [float(v) for v in np.asarray(self._loop_fn(self.full_gains(u), self.P)).ravel()]
 
-    # ------------------------------------------------------------------ numeric helpers
-    def evaluate(self, u) -> dict:
-        """Smoothed objective, constraint violation, cost per variation and terms per run."""
-        r = self.eval_theta(np.asarray(u)[: len(self.names)], self.P)
-        return {"objective": float(r[0]), "violation": float(r[1]),
-                "J": np.asarray(r[2]).ravel(), "terms": np.asarray(r[3])}
 
 
 def block_gain(design: Design, controller: str, name: str) -> float:

@@ -87,6 +87,7 @@ __all__ = [
     "eso_gain_expressions",
     "eso_hurwitz_conditions",
     "ExactOps",
+    "GainScaling",
     "Problem",
     "Run",
     "run_terms",
@@ -279,7 +280,42 @@ def _to_unit(name, g, lo, hi):
 # --------------------------------------------------------------------------- the problem
 
 
-class Problem:
+class GainScaling:
+    """What both NLPs share: the scaled decision variables ``u`` in ``[0, 1]^n`` (``names``,
+    ``lower``, ``upper``), the start, the compiled evaluation and the pressure limit of a run
+    (``self.eval_theta``, ``self.P``, ``self.design_values``, ``self.config``,
+    ``self.variations`` are the subclass's)."""
+
+    def gains(self, u) -> dict[str, float]:
+        """Decision variables in SI units at the scaled point ``u``."""
+        u = np.asarray(u, dtype=float).ravel()[: len(self.names)]
+        return {n: float(_to_gain(n, u[k], self.lower[k], self.upper[k]))
+                for k, n in enumerate(self.names)}
+
+    def unit(self, values: dict[str, float]) -> np.ndarray:
+        """The scaled point of gains in SI units (each clipped into its bounds: a start only)."""
+        out = []
+        for k, n in enumerate(self.names):
+            g = min(max(values[n], self.lower[k]), self.upper[k])
+            out.append(_to_unit(n, g, self.lower[k], self.upper[k]))
+        return np.array(out)
+
+    def start(self) -> np.ndarray:
+        """The scaled point of the design's gains (clipped into the bounds)."""
+        return self.unit(self.design_values())
+
+    def evaluate(self, u) -> dict:
+        """Smoothed objective, constraint violation, cost per variation and terms per run."""
+        r = self.eval_theta(np.asarray(u)[: len(self.names)], self.P)
+        return {"objective": float(r[0]), "violation": float(r[1]),
+                "J": np.asarray(r[2]).ravel(), "terms": np.asarray(r[3])}
+
+    def _pressure(self, run: Run) -> float:
+        lim = self.config.limits.pressure
+        return self.variations[run.variation].model.ratings.pressure if lim is None else lim
+
+
+class Problem(GainScaling):
     """The NLP for ``model`` under ``config``, starting from ``design`` (see the module doc).
 
     Attributes
@@ -402,20 +438,6 @@ class Problem:
             for j in range(4):
                 g[idx[f"L{j + 1}"]] = L[j]
         return ca.vertcat(*g), val
-
-    def gains(self, u) -> dict[str, float]:
-        """Decision variables in SI units at the scaled point ``u``."""
-        u = np.asarray(u, dtype=float).ravel()[: len(self.names)]
-        return {n: float(_to_gain(n, u[k], self.lower[k], self.upper[k]))
-                for k, n in enumerate(self.names)}
-
-    def unit(self, values: dict[str, float]) -> np.ndarray:
-        """The scaled point of gains in SI units (each clipped into its bounds: a start only)."""
-        out = []
-        for k, n in enumerate(self.names):
-            g = min(max(values[n], self.lower[k]), self.upper[k])
-            out.append(_to_unit(n, g, self.lower[k], self.upper[k]))
-        return np.array(out)
 
     def design_values(self, design: Design | None = None) -> dict[str, float]:
         """The decision variables' values in a design (omega0 / tau from its observer block)."""
@@ -601,10 +623,6 @@ class Problem:
                                        f"({self.variations[v].label}) <= 0 1/s")
         return rows
 
-    def _pressure(self, run: Run) -> float:
-        lim = self.config.limits.pressure
-        return self.variations[run.variation].model.ratings.pressure if lim is None else lim
-
     def _stability(self, val, G, gi):
         """Stability rows ``g`` (MX, in u), their names and bounds (see the module docstring)."""
         s = self.config.stability
@@ -640,16 +658,6 @@ class Problem:
         return (ca.vertcat(*rows) if rows else None), names, np.array(lb), np.array(ub)
 
     # ------------------------------------------------------------------ numeric helpers
-    def start(self) -> np.ndarray:
-        """The scaled point of the design's gains (clipped into the bounds)."""
-        return self.unit(self.design_values())
-
-    def evaluate(self, u) -> dict:
-        """Smoothed objective, constraint violation, cost per variation and terms per run."""
-        r = self.eval_theta(np.asarray(u)[: len(self.names)], self.P)
-        return {"objective": float(r[0]), "violation": float(r[1]),
-                "J": np.asarray(r[2]).ravel(), "terms": np.asarray(r[3])}
-
     def evaluate_gains(self, gains) -> dict:
         """As :meth:`evaluate` for a full gain vector (e.g. the default design's)."""
         r = self.eval_gains(np.asarray(gains, dtype=float), self.P)
