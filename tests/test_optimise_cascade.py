@@ -121,14 +121,15 @@ def cli_result(tmp_path_factory):
     return code, out, json.loads(buf.getvalue())
 
 
-def _cost(model, design, target, duration):
+def _cost(model, design, target, duration, itae_time=None):
     """ITAE / (S T^2/2) + overshoot / S of a step from rest at 0, by hand from simulate()
-    (the optimiser's formula, written again here: rectangle rule over samples 1..K)."""
+    (the optimiser's formula, written again here: rectangle rule over samples 1..K; ``T`` the
+    run's length, or ``itae_time`` [s])."""
     res = simulate(model, "dvsmc", target, duration, design)
     K = int(round(duration / design.sample_time))
     x = res.x[1:K + 1]
     t = design.sample_time * np.arange(1, K + 1)
-    T = K * design.sample_time
+    T = K * design.sample_time if itae_time is None else itae_time
     itae = design.sample_time * np.sum(t * np.abs(x - target)) / (target * T**2 / 2)
     return itae + max(0.0, float(np.max(x - target)) / target), res
 
@@ -144,9 +145,10 @@ def test_cli_result_is_written_beats_the_default_and_its_cost_is_reproduced(
     assert written.dvsmc.omega_n == pytest.approx(d["gains_after"]["omega_n"])
     assert written.cascade.disturbance_rate == pytest.approx(d["gains_after"]["disturbance_rate"])
     # the written design, re-simulated here, has exactly the reported true cost (1e-9: the
-    # same samples summed in another order)
-    after, _ = _cost(model, written, 0.015, 0.25)
-    before, _ = _cost(model, design, 0.015, 0.25)
+    # same samples summed in another order; the ITAE normalised over the re-check's 3 x
+    # 0.25 s, as the cascade optimiser states)
+    after, _ = _cost(model, written, 0.015, 0.25, itae_time=0.75)
+    before, _ = _cost(model, design, 0.015, 0.25, itae_time=0.75)
     assert after == pytest.approx(d["cost_after"]["true"], rel=1e-9)
     assert before == pytest.approx(d["cost_before"]["true"], rel=1e-9)
     # and it beats the default over 3x the horizon (the re-check's own numbers and ours)

@@ -18,8 +18,11 @@ and its Kalman gain are numbers in the same vector (``data0..``), computed outsi
   solver is reused: every rate is screened at the IPOPT optimum, the best is solved again by
   IPOPT from there.
 
-**Cost** as the paper-law NLP: per run ``ITAE / (S T^2/2) + overshoot / S`` (smoothed |e| and
-max in the NLP, exact on the re-simulation), mean over the runs.
+**Cost** as the paper-law NLP, per run ``ITAE / (S T^2/2) + overshoot / S`` (smoothed |e| and
+max in the NLP, exact on the re-simulation), mean over the runs, except that ``T`` in the ITAE
+normalisation is the re-check's duration (three horizons, :attr:`CascadeProblem.itae_time`):
+the cost over the horizon is then the re-check's cost without the settled tail, the one the
+result must win.
 
 **Constraints.** Per run, KS aggregates of the motor current ``|i| / current_limit`` and the
 pressure ``|dp| / p_rated`` within ``limits.margin``. The drive's own clips of the current
@@ -285,6 +288,14 @@ class CascadeProblem(GainScaling):
         self.n_sub = nlp_substeps([v.model for v in self.variations], design, c.n_sub)
         self.rate = float(design.cascade.disturbance_rate)
         self.runs = self._runs()
+        #: ITAE normalised over the re-check's duration (solve.RECHECK_FACTOR horizons), so
+        #: that the NLP ranks designs as the re-check judges them: ITAE / (S T^2/2) over 3
+        #: horizons weights the overshoot 9x more against the ITAE than over one (measured:
+        #: a wang2021 optimum of the one-horizon cost, 15 mm over 0.25 s, settled sooner but
+        #: overshot 35 um instead of 11 um and lost the re-check, 0.01228 against 0.01113).
+        from .solve import RECHECK_FACTOR
+
+        self.itae_time = RECHECK_FACTOR * self.runs[0].K * self.Ts
         self.base_gains = np.asarray(self.runs[0].prep.gains, dtype=float)
         if c.robust.enabled:
             raise DesignError("the cascade optimiser is nominal: optimise.robust is implemented "
@@ -452,7 +463,8 @@ class CascadeProblem(GainScaling):
             lim = pack.view(P, hd["lim"])
             t = run_terms("step", X[0, :], ref[0, :], O[OUT["voltage"], :], Ts=self.Ts,
                           size=r.size, target=r.target, direction=r.direction,
-                          bus=pack.view(P, hd["aux"])[0], ops=smooth)
+                          bus=pack.view(P, hd["aux"])[0], ops=smooth,
+                          itae_time=self.itae_time)
             terms.append(ca.vertcat(*t))
             costs[r.variation].append(ca.dot(weights, ca.vertcat(*t)))
             for row in (X[4, :] / lim[0], X[2, :] / lim[1]):

@@ -194,11 +194,14 @@ class ExactOps:
         return max(0.0, float(np.max(y)))
 
 
-def run_terms(kind, x, ref, U, *, Ts, size, target, direction, bus, ops):
+def run_terms(kind, x, ref, U, *, Ts, size, target, direction, bus, ops, itae_time=None):
     """``[itae, overshoot, effort, tracking]`` of one run (normalised, see the module docstring).
 
     ``x`` positions after samples 1..K [m], ``ref`` the reference at those samples [m], ``U``
-    the voltage at samples 0..K-1 [V]; ``ops`` :class:`SmoothOps` or :class:`ExactOps`.
+    the voltage at samples 0..K-1 [V]; ``ops`` :class:`SmoothOps` or :class:`ExactOps`;
+    ``itae_time`` [s] the ``T`` of the ITAE normalisation ``S T^2 / 2`` (default the run's
+    length ``K Ts``; the cascade optimiser uses the re-check's, so that its cost over the
+    horizon is the re-check's cost without the settled tail).
     """
     K = x.shape[1] if hasattr(x, "shape") and len(x.shape) == 2 else len(x)
     T = K * Ts
@@ -209,7 +212,8 @@ def run_terms(kind, x, ref, U, *, Ts, size, target, direction, bus, ops):
         tk = tk[None, :]
     effort = Ts * ops.sum(U**2) / (bus**2 * T)
     if kind == "step":
-        itae = Ts * ops.sum(tk * ops.abs(x - target, size)) / (size * T**2 / 2)
+        Tn = T if itae_time is None else itae_time
+        itae = Ts * ops.sum(tk * ops.abs(x - target, size)) / (size * Tn**2 / 2)
         overshoot = ops.pos_max(direction * (x - target) / size)
         return [itae, overshoot, effort, 0 * effort]
     tracking = Ts * ops.sum(ops.abs(x - ref, size)) / (size * T)

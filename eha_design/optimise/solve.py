@@ -280,7 +280,7 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
             terms = run_terms(r.kind, res.x[1:K + 1], res.reference[1:K + 1],
                               res.outputs["voltage"][:K], Ts=problem.Ts, size=r.size,
                               target=r.target, direction=r.direction,
-                              bus=bus, ops=ExactOps)
+                              bus=bus, ops=ExactOps, itae_time=_itae_time(problem))
         lim = {"max_voltage_V": float(np.max(res.outputs["voltage_peak"])),
                "max_current_A": float(np.max(np.abs(res.i))),
                "max_current_ref_A": float(np.max(res.outputs["current_ref_peak"])),
@@ -330,6 +330,11 @@ class Recheck:
     def to_dict(self) -> dict:
         return {"factor": self.factor, "duration_s": self.duration, "objective": self.objective,
                 "ok": self.ok, "failures": self.failures, "runs": self.runs}
+
+
+def _itae_time(problem) -> float | None:
+    """The ITAE normalisation time of ``problem``'s horizon cost (None: the run's length)."""
+    return getattr(problem, "itae_time", None)
 
 
 def _weighted(w: np.ndarray, terms) -> float:
@@ -844,7 +849,7 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
             terms = run_terms(r.kind, x, p.ref[1:r.K + 1, 0], O[:, OUT["voltage"]],
                               Ts=problem.Ts, size=r.size, target=r.target,
                               direction=r.direction, bus=p.aux[0],
-                              ops=ExactOps)
+                              ops=ExactOps, itae_time=_itae_time(problem))
         else:
             terms = [math.inf] * 4
         costs[r.variation].append(_weighted(w, terms))
