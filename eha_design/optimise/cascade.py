@@ -125,6 +125,11 @@ PATH_PENALTY = 1e3
 #: Slack of the rows that restate a design check's limit exactly (IPOPT meets a constraint
 #: to ~1e-5 relative; the check does not forgive that).
 ROW_SLACK = 1e-3
+#: Fraction of the check's Ms limit the NLP's loop rows may use: their loop is the exact ZOH
+#: of the linear cascade, the check's the RK4 graph linearised at its equilibrium, and the two
+#: Ms differ by up to 11 % on the shipped models (industrial_press_100kn default design: 1.608
+#: at 628 rad/s against 1.793 at 399 rad/s; the others within 0.6 %).
+LOOP_MARGIN = 0.9
 #: KS sharpness of the loop rows (values near 1: conservative by <= ln(240)/200 = 2.7 %).
 LOOP_KS_RHO = 200.0
 
@@ -430,7 +435,7 @@ class CascadeProblem(GainScaling):
         self.loop_start = peaks
         # bounds on the KS aggregates (above the max by <= ln(nf)/rho): the limit, or the
         # start's own aggregate where the start misses the limit (no worse than the start)
-        lim = self.loop_limits.ms_max
+        lim = LOOP_MARGIN * self.loop_limits.ms_max
         self.loop_bounds = [max(b, k) for b, k in zip(
             [lim] + [DELAYED_MS_FACTOR * lim] * (len(self.delays) - 1), ks0, strict=True)]
         if peaks[0] > lim:
