@@ -72,7 +72,7 @@ from ..errors import DesignError
 from ..model.params import Model
 from ..sim import engine
 from ..sim.graph import OUT, gain_names
-from ..sim.run import prepare
+from ..sim.run import prepare, substeps_for
 from ..verify.checks import KALMAN_MIN_RATE_FRACTION
 from ..verify.closed_loop import LoopLimits
 from .config import SCALE, UNITS, OptimiseConfig
@@ -290,7 +290,14 @@ class CascadeProblem(GainScaling):
         self.steps = step_sizes(model, c)
         self.horizon = (horizon_for(model, design, c.controller, self.steps)
                         if c.horizon is None else c.horizon)
-        self.n_sub = nlp_substeps([v.model for v in self.variations], design, c.n_sub)
+        # the simulator's own substeps (|lambda| h <= 1), not the paper NLP's looser bound 2:
+        # the Kalman filter's exact ZOH model sees the RK4 error of a coarse integration as a
+        # disturbance (measured, aerospace_fcs_20kn default design, default problem: 13
+        # substeps put its cost at 0.00796, the true loop's 25 at 0.00425, and an "optimum"
+        # of the coarse NLP lost on the true loop)
+        self.n_sub = (max(substeps_for(v.model, design) for v in self.variations)
+                      if c.n_sub is None else nlp_substeps([v.model for v in self.variations],
+                                                           design, c.n_sub))
         self.rate = float(design.cascade.disturbance_rate)
         self.runs = self._runs()
         #: ITAE normalised over the re-check's duration (solve.RECHECK_FACTOR horizons), so
