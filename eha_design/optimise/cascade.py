@@ -463,7 +463,7 @@ class CascadeProblem(GainScaling):
         u = ca.MX.sym("theta", n)
         G = ca.MX.sym("G", len(self.gain_order))
         weights = pack.view(P, h_w)
-        smooth = SmoothOps(c.smoothing.abs_eps, c.smoothing.ks_rho)
+        smooth = SmoothOps(*c.smoothing.resolved("cascade"))
         rollouts, terms, costs, path = {}, [], [[] for _ in self.variations], []
         for r, hd in zip(self.runs, handles, strict=True):
             if r.K not in rollouts:

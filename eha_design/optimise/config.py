@@ -89,8 +89,10 @@ with that section, or from the defaults; command-line flags override it
 
     [optimise.smoothing]        # smooth stand-ins for |e| and max in the cost only
     abs_eps = 1e-3              # |e| ~ sqrt(e^2 + (abs_eps*step)^2) - abs_eps*step
+                                # (default 1e-3 for the paper laws, 1e-4 for the cascade law)
     ks_rho = 1000.0             # max(0, y_1..y_K) ~ ln(1 + sum exp(rho y_k)) / rho (KS;
-                                # above the max by <= ln(K+1)/rho of the step)
+                                # above the max by <= ln(K+1)/rho of the step; default 1000
+                                # for the paper laws, 1e5 for the cascade law)
 
     [optimise.robust]           # plant variations (relative +- ranges); --robust enables
     enabled = false
@@ -142,6 +144,7 @@ __all__ = [
     "Robust",
     "Sine",
     "SineScenario",
+    "SMOOTHING_DEFAULTS",
     "Smoothing",
     "Stability",
     "Weights",
@@ -279,15 +282,33 @@ class Limits:
 
 @dataclass(frozen=True)
 class Smoothing:
-    """Smooth stand-ins for ``|e|`` and ``max`` in the cost (the closed loop is not smoothed)."""
+    """Smooth stand-ins for ``|e|`` and ``max`` in the cost (the closed loop is not smoothed);
+    None: the law's default (:meth:`resolved`)."""
 
-    abs_eps: float = 1e-3
-    ks_rho: float = 1000.0
+    abs_eps: float | None = None
+    ks_rho: float | None = None
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, _number(f"optimise.smoothing.{f.name}",
-                                                     getattr(self, f.name), positive=True))
+            if getattr(self, f.name) is not None:
+                object.__setattr__(self, f.name, _number(f"optimise.smoothing.{f.name}",
+                                                         getattr(self, f.name), positive=True))
+
+    def resolved(self, law: str | None) -> tuple[float, float]:
+        """``(abs_eps, ks_rho)``: the configured values, else the law's defaults
+        (:data:`SMOOTHING_DEFAULTS`)."""
+        eps, rho = SMOOTHING_DEFAULTS["cascade" if law in (None, "cascade") else "paper"]
+        return (eps if self.abs_eps is None else self.abs_eps,
+                rho if self.ks_rho is None else self.ks_rho)
+
+
+#: Default ``(abs_eps, ks_rho)`` of the cost's smoothing per law. The cascade law's cost is
+#: normalised over the re-check's three horizons (eha_design.optimise.cascade), about ten
+#: times smaller than the paper laws', and its steps end settled just below the target: the
+#: KS overshoot then adds about ln(settled samples) / ks_rho (at 1000: 0.0046 of the step on
+#: aerospace_fcs_20kn, more than its whole true cost 0.0043), and rewards designs that stay
+#: further below the target. 1e5 makes that 5e-5; |e| smoothed within 1e-4 of the step.
+SMOOTHING_DEFAULTS = {"paper": (1e-3, 1000.0), "cascade": (1e-4, 1e5)}
 
 
 @dataclass(frozen=True)

@@ -491,7 +491,7 @@ class Problem(GainScaling):
         u = ca.MX.sym("theta", n)
         G = ca.MX.sym("G", len(self.gain_order))
         weights = pack.view(P, h_w)
-        smooth = SmoothOps(c.smoothing.abs_eps, c.smoothing.ks_rho)
+        smooth = SmoothOps(*c.smoothing.resolved(c.law))
         gi = {nm: i for i, nm in enumerate(self.gain_order)}
         terms, costs, path, terminal, finals = [], [[] for _ in self.variations], [], [], []
         wn = G[gi["omega_n"]]
