@@ -68,7 +68,7 @@ from ..controller import laws
 from ..controller.cascade_design import cascade_data, cascade_model, kalman_design
 from ..controller.cascade_law import NK, controller_function
 from ..controller.design import Design, DVSMCGains, SMCGains
-from ..errors import DesignError
+from ..errors import DesignError, ParameterError
 from ..model.params import Model
 from ..sim import engine
 from ..sim.graph import OUT, gain_names
@@ -330,8 +330,6 @@ class CascadeProblem(GainScaling):
         stroke = self.model.cylinder.stroke
         for s in self.steps:
             if not (0.0 <= c.x0 + min(s, 0.0) and c.x0 + max(s, 0.0) <= stroke):
-                from ..errors import ParameterError
-
                 raise ParameterError(f"optimise scenario step {s!r} m from x0 = {c.x0!r} m "
                                      f"leaves the stroke [0, {stroke:g}] m")
         runs = []
@@ -558,7 +556,8 @@ class CascadeProblem(GainScaling):
         return G[a:b], ca.vertcat(*block), G[gi["move_weight"]], G[gi["speed_kp"]]
 
     def _loop_rows(self, G, gi, Lvec, P) -> list:
-        """KS aggregates of |S_i| / ms_bound and of the delay small-gain value / its bound."""
+        """KS aggregates of ``|S_i|`` over the grid with each of :attr:`delays`, each divided
+        by its bound (rows <= 1)."""
         data, lg, lam, kp = self._law_inputs(G, gi)
         s = getattr(self.design, self.controller)
         cmf = cascade_model(self.variations[0].model, self.design).filtered

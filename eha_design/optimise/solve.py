@@ -10,6 +10,8 @@ start that passes both; a result that no start passes is returned with its ``fai
 and exactly on the re-simulation, each scenario's overshoot and settling time, the design checks
 (:func:`eha_design.checks.check_design`) and, on request, a derivative-free baseline
 (:func:`run_baseline`: SciPy differential evolution or Nelder-Mead on the same compiled cost).
+For the cascade law (the default design's) :func:`optimise` hands over to
+:func:`eha_design.optimise.cascade.optimise_cascade`, which uses the same verification.
 """
 
 from __future__ import annotations
@@ -602,7 +604,11 @@ def run_starts(problem: Problem, built: Compiled, cb: _Progress, *, progress=Non
 
 def optimise(model: Model, config: OptimiseConfig | None = None, design: Design | None = None,
              *, compile: bool | None = None, progress=None) -> OptimisationResult:
-    """Optimise the DV-SMC (or SMC) and ESO gains of ``design`` for ``model``.
+    """Optimise the DV-SMC (or SMC) gains of ``design`` for ``model``.
+
+    The law is ``config.law``, else the design's: the cascade law (the default design) goes to
+    :func:`eha_design.optimise.cascade.optimise_cascade`; the paper's laws (``"continuous"``,
+    ``"sampled"``) are optimised here with their ESO gains, from the paper design.
 
     Parameters
     ----------
