@@ -3,8 +3,8 @@
 Shared by ``bench_controllers.py`` and ``bench_substeps.py``. Rules (SI units):
 
 * position-loop bandwidth ``w_c = kp_position * Dp / A`` [rad/s]: the default PID's crossover
-  (its proportional gain times the pump-to-piston gain; 19.5-20.1 rad/s on every shipped model
-  with today's tuning), or ``2 pi ratings.bandwidth_hz`` for a design without a position kp;
+  (its proportional gain times the pump-to-piston gain; 12.3-52.4 rad/s over the shipped models
+  with the 2-DOF PI), or ``2 pi ratings.bandwidth_hz`` for a design without a position kp;
 * steps of 5, 15 and 50 % of the stroke from 0; horizon ``2 s / v_rated + 40 / w_c``: twice
   the travel at the rated speed plus 40 loop time constants to settle (2 s at 20 rad/s, the
   paper's run length);

@@ -284,7 +284,8 @@ def test_current_loop_limited_by_bus_voltage(model):
 @pytest.mark.parametrize("kwargs, match", [
     ({"crossover_rad_s": -1.0}, "crossover_rad_s must be a finite number > 0"),
     ({"crossover_rad_s": 10.0, "phase_margin_deg": 200.0}, "phase_margin_deg must be < 180"),
-    ({"crossover_rad_s": 10.0, "structure": "pd"}, "structure must be 'pi' or 'pid'"),
+    ({"crossover_rad_s": 10.0, "structure": "pd"},
+     r"structure must be one of \('pi', 'pid', 'pi2dof'\)"),
     ({"crossover_rad_s": 10.0, "sample_time": -1.0}, "sample_time must be >= 0"),
 ])
 def test_bad_loop_target(kwargs, match):

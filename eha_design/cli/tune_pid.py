@@ -54,8 +54,9 @@ def add_parser(sub) -> None:
     g.add_argument("--current-pm", type=float, default=None, help="current-loop PM [deg]")
     g.add_argument("--speed-pm", type=float, default=None, help="speed-loop PM [deg]")
     g.add_argument("--position-pm", type=float, default=None, help="position-loop PM [deg]")
-    g.add_argument("--position-structure", choices=("pi", "pid"), default=None,
-                   help="position controller structure")
+    g.add_argument("--position-structure", choices=("pi", "pid", "pi2dof"), default=None,
+                   help="position controller structure (default pi2dof: the 2-DOF PI, whose "
+                   "--position-pm is the minimum PM it must keep)")
     g.add_argument("--sample-time", type=float, default=None,
                    help="position-loop (outer) sample time [s]; default 0.005")
     g.add_argument("--filter-hz", type=float, default=None,
@@ -158,6 +159,11 @@ def run(args) -> int:
         print(f"{name:9s} {g.kp:11.4g} {g.ki:11.4g} {g.kd:9.3g} {lp.crossover_rad_s:11.4g} "
               f"{lp.phase_margin_deg:9.2f} {gm:>8s} {lp.bandwidth_rad_s:11.4g}  "
               f"{lp.units[0]} -> {lp.units[1]}{rate}")
+        if g.setpoint_weight != 1.0 or g.anti_windup != "output":
+            print(f"  2-DOF: setpoint weight b = {g.setpoint_weight:.4g} (proportional on "
+                  f"b r - y), integral zero at wc/{g.kp * lp.crossover_rad_s / g.ki:.4g}, "
+                  "anti-windup at the " + ("speed, current and voltage limits"
+                                           if g.anti_windup == "drive" else "speed limit"))
         for note in lp.notes:
             print(f"  relaxed: {note}")
     sep = ", ".join(f"{k} {v:.1f}x" for k, v in tuning.separation.items())

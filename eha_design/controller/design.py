@@ -32,6 +32,8 @@ A design file (or a model file's ``[design]`` section) looks like::
     kp = 1.0e4
     ki = 0.0
     kd = 0.0
+    setpoint_weight = 1.0        # b: proportional term on b r - y (2-DOF PI; needs ki > 0 if < 1)
+    anti_windup = "output"       # "output" (speed limit) | "drive" (also current/voltage limits)
     [design.speed_loop]          # i_ref [A] from speed error [rad/s]
     kp = 0.05
     ki = 2.0
@@ -63,6 +65,7 @@ if TYPE_CHECKING:
     import sympy as sp
 
 __all__ = [
+    "ANTI_WINDUP",
     "OBSERVER_VARIANTS",
     "REACHING_LAWS",
     "bandwidth_gains",
@@ -76,6 +79,8 @@ __all__ = [
 ]
 
 REACHING_LAWS = Reaching.values()
+#: Anti-windup modes of the position loop (:class:`PIDGains`).
+ANTI_WINDUP = ("output", "drive")
 OBSERVER_VARIANTS = ObserverVariant.values()
 
 
@@ -194,6 +199,28 @@ class PIDGains(_Block):
     tf: float = _num("s", positive=False, default=0.0)
     #: Sample time of this loop [s]; 0 means continuous (an analog or fast digital drive).
     sample_time: float = _num("s", positive=False, default=0.0)
+    #: Setpoint weight b in [0, 1] [-] (2-DOF PI): the proportional term acts on ``b r - y``,
+    #: the integral on the error ``r - y``. 1: the 1-DOF PI; 0: I-P (the reference enters
+    #: through the integral only). Used by the position loop; the drive loops take 1.
+    setpoint_weight: float = _num("-", positive=False, default=1.0)
+    #: Anti-windup of the position loop's integral (conditional integration): "output" freezes
+    #: it while u* is at the speed limit and the error drives further in; "drive" also while
+    #: the drive cannot follow u* (current reference at the current limit, voltage at the bus).
+    #: The drive loops always use back-calculation.
+    anti_windup: str = "output"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 <= self.setpoint_weight <= 1.0:
+            raise DesignError(f"{self._where('setpoint_weight')} must lie in [0, 1]; received "
+                              f"{self.setpoint_weight!r}")
+        if self.anti_windup not in ANTI_WINDUP:
+            raise DesignError(f"{self._where('anti_windup')} must be one of {ANTI_WINDUP}; "
+                              f"received {self.anti_windup!r}")
+        if self.setpoint_weight != 1.0 and self.ki == 0.0:
+            raise DesignError(f"{self._where('setpoint_weight')} = {self.setpoint_weight!r} "
+                              "needs integral action (ki > 0): without it the loop settles at "
+                              "b r instead of r")
 
 
 @dataclass(frozen=True)

@@ -129,7 +129,9 @@ _OBS = ("L1", "L2", "L3", "L4")
 GAIN_NAMES = {
     "dvsmc": ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "k_exp", *_OBS, *_LOOPS),
     "smc": ("omega_n", "xi", "epsilon", "phi", "k_exp", *_OBS, *_LOOPS),
-    "pid": ("position_kp", "position_ki", "position_kd", "position_tf", *_LOOPS),
+    # position_b: setpoint weight; position_aw: 1 also freezes the integral at the drive limits
+    "pid": ("position_kp", "position_ki", "position_kd", "position_tf", "position_b",
+            "position_aw", *_LOOPS),
     "open-loop": (),
 }
 
@@ -370,7 +372,9 @@ class _Parts:
             tf = kg["position_tf"]
             dterm = (tf * xc[IDX["derivative_term"]]
                      - kg["position_kd"] * (y - xc[IDX["previous_measurement"]])) / (tf + Ts)
-            u_raw = kg["position_kp"] * e + xc[IDX["position_integral"]] + dterm
+            # 2-DOF: proportional action on b r - y (setpoint weight), integral on e = r - y
+            u_raw = (kg["position_kp"] * (kg["position_b"] * ref[0] - y)
+                     + xc[IDX["position_integral"]] + dterm)
             disc["derivative_term"] = dterm
         elif s.cascade:
             ctrl = cascade_law.controller_function(s.controller, s.reaching, s.horizon, Ts,
@@ -391,10 +395,18 @@ class _Parts:
         du = aux[AUX["speed_rate_limit"]] * Ts
         u = u_prev + _clip(u_lim - u_prev, du)
         if s.controller == "pid":
-            # Conditional integration: freeze the integral while u* is limited and the error
-            # would drive it further into the limit.
+            # Conditional integration: freeze the integral while u* is limited, or (position_aw
+            # = 1) while the drive cannot follow u* (current reference at its limit, voltage at
+            # the bus), and the error would drive it further into that limit.
             e = ref[0] - y
-            winding = ca.logic_and(u_raw != u, e * (u_raw - u) > 0)
+            v_s = kg["speed_kp"] * (u - x[3]) + xc[IDX["speed_integral"]]
+            v_c = (kg["current_kp"] * (_clip(v_s, aux[AUX["current_limit"]]) - x[4])
+                   + xc[IDX["current_integral"]])
+            drive = ca.logic_or(
+                ca.logic_and(ca.fabs(v_s) >= aux[AUX["current_limit"]], e * v_s > 0),
+                ca.logic_and(ca.fabs(v_c) >= aux[AUX["bus_voltage"]], e * v_c > 0))
+            winding = ca.logic_or(ca.logic_and(u_raw != u, e * (u_raw - u) > 0),
+                                  ca.logic_and(kg["position_aw"] > 0.5, drive))
             disc["position_integral"] = xc[IDX["position_integral"]] + ca.if_else(
                 winding, 0, kg["position_ki"] * Ts * e
             )

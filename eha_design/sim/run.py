@@ -14,7 +14,9 @@ What is simulated (docs/equations.md §1, §6; :mod:`eha_design.sim.graph` for t
   current PI (U [V], limited to ±bus_voltage), with back-calculation anti-windup (tracking
   time kp/ki: the integral term is driven back by ``(ki/kp) (limited - unlimited)``);
 - outer controller, sampled every ``design.sample_time`` (200 Hz) with a zero-order hold:
-  "pid" (position PID, derivative on the measurement, conditional-integration anti-windup),
+  "pid" (position PID, proportional term on ``b r - y`` with the setpoint weight b,
+  derivative on the measurement, conditional-integration anti-windup at the speed limit and,
+  with ``anti_windup = "drive"``, at the current and voltage limits),
   "smc" / "dvsmc" (law from :mod:`eha_design.laws`, continuous ESO from
   :mod:`eha_design.observer` integrated over the sample with its inputs held), or
   "open-loop" (a voltage profile applied to the motor; a demand beyond ±bus_voltage is an
@@ -179,7 +181,8 @@ def _gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarr
     inner = _inner_gains(design)
     if controller == "pid":
         pl = design.position_loop
-        return np.array([pl.kp, pl.ki, pl.kd, pl.tf, *inner], dtype=float)
+        return np.array([pl.kp, pl.ki, pl.kd, pl.tf, pl.setpoint_weight,
+                         float(pl.anti_windup == "drive"), *inner], dtype=float)
     law = laws.gain_vector(design, controller)
     obs = design.observer
     if (obs.variant == "model" and obs.l is None and obs.placement == "error"
@@ -229,7 +232,9 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
     fd0 = -g3 * xp[3] - (A1 * xp[0] if variant == "model" else 0.0)
     xc[IDX["zh1"]:IDX["zh4"] + 1] = [xp[0], xp[1], 0.0, fd0]
     if controller == "pid" and design.position_loop.ki > 0:
-        xc[IDX["position_integral"]] = xp[3]
+        # u* = kp (b r - y) + I holds the motor speed at rest with r = y = x0
+        pl = design.position_loop
+        xc[IDX["position_integral"]] = xp[3] + pl.kp * (1.0 - pl.setpoint_weight) * xp[0]
     # the cascade law's Kalman estimate starts at the same rest state, holding the force
     xc[KF][:N_PLANT_LOOP] = xc[:N_PLANT_LOOP]
     xc[IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff

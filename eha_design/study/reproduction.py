@@ -1,11 +1,14 @@
 """The paper study: the whole design flow on one model, compared with the published results.
 
 :func:`reproduce` (the ``eha-design reproduce`` command) derives the reduced form and the errata,
-runs the plausibility and stability checks, simulates PID, SMC (xi = 0.707) and DV-SMC on the
-paper's 5, 15 and 50 mm steps under 5 kN and on sinusoidal tracking at 200 Hz with the 40 Hz
-feedback filter, sweeps xi_max (Fig. 5) and delta (Fig. 2), goes past the paper (SMC with
-xi = 1, the continuous vs the sampled-data-aware law, the literal printed Eq. 21, the unit of
-delta) and writes ``report.md``, ``report.html``, ``results.json`` and the figures.
+runs the plausibility and stability checks, simulates PID (the paper's 1-DOF three-loop PID:
+position PI at PM 70 deg, :func:`eha_design.tuning.defaults.paper_design`), SMC (xi = 0.707)
+and DV-SMC on the paper's 5, 15 and 50 mm steps under 5 kN and on sinusoidal tracking at
+200 Hz with the 40 Hz feedback filter, sweeps xi_max (Fig. 5) and delta (Fig. 2), goes past
+the paper (SMC with xi = 1, the continuous vs the sampled-data-aware law, the literal printed
+Eq. 21, the unit of delta, and the toolkit's default controllers: the 2-DOF PID baseline and
+the cascade SMC / DV-SMC) and writes ``report.md``, ``report.html``, ``results.json`` and the
+figures.
 
 Every number in the report is computed in the run, except those in the columns labelled
 "paper", which are the published values (docs/equations.md §8) and are kept in :data:`PAPER`.
@@ -69,7 +72,9 @@ __all__ = [
 STEPS = (0.005, 0.015, 0.05)
 #: The paper's three controllers, in its order.
 CONTROLLERS = (Controller.PID.value, Controller.SMC.value, Controller.DVSMC.value)
-LABELS = {"pid": "PID (3 loops)", "smc": "SMC ξ=0.707", "dvsmc": "DV-SMC"}
+#: "PID" is the paper's 1-DOF three-loop PID (position PI at PM 70 deg, ``paper_design``); the
+#: toolkit's default 2-DOF PID baseline runs beside it in section 8 ("pid_2dof").
+LABELS = {"pid": "PID 1-DOF (3 loops)", "smc": "SMC ξ=0.707", "dvsmc": "DV-SMC"}
 XI_MAX_SWEEP = (0.5, 0.65, 0.8, 0.9, 1.0)
 DELTA_SWEEP = (1.0, 1e2, 1e3, 1e4, 1e5, 1e6)
 #: Sinusoidal tracking: 20 mm amplitude at 0.5 Hz from rest at 0 (the paper gives no values).
@@ -477,6 +482,9 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                 f"{LABELS[c]} {law} law, {_label(model, s)} step", c, s, duration=t_step,
                 design=design, law=law)[1] for s in STEPS_M}
     if default.law == "cascade":  # the toolkit's default controllers on the same scenarios
+        extra["pid_2dof"] = {_key(s): runs_log.run(
+            f"PID 2-DOF (default design), {_label(model, s)} step", "pid", s, duration=t_step,
+            design=default)[1] for s in STEPS_M}
         for c in ("smc", "dvsmc"):
             extra[f"{c}_cascade"] = {_key(s): runs_log.run(
                 f"{LABELS[c]} cascade law (default design), {_label(model, s)} step", c, s,
@@ -604,6 +612,7 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
                        ("dvsmc_sampled", "DV-SMC, sampled-data law"),
                        ("smc_true_states", "SMC, true states (no ESO)"),
                        ("dvsmc_true_states", "DV-SMC, true states (no ESO)"),
+                       ("pid_2dof", "PID 2-DOF, 3 loops (default design)"),
                        ("smc_cascade", "SMC ξ = 1, cascade law + Kalman (default design)"),
                        ("dvsmc_cascade", "DV-SMC, cascade law + Kalman (default design)")):
         if key not in extra:

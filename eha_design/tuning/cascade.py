@@ -32,13 +32,22 @@ from ..controller.design import PIDGains
 from ..errors import DesignError
 from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium
-from .pid import InfeasibleTarget, _freqresp, bandwidth, loop_margins, tune_pi, tune_pid
+from .pid import (
+    InfeasibleTarget,
+    _freqresp,
+    bandwidth,
+    loop_margins,
+    tune_pi,
+    tune_pi_2dof,
+    tune_pid,
+)
 from .plants import current_loop_plant, position_loop_plant, speed_loop_plant
 
 __all__ = [
     "CROSSOVER_RTOL",
     "LOOP_NAMES",
     "PM_ATOL_DEG",
+    "STRUCTURES",
     "CascadeTargets",
     "CascadeTuning",
     "LoopTarget",
@@ -48,6 +57,8 @@ __all__ = [
 
 #: The loops of the cascade, innermost first.
 LOOP_NAMES = ("current", "speed", "position")
+#: Controller structures of a loop (:class:`LoopTarget`).
+STRUCTURES = ("pi", "pid", "pi2dof")
 
 #: Tolerances of the check that control.stability_margins measures the tuned crossover and
 #: PM: a larger difference means the loop has another 0 dB crossing with a smaller margin.
@@ -68,9 +79,12 @@ class LoopTarget:
     phase_margin_deg : float
         Phase margin at wc [deg].
     structure : str
-        ``"pi"`` or ``"pid"``.
+        ``"pi"``, ``"pid"`` or ``"pi2dof"`` (:func:`~eha_design.tuning.pid.tune_pi_2dof`: the
+        integral zero from the closed-loop poles, a setpoint weight, drive anti-windup; its
+        ``phase_margin_deg`` is the minimum the loop must keep, not a target).
     integral_ratio : float
-        PID only: the integral zero sits at ``wc / integral_ratio`` (ki = kp wc / ratio).
+        PID: the integral zero sits at ``wc / integral_ratio`` (ki = kp wc / ratio);
+        ``pi2dof``: the smallest ratio tried.
     derivative_filter : float
         PID only: the derivative filter pole sits at ``derivative_filter * wc`` [-].
     sample_time : float
@@ -93,8 +107,8 @@ class LoopTarget:
         if not self.phase_margin_deg < 180:
             raise DesignError("target phase_margin_deg must be < 180 deg; "
                               f"received {self.phase_margin_deg!r}")
-        if self.structure not in ("pi", "pid"):
-            raise DesignError(f"target structure must be 'pi' or 'pid'; "
+        if self.structure not in STRUCTURES:
+            raise DesignError(f"target structure must be one of {STRUCTURES}; "
                               f"received {self.structure!r}")
         if not (math.isfinite(self.sample_time) and self.sample_time >= 0):
             raise DesignError(f"target sample_time must be >= 0 s; received {self.sample_time!r}")
@@ -197,6 +211,8 @@ class LoopTuning:
         g = self.gains
         return {
             "kp": g.kp, "ki": g.ki, "kd": g.kd, "tf": g.tf, "sample_time": g.sample_time,
+            "setpoint_weight": g.setpoint_weight, "anti_windup": g.anti_windup,
+            "structure": self.target.structure,
             "crossover_rad_s": self.crossover_rad_s,
             "phase_margin_deg": self.phase_margin_deg,
             "gain_margin_db": self.gain_margin_db,
@@ -286,6 +302,9 @@ class CascadeTuning:
 
 
 def _gains_for(name, plant, target) -> PIDGains:
+    if target.structure == "pi2dof":
+        return tune_pi_2dof(plant, target.crossover_rad_s, integral_ratio=target.integral_ratio,
+                            loop=name, sample_time=target.sample_time)
     if target.structure == "pi":
         return tune_pi(plant, target.crossover_rad_s, target.phase_margin_deg, loop=name,
                        sample_time=target.sample_time)
@@ -306,6 +325,28 @@ def _relaxed(exc: InfeasibleTarget, target: LoopTarget) -> LoopTarget | None:
         pm = min(lo + 5.0, 0.5 * (lo + hi)) if target.phase_margin_deg < lo else hi - 5.0
         return dataclasses.replace(target, phase_margin_deg=pm)
     return None
+
+
+def _pi2dof_best_crossover(name, plant, target: LoopTarget) -> float:
+    """Highest crossover [rad/s] below ``target.crossover_rad_s`` (down to 1 %) at which the
+    2-DOF PI keeps the target's minimum PM (geometric bisection to 0.1 %); nan if none."""
+    def keeps(wc):
+        try:
+            g = tune_pi_2dof(plant, wc, integral_ratio=target.integral_ratio, loop=name,
+                             sample_time=target.sample_time)
+        except DesignError:
+            return False
+        m = loop_margins(plant, g)
+        return m["stable"] and m["phase_margin_deg"] >= target.phase_margin_deg
+
+    hi = target.crossover_rad_s
+    lo = 1e-2 * hi
+    if not keeps(lo):
+        return math.nan
+    while hi / lo > 1.001:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if keeps(mid) else (lo, mid)
+    return lo
 
 
 def _make_loop(name, plant, target, units, linear_range, adapt=False,
@@ -347,6 +388,22 @@ def _make_loop(name, plant, target, units, linear_range, adapt=False,
             continue
         wc_err = abs(m["crossover_rad_s"] / target.crossover_rad_s - 1)
         pm_err = abs(m["phase_margin_deg"] - target.phase_margin_deg)
+        if target.structure == "pi2dof" and wc_err <= CROSSOVER_RTOL:
+            # the PM follows from the integral zero; the target is its minimum
+            pm_err = 0.0
+            if m["phase_margin_deg"] < target.phase_margin_deg - PM_ATOL_DEG:
+                msg = (f"{name} loop: at crossover {target.crossover_rad_s:g} rad/s the 2-DOF PI "
+                       f"(integral zero at wc/{gains.kp * target.crossover_rad_s / gains.ki:.3g}) "
+                       f"keeps PM {m['phase_margin_deg']:.1f} deg, below the minimum "
+                       f"{target.phase_margin_deg:g} deg")
+                if not adapt:
+                    best = _pi2dof_best_crossover(name, plant, target)
+                    raise DesignError(msg + "; best achievable: crossover " + (
+                        f"{best:.4g} rad/s" if math.isfinite(best) else "none found down to "
+                        f"{1e-2 * target.crossover_rad_s:.4g} rad/s"))
+                notes.append(msg)
+                target = dataclasses.replace(target, crossover_rad_s=0.9 * target.crossover_rad_s)
+                continue
         if wc_err > CROSSOVER_RTOL or pm_err > PM_ATOL_DEG:
             # the loop crosses 0 dB again elsewhere (a resonance) with a smaller margin
             msg = (f"{name} loop: tuned for crossover {target.crossover_rad_s:g} rad/s and PM "

@@ -33,7 +33,8 @@ if TYPE_CHECKING:
 __all__ = ["CASCADE_DELAY_PRODUCT", "CASCADE_HYDRAULIC_FRACTION", "CONTROLLER_MODE_FRACTION",
            "controller_time_scale", "default_cascade_gains", "default_controller_model",
            "default_design", "default_outer_gains", "default_targets", "design_from_tuning",
-           "fastest_model_mode", "loop_delay", "paper_design"]
+           "fastest_model_mode", "loop_delay", "paper_design", "POSITION_MIN_PM",
+           "POSITION_INTEGRAL_RATIO", "POSITION_STRUCTURES"]
 
 #: Fastest mode of the controller's model, as a fraction of the Nyquist frequency pi/Ts.
 CONTROLLER_MODE_FRACTION = 1.0 / 3.0
@@ -345,8 +346,16 @@ SPEED_LOOP_RATIO = 8.0
 POSITION_LOOP_RATIO = 15.0
 
 
-def default_targets(model: Model, sample_time: float = 0.005,
-                    filter_hz: float = 40.0) -> CascadeTargets:
+#: The baseline PID's position loop: the 2-DOF PI (:func:`eha_design.tuning.pid.tune_pi_2dof`)
+#: keeping at least this phase margin [deg], its integral zero at wc/4 or below.
+POSITION_MIN_PM, POSITION_INTEGRAL_RATIO = 50.0, 4.0
+#: Position-loop structures of :func:`default_targets`: the default design's 2-DOF PI, and the
+#: 1-DOF PI at PM 70 deg that the reproduction study runs as the paper's PID.
+POSITION_STRUCTURES = ("pi2dof", "paper")
+
+
+def default_targets(model: Model, sample_time: float = 0.005, filter_hz: float = 40.0,
+                    position: str = "pi2dof") -> CascadeTargets:
     """Crossover targets of the three loops from the model's own limits and time scales.
 
     * Current loop: ``CURRENT_LOOP_FRACTION`` of ``kp_max / L``, the crossover at which the
@@ -357,9 +366,16 @@ def default_targets(model: Model, sample_time: float = 0.005,
     * Speed loop: ``1/SPEED_LOOP_RATIO`` of it; position loop of the PID baseline:
       ``1/POSITION_LOOP_RATIO`` of the speed loop, at most ``0.5 / delay`` with the delay of
       the zero-order hold and the feedback filter (the PI's phase budget).
+    * Position controller (``position``): ``"pi2dof"`` (default), the 2-DOF PI of
+      :func:`eha_design.tuning.pid.tune_pi_2dof` (integral zero at ``wc/4`` or below, as
+      fast as real closed-loop poles allow; setpoint weight cancelling the slowest pole;
+      anti-windup at the drive limits) keeping PM >= ``POSITION_MIN_PM``; ``"paper"``, the
+      1-DOF PI at PM 70 deg (``b = 1``, anti-windup at the speed limit only) that the
+      reproduction study runs as the paper's three-loop PID, which overshoots (7.2 % in the
+      linear step on wang2021, docs/controllers.md).
 
-    PM targets as :class:`CascadeTargets` (60, 60, 70 deg). :func:`tune_cascade` with
-    ``adapt=True`` relaxes a target the model cannot meet.
+    PM targets of the drive loops as :class:`CascadeTargets` (60, 60 deg). :func:`tune_cascade`
+    with ``adapt=True`` relaxes a target the model cannot meet.
 
     Examples
     --------
@@ -370,6 +386,9 @@ def default_targets(model: Model, sample_time: float = 0.005,
     """
     from .cascade import CascadeTargets, LoopTarget  # python-control, as _tuning
 
+    if position not in POSITION_STRUCTURES:
+        raise DesignError(f"default_targets: position must be one of {POSITION_STRUCTURES}; "
+                          f"received {position!r}")
     m = model.motor
     op = equilibrium(model)
     headroom_u = m.bus_voltage - abs(float(op.U))
@@ -386,8 +405,11 @@ def default_targets(model: Model, sample_time: float = 0.005,
     return base.replace(
         current=LoopTarget(_round(wc_i), base.current.phase_margin_deg),
         speed=LoopTarget(_round(wc_w), base.speed.phase_margin_deg),
-        position=LoopTarget(_round(wc_x), base.position.phase_margin_deg,
-                            sample_time=sample_time),
+        position=(LoopTarget(_round(wc_x), POSITION_MIN_PM, structure="pi2dof",
+                             integral_ratio=POSITION_INTEGRAL_RATIO, sample_time=sample_time)
+                  if position == "pi2dof" else
+                  LoopTarget(_round(wc_x), base.position.phase_margin_deg,
+                             sample_time=sample_time)),
         feedback_filter_hz=filter_hz)
 
 
@@ -414,7 +436,8 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
                           f"received {law!r}")
     summary = "; ".join(
         f"{n} {lp.target.structure.upper()} wc={lp.target.crossover_rad_s:.4g} rad/s "
-        f"PM={lp.target.phase_margin_deg:.3g} deg"
+        + (f"PM={lp.target.phase_margin_deg:.3g} deg" if lp.target.structure != "pi2dof" else
+           f"PM={lp.phase_margin_deg:.3g} deg b={lp.gains.setpoint_weight:.3g}")
         + (" (relaxed)" if lp.notes else "")
         for n, lp in tuning.loops.items()
     )
@@ -463,20 +486,21 @@ def _model_key(model: Model) -> tuple:
 def paper_design(model: Model) -> Design:
     """The default design of the paper's laws (continuous SMC / DV-SMC with the ESO), cached.
 
-    The same tuned cascade as :func:`default_design` with :func:`default_outer_gains`
-    (``law = "continuous"``): what the reproduction study runs as "the paper's controllers".
+    The same drive loops as :func:`default_design` with :func:`default_outer_gains`
+    (``law = "continuous"``) and the paper's 1-DOF position PI (:func:`default_targets` with
+    ``position="paper"``): what the reproduction study runs as "the paper's controllers".
     """
     key = ("paper",) + _model_key(model)
     if key not in _DEFAULT_CACHE:
         _DEFAULT_CACHE[key] = cached("paper_design", key, lambda: design_from_tuning(
-            model, _tuning(model), law="continuous"))
+            model, _tuning(model, "paper"), law="continuous"))
     return _DEFAULT_CACHE[key]
 
 
-def _tuning(model: Model) -> CascadeTuning:
+def _tuning(model: Model, position: str = "pi2dof") -> CascadeTuning:
     from .cascade import tune_cascade  # python-control: imported only when tuning runs
 
-    return tune_cascade(model, default_targets(model), adapt=True)
+    return tune_cascade(model, default_targets(model, position=position), adapt=True)
 
 
 def default_design(model: Model) -> Design:

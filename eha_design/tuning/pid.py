@@ -45,11 +45,13 @@ from ..errors import DesignError
 
 __all__ = [
     "GM_INFINITE",
+    "MAX_INTEGRAL_RATIO",
     "PADE_ORDER",
     "InfeasibleTarget",
     "controller_tf",
     "loop_margins",
     "tune_pi",
+    "tune_pi_2dof",
     "tune_pid",
 ]
 
@@ -390,6 +392,136 @@ def tune_pid(plant, wc: float, pm_deg: float, *, loop: str = "loop", sample_time
                  integral_ratio=integral_ratio, derivative_filter=derivative_filter)
 
 
+#: Largest integral ratio :func:`tune_pi_2dof` tries [-] (the zero at wc/64: far below the
+#: crossover, where the slowest closed-loop pole of any stable loop is real).
+MAX_INTEGRAL_RATIO = 64.0
+#: Relative imaginary part below which a closed-loop pole counts as real (the two poles of a
+#: critically damped pair come out of the eigenvalue solver split by ~sqrt(eps)).
+REAL_POLE_RTOL = 1e-6
+
+
+def _continuous_poles(sys) -> np.ndarray:
+    """Poles [rad/s] of ``sys`` in the s-plane (``log(z)/dt`` for a discrete system), slowest
+    first."""
+    p = np.asarray(sys.poles(), dtype=complex)
+    if sys.isdtime(strict=True):
+        p = np.log(p) / sys.dt
+    return p[np.argsort(np.abs(p))]
+
+
+def _pi_at_ratio(plant: _Freq, wc: float, ratio: float, dt: float) -> tuple[float, float]:
+    """(kp, ki) of the PI ``kp (1 + (wc/ratio) I)`` with ``|C G| = 1`` at ``wc``."""
+    integ, _ = _basis(wc, dt, 0.0)
+    kp = 1.0 / abs((1.0 + wc / ratio * integ) * _response(plant, wc))
+    return float(kp), float(kp * wc / ratio)
+
+
+def tune_pi_2dof(plant, wc: float, *, integral_ratio: float = 4.0, loop: str = "loop",
+                 sample_time: float = 0.0) -> PIDGains:
+    """2-DOF PI for an integrating loop: crossover ``wc``, real closed-loop poles, no overshoot.
+
+    The controller is ``u = kp (b r - y) + ki/s (r - y)`` (:mod:`eha_design.sim.graph`):
+
+    * the integral zero sits at ``wc / N`` and ``kp`` gives ``|C G(j wc)| = 1``. ``N`` is the
+      smallest ratio ``>= integral_ratio`` at which the slowest closed-loop pole is real:
+      the fastest integral action, hence the fastest load recovery, without an oscillatory
+      pair. Why start at 4: on an integrating plant ``K/s`` the loop closes as
+      ``s^2 + kp K s + ki K``, whose roots meet where ``kp^2 K = 4 ki``; with ``kp`` from the
+      crossover condition that is ``N^4 - 16 N^2 - 16 = 0``, ``N = sqrt(8 + sqrt(80)) =
+      4.116``. The real loop's lag (hydraulic mode, filter, hold) enters through the poles
+      of the real closed loop, computed with python-control;
+    * ``b = ki / (kp p1)`` puts the zero of the reference path, ``-ki/(b kp)``, on the slowest
+      closed-loop pole ``-p1`` and cancels it. A 1-DOF PI (``b = 1``) has its zero at
+      ``-ki/kp``, slower than ``p1``, and overshoots (17 % in the linear step on wang2021); a
+      zero slower than the slowest pole always overshoots, one at it or faster does not
+      (step response of ``(s + a)/((s + p1)(s + p2))``). On ``K/s``: ``b = 1/2`` and the
+      reference response is the first-order ``(kp K/2)/(s + kp K/2)``.
+
+    The phase margin is what the loop gives at ``wc`` and ``N`` (measured by
+    :func:`loop_margins`; :func:`eha_design.tuning.cascade.tune_cascade` enforces a minimum).
+    ``anti_windup = "drive"``: the integral is also frozen while the drive is at its current
+    or voltage limit, so large steps do not wind it up (:class:`~eha_design.design.PIDGains`).
+
+    Parameters
+    ----------
+    plant : control.LTI
+        SISO loop plant (continuous, or discrete: the sampled PI of :func:`controller_tf`).
+    wc : float
+        Target crossover [rad/s].
+    integral_ratio : float
+        Smallest ``N`` tried [-], > 1.
+    loop : str
+        Loop name used in error messages.
+    sample_time : float
+        As :func:`tune_pi`.
+
+    Returns
+    -------
+    PIDGains
+        kp, ki, ``setpoint_weight`` b, ``anti_windup = "drive"``.
+
+    Raises
+    ------
+    DesignError
+        If ``wc`` is not below the Nyquist frequency, the closed loop is unstable at every
+        ``N`` up to :data:`MAX_INTEGRAL_RATIO`, or its slowest pole stays complex.
+
+    Examples
+    --------
+    >>> import control
+    >>> g = tune_pi_2dof(control.tf([1], [1, 0]), 10.0)      # K/s: N = 4.116, b = 1/2
+    >>> round(10.0 * g.kp / g.ki, 3), round(g.setpoint_weight, 3)
+    (4.116, 0.5)
+    """
+    if not (isinstance(wc, int | float) and math.isfinite(wc) and wc > 0):
+        raise DesignError(f"{loop} loop: crossover wc must be > 0 rad/s; received {wc!r}")
+    if not (isinstance(integral_ratio, int | float) and 1 < integral_ratio
+            <= MAX_INTEGRAL_RATIO):
+        raise DesignError(f"{loop} loop: integral_ratio must lie in (1, {MAX_INTEGRAL_RATIO:g}]; "
+                          f"received {integral_ratio!r}")
+    dt = plant.dt if plant.isdtime(strict=True) else 0.0
+    period = dt or sample_time
+    if period and wc >= math.pi / period:
+        raise DesignError(f"{loop} loop: target crossover {wc:g} rad/s is at or beyond the "
+                          f"Nyquist frequency pi/Ts = {math.pi / period:g} rad/s")
+    freq = _Freq(_with_delay(plant, sample_time))
+    ts = float(dt or sample_time)
+
+    def trial(ratio):
+        kp, ki = _pi_at_ratio(freq, wc, ratio, dt)
+        gains = PIDGains(kp=kp, ki=ki, sample_time=ts)
+        m = loop_margins(plant, gains)
+        p = _continuous_poles(m["closed_loop"])
+        real = m["stable"] and abs(p[0].imag) <= REAL_POLE_RTOL * abs(p[0])
+        return gains, m, p, real
+
+    ratio = float(integral_ratio)
+    gains, m, p, real = trial(ratio)
+    lo = None
+    while not real:
+        lo, ratio = ratio, 2.0 * ratio
+        if ratio > MAX_INTEGRAL_RATIO:
+            raise DesignError(
+                f"{loop} loop: no integral ratio from {integral_ratio:g} to "
+                f"{MAX_INTEGRAL_RATIO:g} gives a stable loop with a real slowest pole at "
+                f"crossover {wc:g} rad/s (phase margin {m['phase_margin_deg']:.1f} deg); lower "
+                f"the crossover target")
+        gains, m, p, real = trial(ratio)
+    if lo is not None:
+        hi, best = ratio, (gains, m, p)
+        for _ in range(20):  # the smallest real-pole ratio to 1e-6 relative
+            mid = math.sqrt(lo * hi)
+            g_, m_, p_, r_ = trial(mid)
+            if r_:
+                hi, best = mid, (g_, m_, p_)
+            else:
+                lo = mid
+        gains, m, p = best
+    b = min(1.0, gains.ki / (gains.kp * abs(p[0].real)))
+    return PIDGains(kp=gains.kp, ki=gains.ki, sample_time=ts, setpoint_weight=b,
+                    anti_windup="drive")
+
+
 def loop_margins(plant, gains: PIDGains) -> dict[str, float]:
     """Margins of the loop ``C(s) G(s)`` measured by :func:`control.stability_margins`.
 
@@ -403,7 +535,8 @@ def loop_margins(plant, gains: PIDGains) -> dict[str, float]:
         ``crossover_rad_s``, ``phase_margin_deg``, ``gain_margin_db`` (inf if none),
         ``phase_crossover_rad_s``, ``stable`` (closed-loop poles), ``open_loop`` (C G),
         ``closed_loop`` (reference -> measured signal; with kd > 0 the derivative acts on the
-        measurement only, as in :mod:`eha_design.sim.graph`).
+        measurement only and the proportional term on ``b r - y`` with the setpoint weight
+        ``b = gains.setpoint_weight``, as in :mod:`eha_design.sim.graph`).
     """
     dt = plant.dt if plant.isdtime(strict=True) else 0.0
     c = controller_tf(gains, dt)
@@ -423,7 +556,8 @@ def loop_margins(plant, gains: PIDGains) -> dict[str, float]:
         gm, wpc = math.inf, math.nan
     loop = control.feedback(ol, 1)
     poles = loop.poles()
-    cl = _closed_derivative_on_measurement(g, gains, dt) if gains.kd else loop
+    two_dof = gains.kd or gains.setpoint_weight != 1.0
+    cl = _closed_derivative_on_measurement(g, gains, dt) if two_dof else loop
     stable = bool(np.all(np.abs(poles) < 1.0)) if dt else bool(np.all(poles.real < 0))
     return {
         "crossover_rad_s": float(wgc),
@@ -437,12 +571,13 @@ def loop_margins(plant, gains: PIDGains) -> dict[str, float]:
 
 
 def _closed_derivative_on_measurement(plant, gains: PIDGains, dt: float):
-    """Reference -> output with ``u = kp (r - y) + I + D(y)``, the derivative acting on the
-    measurement only (as :mod:`eha_design.sim.graph`): same loop, same poles as
-    ``feedback(C G, 1)``, no derivative kick on a reference step. The controller's states are
-    written out (integral, and the filtered derivative's memory) so the realisation is
-    minimal."""
+    """Reference -> output with ``u = kp (b r - y) + I + D(y)``, the derivative acting on the
+    measurement only and the proportional term on the setpoint-weighted error (as
+    :mod:`eha_design.sim.graph`): same loop, same poles as ``feedback(C G, 1)``, no derivative
+    kick on a reference step. The controller's states are written out (integral, and the
+    filtered derivative's memory)."""
     kp, ki, kd, tf = gains.kp, gains.ki, gains.kd, gains.tf
+    b = gains.setpoint_weight
     if dt:
         # states [I, y_prev, D_prev]: I+ = I + ki dt (r - y), D = (tf D_prev - kd (y - y_prev))
         # / (tf + dt), u = kp (r - y) + I + D
@@ -451,14 +586,18 @@ def _closed_derivative_on_measurement(plant, gains: PIDGains, dt: float):
         Br = np.array([[ki * dt], [0.0], [0.0]])
         By = np.array([[-ki * dt], [1.0], [-kd * a]])
         Cc = np.array([[1.0, kd * a, tf * a]])
-        Dr, Dy = kp, -kp - kd * a
-    else:
+        Dr, Dy = kp * b, -kp - kd * a
+    elif kd:
         # states [I, q]: q' = (y - q)/tf, D = -(kd/tf)(y - q) = -kd s/(tf s + 1) y
         Ac = np.array([[0.0, 0], [0, -1.0 / tf]])
         Br = np.array([[ki], [0.0]])
         By = np.array([[-ki], [1.0 / tf]])
         Cc = np.array([[1.0, kd / tf]])
-        Dr, Dy = kp, -kp - kd / tf
+        Dr, Dy = kp * b, -kp - kd / tf
+    else:
+        # state [I]: I' = ki (r - y)
+        Ac, Br, By, Cc = np.zeros((1, 1)), np.array([[ki]]), np.array([[-ki]]), np.ones((1, 1))
+        Dr, Dy = kp * b, -kp
     p = control.ss(plant)
     if np.any(p.D):
         raise DesignError("internal: the plant of a PID loop must be strictly proper")
