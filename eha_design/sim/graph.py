@@ -352,8 +352,12 @@ class _Parts:
             drift = drift - cm[3] * z3 - cm[2] * x[1] - cm[1] * x[0]
         return ca.vertcat(x[0], x[1], z3, drift)
 
-    def sample(self, xc, ref, noise, g, cm, aux, Ts, p=None, fl=None):
-        """Controller update at t_k: (u_hold, y_k, u_obs, new discrete states, outputs)."""
+    def sample(self, xc, ref, noise, g, cm, aux, Ts, p=None, fl=None, du_plant=0):
+        """Controller update at t_k: (u_hold, y_k, u_obs, new discrete states, outputs).
+
+        ``du_plant``: what is added to u* on the plant side (``build_step(loop_input=True)``); the
+        PID's drive anti-windup reads the drive's state for the command the drive receives.
+        """
         s = self.s
         x = xc[0:5]
         y = (xc[IDX["filter_y"]] if s.filtered else x[0]) + (0 if s.filtered else noise)
@@ -399,7 +403,8 @@ class _Parts:
             # = 1) while the drive cannot follow u* (current reference at its limit, voltage at
             # the bus), and the error would drive it further into that limit.
             e = ref[0] - y
-            v_s = kg["speed_kp"] * (u - x[3]) + xc[IDX["speed_integral"]]
+            # the drive's current reference (its saturation status) for the command it gets
+            v_s = kg["speed_kp"] * (u + du_plant - x[3]) + xc[IDX["speed_integral"]]
             v_c = (kg["current_kp"] * (_clip(v_s, aux[AUX["current_limit"]]) - x[4])
                    + xc[IDX["current_integral"]])
             drive = ca.logic_or(
@@ -505,8 +510,9 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
     ez = ca.SX.sym("eso_zoh", 24)
     Ts = float(sample_time)
     h = Ts / n_sub
-    u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl)
     du = ca.SX.sym("du_star")
+    u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl,
+                                                du if loop_input else 0)
     held = ca.vertcat(u_hold + du if loop_input else u_hold, y, u_obs, fl, noise)
     c = xc[:N_PLANT_LOOP]
     v_peak = ca.SX(0)
