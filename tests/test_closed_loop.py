@@ -162,7 +162,10 @@ def perturbed_runs_settle(model, design, controller, *, duration=3.0,
             x = np.r_[prep.xc0[0], X[0]]
             if not np.isfinite(X).all():
                 return False
-            if x.min() < -1e-6 or x.max() > model.cylinder.stroke + 1e-6:
+            # within the stroke to 0.1 % of it: the runs start on the retracted end, into
+            # which a hold command off by the gain error sinks by micrometres
+            tol = 1e-3 * model.cylinder.stroke
+            if x.min() < -tol or x.max() > model.cylinder.stroke + tol:
                 return False
             if not math.isfinite(settling_time_last_entry(t, x, target, band=0.01)):
                 return False
@@ -214,12 +217,6 @@ def test_check_passes_exactly_the_designs_whose_runs_settle_in_the_stroke(model_
             continue
         ok, loop, _ = _loop_verdict(model, design, controller)
         truth = perturbed_runs_settle(model, design, controller)
-        if label == "default" and design.law == "cascade" and ok and not truth:
-            # KNOWN GAP (issue 10/11 left open, NOTES.md): the cascade law is not offset-free
-            # under a gain error at the plant input (x0.9 already leaves 0.4 mm on a 15 mm
-            # step; x0.75 / x1.5 run away), which the linear margins (Ms 1.72) do not reveal;
-            # the check passes it. Recorded here so that fixing either side shows up.
-            continue
         seen.add(ok)
         assert ok == truth, (model_name, controller, label, [
             (r.name, r.value, r.detail) for r in failures(loop)])
