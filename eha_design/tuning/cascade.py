@@ -118,6 +118,9 @@ class LoopTarget:
 class CascadeTargets:
     """Targets of the three loops and the sampling of the outer loop.
 
+    These defaults hold the 1-DOF position PI the reproduction study runs as the paper's PID;
+    the default design's targets (:func:`eha_design.tuning.defaults.default_targets`) derive
+    the crossovers from the model and use the 2-DOF PI (structure ``"pi2dof"``) instead.
     The defaults (wang2021 numbers measured with ``tune_cascade(load_model("wang2021"))``):
 
     * current loop wc = 2500 rad/s, PM 60 deg: 17x the electrical pole R/L = 150 rad/s; kp =
