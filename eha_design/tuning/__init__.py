@@ -12,7 +12,7 @@ Examples
 >>> from eha_design.tuning import tune_cascade
 >>> t = tune_cascade(load_model("wang2021"))
 >>> sorted(t.to_dict()["current"])[:3]
-['bandwidth_rad_s', 'crossover_rad_s', 'error_unit']
+['anti_windup', 'bandwidth_rad_s', 'crossover_rad_s']
 """
 
 import importlib
