@@ -60,6 +60,8 @@ import inspect
 import math
 import time as _time
 import warnings
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from functools import cache
 
@@ -73,7 +75,7 @@ from ..controller.design import Design
 from ..controller.laws import controller_coefficients, model_coefficients
 from ..diskcache import cached
 from ..errors import DesignError, ParameterError, SimulationError
-from ..model.params import Model
+from ..model.params import Model, ModelArrays
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
 from .backend import resolve as resolve_backend
@@ -222,24 +224,29 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
             raise ParameterError(f"initial_state must be 5 finite numbers [x, v, dp, omega, i]; "
                                  f"received {plant_state!r}")
         U0 = model.motor.resistance * xp[4] + model.motor.back_emf_constant * xp[3]
-    xc = np.zeros(N_STATE)
-    xc[:5] = xp
-    xc[IDX["speed_integral"]] = xp[4]
-    xc[IDX["current_integral"]] = U0
-    xc[IDX["filter_y"]] = xp[0]
-    g3, A1 = cm[0], cm[1]
+    # ``...``: one state (N_STATE,) or, of a ModelArrays, one row per variant (B, N_STATE)
+    xc = np.zeros((N_STATE,) if isinstance(model, Model) else (model.size, N_STATE))
+    xc[..., :5] = xp
+    xc[..., IDX["speed_integral"]] = xp[..., 4]
+    xc[..., IDX["current_integral"]] = U0
+    xc[..., IDX["filter_y"]] = xp[..., 0]
+    g3, A1 = cm[..., 0], cm[..., 1]
     variant = design.observer.variant
-    fd0 = -g3 * xp[3] - (A1 * xp[0] if variant == "model" else 0.0)
-    xc[IDX["zh1"]:IDX["zh4"] + 1] = [xp[0], xp[1], 0.0, fd0]
+    fd0 = -g3 * xp[..., 3] - (A1 * xp[..., 0] if variant == "model" else 0.0)
+    xc[..., IDX["zh1"]] = xp[..., 0]
+    xc[..., IDX["zh1"] + 1] = xp[..., 1]
+    xc[..., IDX["zh1"] + 2] = 0.0
+    xc[..., IDX["zh4"]] = fd0
     if controller == "pid" and design.position_loop.ki > 0:
         # u* = kp (b r - y) + I holds the motor speed at rest with r = y = x0
         pl = design.position_loop
-        xc[IDX["position_integral"]] = xp[3] + pl.kp * (1.0 - pl.setpoint_weight) * xp[0]
+        xc[..., IDX["position_integral"]] = (xp[..., 3]
+                                             + pl.kp * (1.0 - pl.setpoint_weight) * xp[..., 0])
     # the cascade law's Kalman estimate starts at the same rest state, holding the force
-    xc[KF][:N_PLANT_LOOP] = xc[:N_PLANT_LOOP]
-    xc[IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
-    xc[IDX["previous_measurement"]] = xp[0]
-    xc[IDX["previous_u_star"]] = xp[3]
+    xc[..., KF][..., :N_PLANT_LOOP] = xc[..., :N_PLANT_LOOP]
+    xc[..., IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
+    xc[..., IDX["previous_measurement"]] = xp[..., 0]
+    xc[..., IDX["previous_u_star"]] = xp[..., 3]
     return xc
 
 
@@ -481,15 +488,18 @@ def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction) 
         raise ParameterError(f"friction velocities must be > 0 m/s; received stribeck_velocity="
                              f"{vs!r}, regularisation_velocity={veps!r}")
     wlim = m.bus_voltage / m.back_emf_constant if speed_limit is None else float(speed_limit)
-    if not wlim > 0:
+    if not np.all(wlim > 0):
         raise ParameterError(f"speed_limit must be > 0 rad/s; received {speed_limit!r}")
     rate = math.inf if speed_rate_limit is None else float(speed_rate_limit)
     if not rate > 0:
         raise ParameterError(f"speed_rate_limit must be > 0 rad/s^2; received "
                              f"{speed_rate_limit!r}")
-    return np.array([m.bus_voltage, m.current_limit, wlim, rate,
-                     2 * math.pi * max(design.feedback_filter_hz, 1e-9),
-                     model.load.static_friction, fc, fs, vs, veps, 0.0])
+    vals = [m.bus_voltage, m.current_limit, wlim, rate,
+            2 * math.pi * max(design.feedback_filter_hz, 1e-9),
+            model.load.static_friction, fc, fs, vs, veps, 0.0]
+    if isinstance(model, Model):
+        return np.array(vals)
+    return np.stack(np.broadcast_arrays(*vals, np.zeros(model.size)), axis=-1)[:, :-1]
 
 
 def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
@@ -545,6 +555,62 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
             raise ParameterError(f"noise_std must be >= 0 m; received {noise_std!r}")
         nz = np.random.default_rng(seed).normal(0.0, noise_std, K + 1) if noise_std > 0 \
             else np.zeros(K + 1)
+    opts = dict(x0=x0, plant_state=plant_state, n_sub=n_sub, law=law,
+                observer_input=observer_input, feedback_filter=feedback_filter,
+                friction=friction, speed_limit=speed_limit, speed_rate_limit=speed_rate_limit,
+                controller_model=controller_model, estimates=estimates)
+    structure, p, cm, xc0, aux, gains = _plant_inputs(model, controller, design, float(fl[0]),
+                                                      **opts)
+    options = dict(design=design, load=load, x0=x0, plant_state=plant_state,
+                   observer_input=observer_input, friction=friction, speed_limit=speed_limit,
+                   speed_rate_limit=speed_rate_limit)
+    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p, gains, cm, aux, options)
+
+
+#: The per-plant inputs of recent :func:`prepare` calls (:func:`_plant_inputs`), keyed by the
+#: identity of the model objects (frozen: their values cannot change; a weak reference checks
+#: that the object is still the one keyed) and by the design and options they depend on.
+_PLANT_MEMO: OrderedDict[tuple, tuple] = OrderedDict()
+#: Entries of :data:`_PLANT_MEMO` (least recently used dropped first).
+PLANT_MEMO_SIZE = 64
+
+
+def _plant_inputs(model: Model, controller: str, design: Design, F_L0: float, **opts):
+    """``(structure, p, cm, xc0, aux, gains)`` of :func:`prepare`: what depends on the plant,
+    the design and the run options but not on the reference, the duration or the noise.
+
+    Memoised (:data:`_PLANT_MEMO`): a loop of runs on one model and design (other references,
+    durations, loads with the same initial value) computes them once; each call gets its
+    own copies.
+    """
+    cmodel = opts["controller_model"]
+    try:
+        ps, fr = opts["plant_state"], opts["friction"]
+        key = (id(model), id(cmodel), design, controller, F_L0,
+               None if ps is None else tuple(np.asarray(ps, dtype=float).ravel().tolist()),
+               None if fr is None else tuple(sorted(dict(fr).items())),
+               *((k, v) for k, v in opts.items()
+                 if k not in ("plant_state", "friction", "controller_model")))
+        hash(key)
+    except (TypeError, ValueError):  # an input the computation itself will refuse or cannot key
+        key = None
+    hit = _PLANT_MEMO.get(key) if key is not None else None
+    if hit is not None and hit[0]() is model and (cmodel is None or hit[1]() is cmodel):
+        _PLANT_MEMO.move_to_end(key)
+        structure, *arrays = hit[2]
+        return (dict(structure), *(a.copy() for a in arrays))
+    out = _compute_plant_inputs(model, controller, design, F_L0, **opts)
+    if key is not None:
+        _PLANT_MEMO[key] = (weakref.ref(model), None if cmodel is None else weakref.ref(cmodel),
+                            (dict(out[0]), *(a.copy() for a in out[1:])))
+        while len(_PLANT_MEMO) > PLANT_MEMO_SIZE:
+            _PLANT_MEMO.popitem(last=False)
+    return out
+
+
+def _compute_plant_inputs(model: Model, controller: str, design: Design, F_L0: float, *, x0,
+                          plant_state, n_sub, law, observer_input, feedback_filter, friction,
+                          speed_limit, speed_rate_limit, controller_model, estimates):
     p = parameter_vector(model)
     if law is None:  # the design's law for SMC / DV-SMC
         law = design.law if controller in ("smc", "dvsmc") else "continuous"
@@ -572,35 +638,42 @@ def prepare(model: Model, controller: str = "dvsmc", reference=0.05, duration: f
         cascade_data = _cascade_data(model if controller_model is None else controller_model,
                                      design, controller, filtered=structure["filtered"])
     graph.Structure(controller, **structure)  # validates
-    xc0 = initial_state(model, controller, design, x0=x0, F_L0=float(fl[0]), cm=cm,
+    xc0 = initial_state(model, controller, design, x0=x0, F_L0=F_L0, cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
     aux = _aux(model, design, speed_limit, speed_rate_limit, friction)
-    _check_friction(model, aux, Ts / structure["n_sub"], friction)
-    options = dict(design=design, load=load, x0=x0, plant_state=plant_state,
-                   observer_input=observer_input, friction=friction, speed_limit=speed_limit,
-                   speed_rate_limit=speed_rate_limit)
-    return Prepared(controller, structure, Ts, t, xc0, ref, fl, nz, p,
-                    gain_vector(design, controller, cm, law=law, cascade_data=cascade_data),
-                    cm, aux, options)
+    _check_friction(model, aux, design.sample_time / structure["n_sub"], friction)
+    gains = gain_vector(design, controller, cm, law=law, cascade_data=cascade_data)
+    return structure, p, cm, xc0, aux, gains
 
 
 def _load_samples(model: Model, load, t: np.ndarray) -> np.ndarray:
-    """The load force FL [N] at the samples ``t`` (default the model's constant load)."""
-    load_profile = as_profile(model.load.force if load is None else load, name="load",
-                              initial=model.load.force)
-    if load is not None and isinstance(load, int | float) and not isinstance(load, bool):
-        load_profile = Constant(float(load))
-    return load_profile.value(t)
+    """The load force FL [N] at the samples ``t`` (default the model's constant load); of a
+    :class:`~eha_design.model.params.ModelArrays` whose load force varies, one row per
+    variant ``(B, len(t))`` unless ``load`` is a number (the same for all)."""
+    force = model.load.force
+    numeric = isinstance(load, int | float) and not isinstance(load, bool)
+    if np.ndim(force) and not numeric:
+        if load is None:  # a constant: the same numbers as Step(force).value(t)
+            return np.repeat(force[:, None], t.size, axis=1)
+        return np.array([as_profile(load, name="load", initial=float(f)).value(t)
+                         for f in force])
+    if numeric:
+        as_profile(load, name="load")  # validated (and worded) as any load
+        return Constant(float(load)).value(t)
+    return as_profile(force if load is None else load, name="load", initial=force).value(t)
 
 
 def _check_friction(model: Model, aux: np.ndarray, h: float, friction) -> None:
     if friction:
-        slope = aux[7] / aux[9]
-        if slope * h / model.load.mass > 2.5:
+        slope = aux[..., 7] / aux[..., 9]
+        stiff = slope * h / model.load.mass
+        if np.any(stiff > 2.5):
+            k = np.unravel_index(np.argmax(stiff), np.shape(stiff))  # the worst variant
+            mass = np.broadcast_to(model.load.mass, np.shape(stiff))[k]
             raise ParameterError(
                 f"friction regularisation too stiff for RK4 with h = {h:g} s: static/v_eps = "
-                f"{slope:g} N/(m/s) needs regularisation_velocity >= "
-                f"{aux[7] * h / (2.5 * model.load.mass):.3g} m/s or more substeps")
+                f"{np.asarray(slope)[k]:g} N/(m/s) needs regularisation_velocity >= "
+                f"{np.asarray(aux[..., 7])[k] * h / (2.5 * mass):.3g} m/s or more substeps")
 
 
 def prepare_variant(prep: Prepared, model: Model) -> Prepared:
@@ -614,6 +687,12 @@ def prepare_variant(prep: Prepared, model: Model) -> Prepared:
     ``prep``, at a fraction of its cost (no reference sampling, no gain computation), which
     is what batches and sweeps of plant variations need.
 
+    ``model`` may be a :class:`~eha_design.model.params.ModelArrays` of ``B`` variants: then
+    ``xc0``, ``p`` and ``aux`` have one row per variant (and ``F_L`` too if the load force
+    varies), the numbers of each row those of the variant's :class:`Model` (the same
+    arithmetic, elementwise), ready for :meth:`~eha_design.sim.engine.CompiledRollout.run`.
+    Its values must have passed :meth:`~eha_design.model.params.ModelArrays.first_invalid`.
+
     Raises
     ------
     ParameterError
@@ -624,11 +703,14 @@ def prepare_variant(prep: Prepared, model: Model) -> Prepared:
     if not o:
         raise ParameterError("prepare_variant needs a Prepared made by prepare()")
     design = o["design"]
-    if not 0.0 <= o["x0"] <= model.cylinder.stroke:
-        raise ParameterError(f"x0 must lie in the stroke [0, {model.cylinder.stroke}] m; "
-                             f"received {o['x0']!r}")
+    stroke = model.cylinder.stroke
+    if not 0.0 <= o["x0"] <= np.min(stroke):
+        k = int(np.argmin(stroke))
+        raise ParameterError(f"x0 must lie in the stroke [0, {np.ravel(stroke)[k]}] m"
+                             f"{f' (variant {k})' if np.ndim(stroke) else ''}; received "
+                             f"{o['x0']!r}")
     fl = _load_samples(model, o["load"], prep.time)
-    xc0 = initial_state(model, prep.controller, design, x0=o["x0"], F_L0=float(fl[0]),
+    xc0 = initial_state(model, prep.controller, design, x0=o["x0"], F_L0=fl[..., 0],
                         cm=prep.cm, plant_state=o["plant_state"],
                         observer_input=o["observer_input"])
     aux = _aux(model, design, o["speed_limit"], o["speed_rate_limit"], o["friction"])
@@ -857,37 +939,43 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
     check_options("simulate_batch", options)
     models = [model] if models is None else list(models)
     if options.get("controller_model") is not None:
-        # one controller's model for every run: only the per-plant inputs differ
+        # one controller's model for every run: only the per-plant inputs differ, prepared
+        # for all runs at once as arrays (the numbers of prepare_variant on each model)
         first = prepare(models[0], controller, reference, duration, design, **options)
-        preps = [first] + [prepare_variant(first, m) for m in models[1:]]
+        var = (prepare_variant(first, ModelArrays.from_models(models[0], models))
+               if len(models) > 1 else first)
+        per_run = {name: getattr(var, name) for name in ("xc0", "F_L", "p", "aux", "cm")}
+        n_runs = len(models)
     else:  # each run's controller knows its own plant
         preps = [prepare(m, controller, reference, duration, design, **options) for m in models]
-    B = max(len(preps), 1 if gains is None else len(gains))
-    if len(preps) not in (1, B):
-        raise ParameterError(f"models ({len(preps)}) and gains ({B}) must have the same count")
-    g = np.array([preps[0].gains] * B if gains is None else gains, dtype=float)
-    if g.shape != (B, preps[0].gains.size):
-        raise ParameterError(f"gains must have shape ({B}, {preps[0].gains.size}); received "
+        first, n_runs = preps[0], len(preps)
+        per_run = {name: (np.array([getattr(q, name) for q in preps]) if n_runs > 1
+                          else getattr(first, name)) for name in ("xc0", "F_L", "p", "aux", "cm")}
+    B = max(n_runs, 1 if gains is None else len(gains))
+    if n_runs not in (1, B):
+        raise ParameterError(f"models ({n_runs}) and gains ({B}) must have the same count")
+    g = np.array([first.gains] * B if gains is None else gains, dtype=float)
+    if g.shape != (B, first.gains.size):
+        raise ParameterError(f"gains must have shape ({B}, {first.gains.size}); received "
                              f"{g.shape}")
-    stack = (lambda f: np.array([f(p) for p in preps])) if len(preps) > 1 else \
-        (lambda f: f(preps[0]))
-    runner = preps[0].runner()
-    X, O, _ = runner.run(stack(lambda p: p.xc0), preps[0].ref, stack(lambda p: p.F_L),
-                         preps[0].noise, stack(lambda p: p.p), g, stack(lambda p: p.cm),
-                         stack(lambda p: p.aux),
+    runner = first.runner()
+    X, O, _ = runner.run(per_run["xc0"], first.ref, per_run["F_L"], first.noise, per_run["p"],
+                         g, per_run["cm"], per_run["aux"],
                          threads=engine.default_threads() if threads is None else threads)
-    xc0 = stack(lambda p: p.xc0)
-    xc0 = np.broadcast_to(xc0, (B, N_STATE))
+    xc0 = np.broadcast_to(per_run["xc0"], (B, N_STATE))
     X = np.concatenate([xc0[:, None, :], X[:, :-1]], axis=1)
     if raw:
-        return preps[0].time, X, O
+        return first.time, X, O
 
     def build(k: int) -> SimResult:
-        prep = dataclasses.replace(preps[k if len(preps) > 1 else 0], gains=g[k])
+        # run k's own inputs: a row of each per-run array (a shared input as it is)
+        rows = {name: (a[k] if a.ndim > getattr(first, name).ndim else a)
+                for name, a in per_run.items()}
+        prep = dataclasses.replace(first, gains=g[k], **rows)
         # assemble reads the states after each sample but the last: X[k] shifted by one
         after = np.vstack([X[k, 1:], X[k, -1:]])
         return assemble(models[k if len(models) > 1 else 0], design, prep, after, O[k],
                         on_divergence="return")
 
-    return BatchResult(preps[0].time, X, O, build)
+    return BatchResult(first.time, X, O, build)
 
