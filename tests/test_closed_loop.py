@@ -138,7 +138,8 @@ def fast_model(tmp_path_factory):
 def perturbed_runs_settle(model, design, controller, *, duration=3.0,
                           fractions=cl.STEP_FRACTIONS):
     """The truth the check must predict, from nonlinear runs only: every stroke-relative step
-    settles (last entry ±1 % within ``duration``) inside the stroke, nominally and with what
+    settles (last entry ±1 % within ``duration``, no limit cycle over the last 10 % of it)
+    inside the stroke, nominally and with what
     the stated limits promise to tolerate at the plant input: a gain of 0.75 or 1.5 (inside
     (2/3, 2), the range Ms <= 2 guarantees) and one extra sample of delay."""
     Ts = design.sample_time
@@ -168,6 +169,12 @@ def perturbed_runs_settle(model, design, controller, *, duration=3.0,
             if x.min() < -tol or x.max() > model.cylinder.stroke + tol:
                 return False
             if not math.isfinite(settling_time_last_entry(t, x, target, band=0.01)):
+                return False
+            # and no limit cycle inside the ±1 % band: over the last 10 % of the run the
+            # motion beyond a monotone creep (peak to peak less the net change) stays below a
+            # tenth of the band
+            tail = x[int(0.9 * len(x)):]
+            if np.ptp(tail) - abs(tail[-1] - tail[0]) > 0.1 * 0.01 * target:
                 return False
     return True
 

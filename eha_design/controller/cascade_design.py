@@ -55,6 +55,15 @@ from .cascade_law import (
 )
 from .zoh import zoh
 
+#: Default standard deviation of the measured current, as a fraction of the current limit [-].
+#: Measured (the +60 % load step while holding half the stroke, as in
+#: benchmarks/bench_robustness.py): a filter that trusts the current to a 10-bit quantisation
+#: (0.056 % of the limit) reacts to a load step later: aerospace_fcs_20kn deviated 0.42 mm
+#: against 0.15 mm with this class, wang2021 2.00 against 1.85 mm; under a plant-input gain
+#: of 1.5 the aerospace 5 % step dipped 0.9 mm below its start, with this class not at all
+#: (`eha-design check aerospace_fcs_20kn`). Ms falls slightly on every shipped model.
+CURRENT_NOISE_FRACTION = 0.005
+
 #: The Kalman states held constant by the model (random walks of the process noise).
 DISTURBANCES = ("force", "flow", "command_offset")
 
@@ -204,9 +213,10 @@ def noise_levels(model, design) -> tuple[float, float, float]:
     [A])`` from the design's Kalman block, or from the model's ranges when it has none.
 
     The defaults are stated sensor classes, scaled by the actuator: a 16-bit position sensor over
-    the stroke, a 12-bit speed measurement over the no-load speed ``U_bus/Ke`` and a 10-bit
-    current measurement over the current limit, each quantisation step ``q`` giving a
-    standard deviation ``q / sqrt(12)``.
+    the stroke and a 12-bit speed measurement over the no-load speed ``U_bus/Ke``, each
+    quantisation step ``q`` giving a standard deviation ``q / sqrt(12)``; the current as a PWM
+    drive measures it, with ripple and commutation noise well above its converter's
+    quantisation: :data:`CURRENT_NOISE_FRACTION` of the current limit.
     """
     kb = getattr(design, "cascade", None)
     if kb is not None and kb.position_noise:
@@ -214,7 +224,7 @@ def noise_levels(model, design) -> tuple[float, float, float]:
     m = model.motor
     return (model.cylinder.stroke / 2**16 / math.sqrt(12),
             m.bus_voltage / m.back_emf_constant / 2**12 / math.sqrt(12),
-            2 * m.current_limit / 2**10 / math.sqrt(12))
+            CURRENT_NOISE_FRACTION * m.current_limit)
 
 
 @dataclass(frozen=True)

@@ -612,6 +612,16 @@ class PerturbedRun:
     settling_time_s: float
     finite: bool
     within_stroke: bool
+    #: oscillation over the last 10 % of the run [m]: peak to peak less the net change (a
+    #: limit cycle inside the band; a monotone creep gives 0)
+    tail_ptp_m: float = math.nan
+    #: the settling band [fraction of the step]
+    band: float = 0.01
+
+    @property
+    def still(self) -> bool:
+        """Whether the oscillation over the last 10 % of the run is below a tenth of the band."""
+        return bool(self.tail_ptp_m <= 0.1 * self.band * abs(self.target_m))
 
     def to_dict(self) -> dict:
         ts = self.settling_time_s
@@ -619,7 +629,9 @@ class PerturbedRun:
                 "target_m": self.target_m, "duration_s": self.duration_s,
                 "settle_by_s": self.settle_by_s,
                 "settling_time_s": ts if math.isfinite(ts) else str(ts),
-                "finite": self.finite, "within_stroke": self.within_stroke}
+                "finite": self.finite, "within_stroke": self.within_stroke,
+                "tail_ptp_m": self.tail_ptp_m if math.isfinite(self.tail_ptp_m) else
+                str(self.tail_ptp_m), "still": self.still}
 
 
 #: How far [fraction of the stroke] a perturbed run may pass an end of the stroke: the runs
@@ -679,8 +691,10 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
                                      and x.max() <= stroke + stroke_tolerance)
             ts = (settling_time_last_entry(t, x, target, band=lim.settle_band,
                                            step=target - float(x[0])) if finite else math.inf)
+            end = x[int(0.9 * x.size):]
+            tail = float(np.ptp(end) - abs(end[-1] - end[0])) if finite else math.inf
             out.append(PerturbedRun(label, float(fr), target, float(t[-1]), settle_by,
-                                    float(ts), finite, inside))
+                                    float(ts), finite, inside, tail, band=lim.settle_band))
     return out
 
 
@@ -758,12 +772,16 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
             robust = perturbed_runs(model, design, c, fractions=fractions, limits=limits)
             d["robustness_runs"] = [r.to_dict() for r in robust]
             for r in robust:
-                ok = r.finite and r.within_stroke and r.settling_time_s <= r.duration_s
+                ok = (r.finite and r.within_stroke and r.settling_time_s <= r.duration_s
+                      and r.still)
                 out.append(CheckResult(
                     f"{tag}: {r.fraction * 100:g} % step with {r.case} settles within the "
                     f"stroke in its {r.duration_s:.3g} s run", r.settling_time_s, ok,
                     ("the state diverged" if not r.finite else
                      "left the stroke" if not r.within_stroke else
+                     f"a limit cycle: {r.tail_ptp_m * 1e3:.3g} mm of oscillation over the last "
+                     f"10 % of the run; limit {0.1 * r.band * abs(r.target_m) * 1e3:.3g} mm"
+                     if r.settling_time_s <= r.duration_s and not r.still else
                      f"settling time {r.settling_time_s:.4g} s; limit {r.duration_s:.4g} s")
                     + " (what Ms and the delay margin promise to tolerate)"))
         d["runs"] = [s.to_dict() for s in steps]
