@@ -16,12 +16,20 @@ with that section, or from the defaults; command-line flags override it
     load = 5000.0               # N, load force (default: the model's load.force)
     n_sub = 5                   # RK4 substeps per sample inside the NLP; default: from the
                                 # fastest mode of the continuous part (scenarios.nlp_substeps)
-    law = "continuous"          # "continuous" | "sampled" (the DV-SMC law variant)
+    law = "cascade"             # "cascade" (the default design's law: the law's gains and
+                                # lambda by IPOPT, the Kalman disturbance rate on a grid,
+                                # eha_design.optimise.cascade) | "continuous" | "sampled" (the
+                                # paper's laws with the ESO, from tuning.defaults.paper_design);
+                                # default: the starting design's law
     starts = 4                  # multistart, at most: the design's gains, then the
                                 # (starts - 1) best of 10 (starts - 1) seeded Latin-hypercube
+                                # points (default 4 for the paper laws; 1 for the cascade law,
+                                # whose start is the tuned default design and whose outer
+                                # stage adds one more solve)
                                 # points, run in order until one passes every re-check
     seed = 0
-    max_iter = 60               # IPOPT iterations per start
+    max_iter = 60               # IPOPT iterations per start (default 60 for the paper laws,
+                                # 30 for the cascade law: eha_design.optimise.cascade)
     tol = 1e-6                  # IPOPT tolerance (on the scaled problem)
     fix = []                    # decision variables held at the design's value
     eso_placement = "design"    # omega0 -> ESO gains as design.observer.placement: "base"
@@ -81,8 +89,10 @@ with that section, or from the defaults; command-line flags override it
 
     [optimise.smoothing]        # smooth stand-ins for |e| and max in the cost only
     abs_eps = 1e-3              # |e| ~ sqrt(e^2 + (abs_eps*step)^2) - abs_eps*step
+                                # (default 1e-3 for the paper laws, 1e-4 for the cascade law)
     ks_rho = 1000.0             # max(0, y_1..y_K) ~ ln(1 + sum exp(rho y_k)) / rho (KS;
-                                # above the max by <= ln(K+1)/rho of the step)
+                                # above the max by <= ln(K+1)/rho of the step; default 1000
+                                # for the paper laws, 1e5 for the cascade law)
 
     [optimise.robust]           # plant variations (relative +- ranges); --robust enables
     enabled = false
@@ -118,6 +128,7 @@ from ..validate import number as _number
 
 __all__ = [
     "BASELINES",
+    "CASCADE_VARIABLES",
     "CONTROLLERS",
     "DEFAULT_BOUNDS",
     "LAWS",
@@ -133,6 +144,7 @@ __all__ = [
     "Robust",
     "Sine",
     "SineScenario",
+    "SMOOTHING_DEFAULTS",
     "Smoothing",
     "Stability",
     "Weights",
@@ -145,11 +157,17 @@ VARIABLES = {
     "dvsmc": ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "omega0"),
     "smc": ("omega_n", "xi", "epsilon", "phi", "omega0"),
 }
+#: Decision variables of the cascade law (eha_design.optimise.cascade): the surface and
+#: reaching gains and the move penalty lambda (its Kalman filter is the outer stage).
+CASCADE_VARIABLES = {
+    "dvsmc": ("omega_n", "xi_min", "xi_max", "delta", "epsilon", "phi", "move_weight"),
+    "smc": ("omega_n", "xi", "epsilon", "phi", "move_weight"),
+}
 #: How each variable is scaled to [0, 1]: "log" (spans decades) or "lin".
 SCALE = {"omega_n": "log", "xi_min": "lin", "xi_max": "lin", "xi": "lin", "delta": "log",
-         "epsilon": "log", "phi": "log", "omega0": "log"}
+         "epsilon": "log", "phi": "log", "omega0": "log", "move_weight": "lin"}
 UNITS = {"omega_n": "rad/s", "xi_min": "-", "xi_max": "-", "xi": "-", "delta": "1/m^2",
-         "epsilon": "m/s^3", "phi": "m/s^2", "omega0": "rad/s"}
+         "epsilon": "m/s^3", "phi": "m/s^2", "omega0": "rad/s", "move_weight": "-"}
 DEFAULT_BOUNDS = {"omega_n": (3.0, 60.0), "xi_min": (0.0, 1.5), "xi_max": (0.0, 1.5),
                   "xi": (0.05, 2.0), "delta": (1e2, 1e8), "epsilon": (1e-2, 1e4),
                   "phi": (1e-3, 50.0), "omega0": (10.0, 150.0)}
@@ -157,7 +175,7 @@ DEFAULT_BOUNDS = {"omega_n": (3.0, 60.0), "xi_min": (0.0, 1.5), "xi_max": (0.0, 
 ROBUST_KEYS = {"bulk_modulus": "cylinder.bulk_modulus", "mass": "load.mass",
                "leakage": "cylinder.leakage", "load": "load.force"}
 BASELINES = ("none", "differential-evolution", "nelder-mead")
-LAWS = (Law.CONTINUOUS.value, Law.SAMPLED.value)
+LAWS = (Law.CASCADE.value, Law.CONTINUOUS.value, Law.SAMPLED.value)
 
 
 def _steps(where: str, value: Any, what: str) -> tuple[float, ...]:
@@ -264,15 +282,33 @@ class Limits:
 
 @dataclass(frozen=True)
 class Smoothing:
-    """Smooth stand-ins for ``|e|`` and ``max`` in the cost (the closed loop is not smoothed)."""
+    """Smooth stand-ins for ``|e|`` and ``max`` in the cost (the closed loop is not smoothed);
+    None: the law's default (:meth:`resolved`)."""
 
-    abs_eps: float = 1e-3
-    ks_rho: float = 1000.0
+    abs_eps: float | None = None
+    ks_rho: float | None = None
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, _number(f"optimise.smoothing.{f.name}",
-                                                     getattr(self, f.name), positive=True))
+            if getattr(self, f.name) is not None:
+                object.__setattr__(self, f.name, _number(f"optimise.smoothing.{f.name}",
+                                                         getattr(self, f.name), positive=True))
+
+    def resolved(self, law: str | None) -> tuple[float, float]:
+        """``(abs_eps, ks_rho)``: the configured values, else the law's defaults
+        (:data:`SMOOTHING_DEFAULTS`)."""
+        eps, rho = SMOOTHING_DEFAULTS["cascade" if law in (None, "cascade") else "paper"]
+        return (eps if self.abs_eps is None else self.abs_eps,
+                rho if self.ks_rho is None else self.ks_rho)
+
+
+#: Default ``(abs_eps, ks_rho)`` of the cost's smoothing per law. The cascade law's cost is
+#: normalised over the re-check's three horizons (eha_design.optimise.cascade), about ten
+#: times smaller than the paper laws', and its steps end settled just below the target: the
+#: KS overshoot then adds about ln(settled samples) / ks_rho (at 1000: 0.0046 of the step on
+#: aerospace_fcs_20kn, more than its whole true cost 0.0043), and rewards designs that stay
+#: further below the target. 1e5 makes that 5e-5; |e| smoothed within 1e-4 of the step.
+SMOOTHING_DEFAULTS = {"paper": (1e-3, 1000.0), "cascade": (1e-4, 1e5)}
 
 
 @dataclass(frozen=True)
@@ -320,10 +356,10 @@ class OptimiseConfig:
     load: float | None = None
     sine: SineScenario | None = None
     n_sub: int | None = None
-    law: str = "continuous"
-    starts: int = 4
+    law: str | None = None
+    starts: int | None = None
     seed: int = 0
-    max_iter: int = 60
+    max_iter: int | None = None
     tol: float = 1e-6
     fix: tuple[str, ...] = ()
     eso_placement: str = "design"
@@ -338,7 +374,8 @@ class OptimiseConfig:
 
     def __post_init__(self) -> None:
         _choice("optimise.controller", self.controller, CONTROLLERS)
-        _choice("optimise.law", self.law, LAWS)
+        if self.law is not None:
+            _choice("optimise.law", self.law, LAWS)
         _choice("optimise.baseline", self.baseline, BASELINES)
         _choice("optimise.eso_placement", self.eso_placement, ("design", "base", "error"))
         if self.horizon is not None:
@@ -361,15 +398,20 @@ class OptimiseConfig:
         if self.n_sub is not None:
             object.__setattr__(self, "n_sub", _integer("optimise.n_sub", self.n_sub, 1))
         for name, lo in (("starts", 1), ("max_iter", 1), ("baseline_evaluations", 1)):
+            if name in ("starts", "max_iter") and getattr(self, name) is None:
+                continue
             object.__setattr__(self, name, _integer(f"optimise.{name}", getattr(self, name), lo))
         object.__setattr__(self, "seed", _integer("optimise.seed", self.seed, 0))
         object.__setattr__(self, "tol", _number("optimise.tol", self.tol, positive=True))
-        names = VARIABLES[self.controller]
+        names = self.variables_for(self.law, fixed=False) if self.law is not None else tuple(
+            dict.fromkeys(VARIABLES[self.controller] + CASCADE_VARIABLES[self.controller]))
         fix = tuple(self.fix)
         for n in fix:
             _choice("optimise.fix[]", n, names)
-        if len(set(fix)) == len(names):
-            raise ParameterError("optimise.fix holds every decision variable; nothing to optimise")
+        for law in ((self.law,) if self.law is not None else ("cascade", "continuous")):
+            if set(self.variables_for(law, fixed=False)) <= set(fix):
+                raise ParameterError(f"optimise.fix holds every decision variable of the "
+                                     f"{law} law; nothing to optimise")
         object.__setattr__(self, "fix", fix)
         bounds = {}
         for n, b in dict(self.bounds).items():
@@ -382,19 +424,30 @@ class OptimiseConfig:
             if SCALE[n] == "log" and not lo > 0:
                 raise ParameterError(f"optimise.bounds.{n} low must be > 0 {UNITS[n]} (searched "
                                      f"on a log scale); received {b!r}")
+            if n == "move_weight" and lo < 0:
+                raise ParameterError(f"optimise.bounds.move_weight low must be >= 0 (a negative "
+                                     f"move penalty rewards moves); received {b!r}")
             if n in ("xi_min", "xi_max", "xi") and lo < 0:
                 raise ParameterError(f"optimise.bounds.{n} low must be >= 0 (negative damping "
                                      f"is not Hurwitz); received {b!r}")
             bounds[n] = (lo, hi)
         object.__setattr__(self, "bounds", bounds)
 
+    def variables_for(self, law: str | None, fixed: bool = True) -> tuple[str, ...]:
+        """The decision variables of ``law`` (None: "cascade", the default design's), minus
+        ``fix`` unless ``fixed`` is False."""
+        names = (CASCADE_VARIABLES if law in (None, "cascade") else VARIABLES)[self.controller]
+        return tuple(n for n in names if not fixed or n not in self.fix)
+
     @property
     def variables(self) -> tuple[str, ...]:
-        """The decision variables (the controller's, minus ``fix``)."""
-        return tuple(n for n in VARIABLES[self.controller] if n not in self.fix)
+        """The decision variables of the configured law (the controller's, minus ``fix``)."""
+        return self.variables_for(self.law)
 
     def bound(self, name: str) -> tuple[float, float]:
-        """``(low, high)`` of a decision variable [SI]."""
+        """``(low, high)`` of a paper-law decision variable [SI] (the cascade law's default
+        bounds are relative to its start design: :func:`eha_design.optimise.cascade.
+        cascade_bounds`)."""
         return self.bounds.get(name, DEFAULT_BOUNDS[name])
 
     def replace(self, **changes) -> OptimiseConfig:
@@ -412,7 +465,9 @@ class OptimiseConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-ready), every bound filled in."""
         d = dataclasses.asdict(self)
-        d["bounds"] = {n: list(self.bound(n)) for n in VARIABLES[self.controller]}
+        d["bounds"] = ({n: list(self.bound(n)) for n in VARIABLES[self.controller]}
+                       if self.law in ("continuous", "sampled") else
+                       {n: list(b) for n, b in self.bounds.items()})
         d["steps"] = None if self.steps is None else list(self.steps)
         d["step_fractions"] = list(self.step_fractions)
         d["fix"] = list(self.fix)

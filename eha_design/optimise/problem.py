@@ -87,6 +87,7 @@ __all__ = [
     "eso_gain_expressions",
     "eso_hurwitz_conditions",
     "ExactOps",
+    "GainScaling",
     "Problem",
     "Run",
     "run_terms",
@@ -193,11 +194,14 @@ class ExactOps:
         return max(0.0, float(np.max(y)))
 
 
-def run_terms(kind, x, ref, U, *, Ts, size, target, direction, bus, ops):
+def run_terms(kind, x, ref, U, *, Ts, size, target, direction, bus, ops, itae_time=None):
     """``[itae, overshoot, effort, tracking]`` of one run (normalised, see the module docstring).
 
     ``x`` positions after samples 1..K [m], ``ref`` the reference at those samples [m], ``U``
-    the voltage at samples 0..K-1 [V]; ``ops`` :class:`SmoothOps` or :class:`ExactOps`.
+    the voltage at samples 0..K-1 [V]; ``ops`` :class:`SmoothOps` or :class:`ExactOps`;
+    ``itae_time`` [s] the ``T`` of the ITAE normalisation ``S T^2 / 2`` (default the run's
+    length ``K Ts``; the cascade optimiser uses the re-check's, so that its cost over the
+    horizon is the re-check's cost without the settled tail).
     """
     K = x.shape[1] if hasattr(x, "shape") and len(x.shape) == 2 else len(x)
     T = K * Ts
@@ -208,7 +212,8 @@ def run_terms(kind, x, ref, U, *, Ts, size, target, direction, bus, ops):
         tk = tk[None, :]
     effort = Ts * ops.sum(U**2) / (bus**2 * T)
     if kind == "step":
-        itae = Ts * ops.sum(tk * ops.abs(x - target, size)) / (size * T**2 / 2)
+        Tn = T if itae_time is None else itae_time
+        itae = Ts * ops.sum(tk * ops.abs(x - target, size)) / (size * Tn**2 / 2)
         overshoot = ops.pos_max(direction * (x - target) / size)
         return [itae, overshoot, effort, 0 * effort]
     tracking = Ts * ops.sum(ops.abs(x - ref, size)) / (size * T)
@@ -279,7 +284,42 @@ def _to_unit(name, g, lo, hi):
 # --------------------------------------------------------------------------- the problem
 
 
-class Problem:
+class GainScaling:
+    """What both NLPs share: the scaled decision variables ``u`` in ``[0, 1]^n`` (``names``,
+    ``lower``, ``upper``), the start, the compiled evaluation and the pressure limit of a run
+    (``self.eval_theta``, ``self.P``, ``self.design_values``, ``self.config``,
+    ``self.variations`` are the subclass's)."""
+
+    def gains(self, u) -> dict[str, float]:
+        """Decision variables in SI units at the scaled point ``u``."""
+        u = np.asarray(u, dtype=float).ravel()[: len(self.names)]
+        return {n: float(_to_gain(n, u[k], self.lower[k], self.upper[k]))
+                for k, n in enumerate(self.names)}
+
+    def unit(self, values: dict[str, float]) -> np.ndarray:
+        """The scaled point of gains in SI units (each clipped into its bounds: a start only)."""
+        out = []
+        for k, n in enumerate(self.names):
+            g = min(max(values[n], self.lower[k]), self.upper[k])
+            out.append(_to_unit(n, g, self.lower[k], self.upper[k]))
+        return np.array(out)
+
+    def start(self) -> np.ndarray:
+        """The scaled point of the design's gains (clipped into the bounds)."""
+        return self.unit(self.design_values())
+
+    def evaluate(self, u) -> dict:
+        """Smoothed objective, constraint violation, cost per variation and terms per run."""
+        r = self.eval_theta(np.asarray(u)[: len(self.names)], self.P)
+        return {"objective": float(r[0]), "violation": float(r[1]),
+                "J": np.asarray(r[2]).ravel(), "terms": np.asarray(r[3])}
+
+    def _pressure(self, run: Run) -> float:
+        lim = self.config.limits.pressure
+        return self.variations[run.variation].model.ratings.pressure if lim is None else lim
+
+
+class Problem(GainScaling):
     """The NLP for ``model`` under ``config``, starting from ``design`` (see the module doc).
 
     Attributes
@@ -296,6 +336,16 @@ class Problem:
     """
 
     def __init__(self, model: Model, config: OptimiseConfig, design: Design):
+        if config.law is None:  # the starting design's paper law
+            config = config.replace(law=design.law if design.law in ("continuous", "sampled")
+                                    else "continuous")
+        if config.starts is None:
+            config = config.replace(starts=PAPER_STARTS)
+        if config.max_iter is None:
+            config = config.replace(max_iter=PAPER_MAX_ITER)
+        if config.law == "cascade":
+            raise DesignError("Problem is the paper laws' NLP; the cascade law's is "
+                              "eha_design.optimise.cascade.CascadeProblem")
         self.model, self.config, self.design = model, config, design
         c = config
         self.controller = c.controller
@@ -393,20 +443,6 @@ class Problem:
                 g[idx[f"L{j + 1}"]] = L[j]
         return ca.vertcat(*g), val
 
-    def gains(self, u) -> dict[str, float]:
-        """Decision variables in SI units at the scaled point ``u``."""
-        u = np.asarray(u, dtype=float).ravel()[: len(self.names)]
-        return {n: float(_to_gain(n, u[k], self.lower[k], self.upper[k]))
-                for k, n in enumerate(self.names)}
-
-    def unit(self, values: dict[str, float]) -> np.ndarray:
-        """The scaled point of gains in SI units (each clipped into its bounds: a start only)."""
-        out = []
-        for k, n in enumerate(self.names):
-            g = min(max(values[n], self.lower[k]), self.upper[k])
-            out.append(_to_unit(n, g, self.lower[k], self.upper[k]))
-        return np.array(out)
-
     def design_values(self, design: Design | None = None) -> dict[str, float]:
         """The decision variables' values in a design (omega0 / tau from its observer block)."""
         design = self.design if design is None else design
@@ -455,7 +491,7 @@ class Problem:
         u = ca.MX.sym("theta", n)
         G = ca.MX.sym("G", len(self.gain_order))
         weights = pack.view(P, h_w)
-        smooth = SmoothOps(c.smoothing.abs_eps, c.smoothing.ks_rho)
+        smooth = SmoothOps(*c.smoothing.resolved(c.law))
         gi = {nm: i for i, nm in enumerate(self.gain_order)}
         terms, costs, path, terminal, finals = [], [[] for _ in self.variations], [], [], []
         wn = G[gi["omega_n"]]
@@ -591,10 +627,6 @@ class Problem:
                                        f"({self.variations[v].label}) <= 0 1/s")
         return rows
 
-    def _pressure(self, run: Run) -> float:
-        lim = self.config.limits.pressure
-        return self.variations[run.variation].model.ratings.pressure if lim is None else lim
-
     def _stability(self, val, G, gi):
         """Stability rows ``g`` (MX, in u), their names and bounds (see the module docstring)."""
         s = self.config.stability
@@ -630,16 +662,6 @@ class Problem:
         return (ca.vertcat(*rows) if rows else None), names, np.array(lb), np.array(ub)
 
     # ------------------------------------------------------------------ numeric helpers
-    def start(self) -> np.ndarray:
-        """The scaled point of the design's gains (clipped into the bounds)."""
-        return self.unit(self.design_values())
-
-    def evaluate(self, u) -> dict:
-        """Smoothed objective, constraint violation, cost per variation and terms per run."""
-        r = self.eval_theta(np.asarray(u)[: len(self.names)], self.P)
-        return {"objective": float(r[0]), "violation": float(r[1]),
-                "J": np.asarray(r[2]).ravel(), "terms": np.asarray(r[3])}
-
     def evaluate_gains(self, gains) -> dict:
         """As :meth:`evaluate` for a full gain vector (e.g. the default design's)."""
         r = self.eval_gains(np.asarray(gains, dtype=float), self.P)
@@ -647,6 +669,11 @@ class Problem:
         return {"objective": float(r[0]), "J": np.asarray(r[1]).ravel(),
                 "terms": np.asarray(r[2]), "max_path": float(np.max(np.abs(path)))}
 
+
+#: Multistart count of the paper laws' NLP when the configuration leaves it open.
+PAPER_STARTS = 4
+#: IPOPT iterations per start of the paper laws' NLP when the configuration leaves it open.
+PAPER_MAX_ITER = 60
 
 #: Epigraph form for the nominal problem too (minimise ``t`` subject to ``J <= t``; the
 #: worst case over the robust set always uses it). It saves IPOPT the reverse-mode gradient of
