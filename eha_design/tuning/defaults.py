@@ -220,11 +220,11 @@ def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
 #: The grid of the default design's move penalty lambda [-] and disturbance-rate factor kd.
 CASCADE_MOVE_WEIGHTS = (0.0, 0.3, 0.6, 0.8)
 #: (With the command-offset disturbance state Ms hardly depends on kd: on wang2021 with
-#: lambda = 0.8, kd = 1 / 2 / 4 give Ms 1.424 / 1.433 / 1.432. It stops at 2: an estimate
+#: lambda = 0.8, kd = 1 / 2 / 4 give Ms 1.430 / 1.431 / 1.432. It stops at 2: an estimate
 #: faster than that chases the law's own transients when the plant differs from the model;
-#: with kd = 4 a plant-input gain of 1.5 dips wang2021's 5 % step 5.7 mm below its start,
-#: kd = 1 lets aerospace_fcs_20kn limit-cycle at the current limit under the same gain;
-#: docs/controllers.md.)
+#: with kd = 4 a plant-input gain of 1.5 dipped wang2021's 5 % step 5.7 mm below its start,
+#: kd = 1 let aerospace_fcs_20kn limit-cycle at the current limit under the same gain
+#: (measured with the 10-bit current class; docs/controllers.md).)
 CASCADE_DISTURBANCE_FACTORS = (1.0, 1.5, 2.0)
 #: Pairs whose Ms is within this fraction of the smallest count as equally robust; among them
 #: the fastest disturbance estimate is taken (load rejection), then the smallest Ms.

@@ -1,0 +1,72 @@
+"""`eha-design check` on the default designs of every shipped model: the README's check table.
+
+For each model and controller (PID, SMC, DV-SMC) the closed-loop check
+(`eha_design.verify.closed_loop`): spectral radius, input sensitivity peak Ms, gain margin and
+delay margin [samples] of the linearised sampled loop, and the verdict over every required row
+(the linear limits, the nominal steps and the perturbed runs), naming what failed.
+
+    python benchmarks/bench_check.py [--models wang2021,compact_eha]
+
+The last line::
+
+    models=N pass_pid=N pass_smc=N pass_dvsmc=N
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from eha_design.model.params import MODELS_DIR, load_model
+from eha_design.tuning.resolve import design_for
+from eha_design.verify.checks import check_all, failures
+
+CONTROLLERS = (("pid", "PID"), ("smc", "SMC (cascade law)"), ("dvsmc", "DV-SMC (cascade law)"))
+
+
+def _what(name: str) -> str:
+    """A short label of a failed row: the quantity (Ms, delay margin, a perturbed run...)."""
+    for key, label in (("Ms", "Ms"), ("delay margin", "delay margin"),
+                       ("spectral radius", "stability"), ("gain x", "gain runs"),
+                       ("more sample of delay", "delay run"), ("settles", "settling"),
+                       ("overshoot", "overshoot"), ("stroke", "stroke"), ("limits", "limits")):
+        if key in name:
+            return label
+    return name.split(": ", 1)[-1]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--models", default=",".join(sorted(
+        p.stem for p in MODELS_DIR.glob("*.toml") if p.stem != "wang2021_as_printed")))
+    a = ap.parse_args(argv)
+    names = a.models.split(",")
+    passed = {c: 0 for c, _ in CONTROLLERS}
+    print("| model | controller | spectral radius | Ms | gain margin | delay margin [samples] "
+          "| verdict |")
+    print("|---|---|---|---|---|---|---|")
+    for name in names:
+        model = load_model(name)
+        design = design_for(model)
+        rows, data = check_all(model, design, controllers=tuple(c for c, _ in CONTROLLERS))
+        for c, label in CONTROLLERS:
+            tag = f"closed loop ({c})"
+            failed = [r for r in failures(rows) if r.name.startswith(tag)
+                      or (c != "pid" and not r.name.startswith("closed loop"))]
+            lin = data.get(c, {}).get("linear", {})
+            what = sorted({_what(r.name) for r in failed})
+            verdict = "pass" if not failed else "FAIL (" + ", ".join(what) + ")"
+            passed[c] += not failed
+
+            def num(k, fmt):
+                v = lin.get(k)
+                return format(v, fmt) if isinstance(v, float) else str(v)
+
+            print(f"| {name} | {label} | {num('spectral_radius', '.4f')} | {num('ms', '.2f')} | "
+                  f"{num('gain_margin', '.2f')} | {num('delay_margin_samples', '.2f')} | "
+                  f"{verdict} |")
+    print(f"models={len(names)} " + " ".join(f"pass_{c}={n}" for c, n in passed.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
