@@ -34,6 +34,11 @@ def _what(name: str) -> str:
     return name.split(": ", 1)[-1]
 
 
+def _num(lin: dict, key: str, fmt: str) -> str:
+    v = lin.get(key)
+    return format(v, fmt) if isinstance(v, float) else str(v)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", default=",".join(sorted(
@@ -57,13 +62,9 @@ def main(argv=None) -> int:
             verdict = "pass" if not failed else "FAIL (" + ", ".join(what) + ")"
             passed[c] += not failed
 
-            def num(k, fmt):
-                v = lin.get(k)
-                return format(v, fmt) if isinstance(v, float) else str(v)
-
-            print(f"| {name} | {label} | {num('spectral_radius', '.4f')} | {num('ms', '.2f')} | "
-                  f"{num('gain_margin', '.2f')} | {num('delay_margin_samples', '.2f')} | "
-                  f"{verdict} |")
+            print(f"| {name} | {label} | {_num(lin, 'spectral_radius', '.4f')} | "
+                  f"{_num(lin, 'ms', '.2f')} | {_num(lin, 'gain_margin', '.2f')} | "
+                  f"{_num(lin, 'delay_margin_samples', '.2f')} | {verdict} |")
     print(f"models={len(names)} " + " ".join(f"pass_{c}={n}" for c, n in passed.items()))
     return 0
 
