@@ -257,3 +257,42 @@ def test_build_step_takes_a_structure():
     args = [rng.normal(size=a.size_in(k)) for k in range(a.n_in())]
     for x, y in zip(a(*args), b(*args), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_kalman_design_steps_around_a_failing_riccati_solve(model, design, monkeypatch):
+    """An ill-conditioned weight (the Riccati solver raising) at the bisection's first midpoint
+    is stepped around: the design completes and reaches the same target rate as without the
+    failure (to the bisection's resolution, 1e-3 decades of the weight)."""
+    from eha_design.controller import cascade_design as cd
+
+    cm = cascade_model(model, design)
+    rate = design.cascade.disturbance_rate
+    noise = noise_levels(model, design)
+    clean = cd.kalman_design(model, cm, rate, noise)
+    real = cd._kalman
+    calls = []
+
+    def flaky(cmod, Q, R):
+        calls.append(1)
+        if len(calls) == 1:  # the first midpoint of the bracket
+            raise ValueError("Reordering of (A, B) failed")
+        return real(cmod, Q, R)
+
+    monkeypatch.setattr(cd, "_kalman", flaky)
+    got = cd.kalman_design(model, cm, rate, noise)
+    assert len(calls) > 2
+    assert got.slowest_rate >= rate * (1 - 1e-9)
+    assert abs(math.log10(got.disturbance_weight / clean.disturbance_weight)) < 0.01
+
+
+def test_kalman_design_names_the_failure_when_every_retry_fails(model, design, monkeypatch):
+    from eha_design.controller import cascade_design as cd
+
+    cm = cascade_model(model, design)
+
+    def broken(cmod, Q, R):
+        raise np.linalg.LinAlgError("singular")
+
+    monkeypatch.setattr(cd, "_kalman", broken)
+    with pytest.raises(DesignError, match="no stabilising Riccati solution"):
+        cd.kalman_design(model, cm, design.cascade.disturbance_rate, noise_levels(model, design))

@@ -317,11 +317,23 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
         E_used = rates if cmod.filtered else _rates_used(cmod, z, rates, used)
         return float(np.min(E_used))
 
+    def attempt_near(mid, lo, hi):
+        # the Riccati solver can fail on an ill-conditioned weight (measured on
+        # aerospace_fcs_20kn with a noisy current class): try points nearby inside (lo, hi)
+        # before giving up, the bisection only needs one on each side of the target
+        err = None
+        for shift in _RETRY_SHIFTS:
+            x = mid + shift * (hi - lo)
+            try:
+                return x, attempt(x)
+            except DesignError as exc:
+                err = exc
+        raise err
+
     lo, hi = -12.0, 0.0
     best = reached = None  # the last attempt; the last one that reached the target
     for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        M, z, rates, Q = attempt(mid)
+        mid, (M, z, rates, Q) = attempt_near(0.5 * (lo + hi), lo, hi)
         r = slowest(rates, z)
         best = (M, z, rates, Q, mid, r)
         if r < target_rate:
@@ -333,6 +345,11 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
     # the smallest weight found whose slowest mode is at least the target rate, if any
     M, z, rates, Q, log_rho, r = reached or best
     return KalmanDesign(M, z, rates, r, float(target_rate), 10.0**log_rho, R, Q)
+
+
+#: Where :func:`kalman_design` retries a weight whose Riccati solve failed: offsets from the
+#: bisection's midpoint, as fractions of its bracket (all inside it).
+_RETRY_SHIFTS = (0.0, 0.05, -0.05, 0.15, -0.15, 0.3, -0.3)
 
 
 def _rates_used(cmod, z, rates, used):
