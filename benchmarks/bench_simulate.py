@@ -392,6 +392,9 @@ def main(argv=None) -> None:
     bargs = (stacked["xc0"], prep.ref, stacked["F_L"], prep.noise, stacked["p"], prep.gains,
              prep.cm, stacked["aux"])
     threads = engine.default_threads()
+    from bench_sweep import parallel_capacity  # same folder
+
+    capacity = parallel_capacity()
     t1s, t2s, cpu, cpu1 = [], [], [], []
     for _ in range(max(2, R // 2)):  # alternated, paired
         t1s.append(best_of(lambda: runner.run(*bargs, threads=1), 2))
@@ -409,7 +412,9 @@ def main(argv=None) -> None:
           f"{spread(t2s, 1, '{:.3f}')} s on {threads}; paired speed-up "
           f"{spread(pair, 1, '{:.2f}')}; process CPU / wall (the cores the machine gave) "
           f"{spread(cpu1, 1, '{:.2f}')} on 1 thread, {spread(cpu, 1, '{:.2f}')} on {threads} "
-          f"({int(np.isfinite(X[:, -1, 0]).sum())} finite)")
+          f"({int(np.isfinite(X[:, -1, 0]).sum())} finite); the machine's parallel capacity "
+          f"before it: two CPU-bound processes got {capacity:.2f} cores "
+          f"(bench_sweep.parallel_capacity)")
     print(f"  a Python thread ran {rate / 1e6:.1f} M iterations/s during a 1-thread batch call "
           f"(the GIL is released by ctypes, so the threads can run concurrently)")
     print(f"  preparing the {B} plant variations (prepare_variant): {t_prep:.3f} s = "
@@ -425,7 +430,8 @@ def main(argv=None) -> None:
     figures["batch"] = (f"batch of {B} one-second runs: {statistics.median(t1s):.3f} s on 1 "
                         f"thread, speed-up {statistics.median(pair):.2f}x on {threads} (process "
                         f"CPU/wall {statistics.median(cpu1):.2f} on 1 thread, "
-                        f"{statistics.median(cpu):.2f} on {threads}); preparation "
+                        f"{statistics.median(cpu):.2f} on {threads}; two CPU-bound processes "
+                        f"got {capacity:.2f} cores); preparation "
                         f"{t_prep / B * 1e6:.0f} us per run ({t_arr / B * 1e6:.1f} as arrays); "
                         f"simulate_batch() end to end "
                         f"{t_sb:.2f} s")

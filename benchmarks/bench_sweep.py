@@ -50,6 +50,25 @@ def sweep_spec(runs: int):
         specs=(parse_spec("overshoot_pct<=1"), parse_spec("settling_time_s<=1")))
 
 
+def parallel_capacity(n: int = 3 * 10**7) -> float:
+    """Cores the machine gives two CPU-bound processes now: the wall time of one pure-Python
+    loop alone against two copies at once (``2 t_one / t_two``; 2.0 on two idle cores). The
+    same-run ceiling of any 2-worker speed-up, measured, not assumed."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-c", f"sum(range({n}))"]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    one = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen(cmd) for _ in range(2)]
+    for p in procs:
+        p.wait()
+    two = time.perf_counter() - t0
+    return 2 * one / two
+
+
 def blocks(repeat: int) -> None:
     """CPU time per run of one task of 1000 runs (``run_chunk`` in this process) against the
     number of runs per compiled call; the minimum over ``repeat`` tries of each."""
@@ -84,6 +103,9 @@ def main(argv=None) -> None:
     spec = sweep_spec(args.runs)
     print(f"machine: {os.cpu_count()} CPUs (os.cpu_count), load average "
           f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} at start")
+    capacity = [parallel_capacity()]
+    print(f"parallel capacity at start: two CPU-bound processes get {capacity[0]:.2f} cores "
+          f"(one pure-Python loop alone vs two at once; 2.00 on two idle cores)")
     t0 = time.perf_counter()
     inline = run_sweep(sweep_spec(min(args.runs, 1000)), inline=True)
     print(f"inline (this process, no Dask) {len(inline)} runs: {inline.wall_s:.2f} s "
@@ -123,6 +145,8 @@ def main(argv=None) -> None:
         for cluster, client in clusters.values():
             client.close()
             cluster.close()
+    capacity.append(parallel_capacity())
+    print(f"parallel capacity at end: {capacity[1]:.2f} cores")
     same = all(np.array_equal(tables[1].columns[k], tables[2].columns[k], equal_nan=True)
                for k in tables[1].columns)
     print(f"1-worker and 2-worker tables bit-identical: {same}")

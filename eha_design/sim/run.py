@@ -640,8 +640,13 @@ def _compute_plant_inputs(model: Model, controller: str, design: Design, F_L0: f
         structure["horizon"] = design.cascade.horizon
         # the controller's model is the plant it believes in, not time-scaled (the ZOH model
         # and the Kalman filter resolve modes above Nyquist)
-        cascade_data = _cascade_data(model if controller_model is None else controller_model,
-                                     design, controller, filtered=structure["filtered"])
+        cmodel = model if controller_model is None else controller_model
+        # on disk by content (model values, design): a new process needs neither the ZOH
+        # model (SciPy's expm) nor the Kalman design, 0.4 s of a command-line simulate
+        cascade_data = cached("cascade_data", (repr(cmodel.to_dict()), repr(design), controller,
+                                               structure["filtered"]),
+                              lambda: _cascade_data(cmodel, design, controller,
+                                                    filtered=structure["filtered"]))
     graph.Structure(controller, **structure)  # validates
     xc0 = initial_state(model, controller, design, x0=x0, F_L0=F_L0, cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
