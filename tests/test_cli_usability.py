@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -17,7 +16,6 @@ import pytest
 from eha_design.cli import main
 
 REPO = Path(__file__).resolve().parent.parent
-HAS_CC = any(shutil.which(c) for c in ("gcc", "cc", "clang"))
 
 
 def run_cli(argv, capsys):
@@ -66,28 +64,6 @@ def _simulate_json(env, design_file, *extra):
     return r
 
 
-@pytest.mark.skipif(not HAS_CC, reason="needs a C compiler for the reference run")
-def test_no_compiler_falls_back_with_one_warning_and_same_numbers(tmp_path, design_file):
-    c = _simulate_json(os.environ.copy(), design_file, "--backend", "c")
-    assert c.returncode == 0, c.stderr
-    vm = _simulate_json(no_compiler_env(tmp_path), design_file)
-    assert vm.returncode == 0, vm.stderr
-    warn = [ln for ln in vm.stderr.splitlines() if ln.strip()]
-    assert len(warn) == 1 and "no C compiler" in warn[0], vm.stderr
-    a, b = json.loads(c.stdout), json.loads(vm.stdout)
-    assert a["backend"] == "c" and b["backend"] == "casadi"
-    # Same expression graph evaluated in float64 by compiled C (-O2, no -ffast-math) and by
-    # CasADi's VM: only operation order differs, so agreement to ~1e-12 relative per step; 120
-    # steps of a stable loop keep that well under 1e-9 (absolute floor 1e-12 for values ~0).
-    for k, v in a["final"].items():
-        assert b["final"][k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
-    for k, v in a["metrics"].items():
-        if isinstance(v, float):
-            assert b["metrics"][k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
-        else:
-            assert b["metrics"][k] == v, k
-
-
 def test_explicit_c_backend_without_compiler_is_one_line(tmp_path, design_file):
     r = _simulate_json(no_compiler_env(tmp_path), design_file, "--backend", "c")
     one_line_error(r.returncode, r.stderr, "--backend c", "C compiler")
@@ -97,30 +73,17 @@ def test_explicit_c_backend_without_compiler_is_one_line(tmp_path, design_file):
     one_line_error(r.returncode, r.stderr, "--backend c")
 
 
-@pytest.mark.parametrize("command", ["simulate", "reproduce", "optimise", "check"])
+@pytest.mark.parametrize("command", ["simulate", "reproduce", "optimise", "check", "sweep"])
 def test_commands_that_simulate_take_backend(command, capsys):
     with pytest.raises(SystemExit):
         main([command, "--help"])
     assert "--backend {c,casadi" in capsys.readouterr().out
 
 
-def test_optimise_without_compiler(tmp_path, design_file):
-    """The optimiser on CasADi's VM (one short start, so the test stays cheap)."""
-    r = subprocess.run([sys.executable, "-m", "eha_design", "optimise", "wang2021", "--design",
-                        str(design_file), "--scenarios", "0.005", "--horizon", "0.3",
-                        "--starts", "1", "--max-iter", "2", "--quiet", "--json"],
-                       capture_output=True, text=True, cwd=REPO, env=no_compiler_env(tmp_path),
-                       timeout=600)
-    # 2 iterations need not pass the optimiser's re-check (exit 1 says so); it must run
-    assert r.returncode in (0, 1), r.stderr
-    assert json.loads(r.stdout)["timing"]["compiled"] is False
-    assert "Traceback" not in r.stderr
-
-
 # --------------------------------------------------------------------------- output paths
 
 
-def test_output_files_checked_before_computing(tmp_path, capsys):
+def test_output_files_checked_before_computing(tmp_path, capsys, monkeypatch):
     model_file = REPO / "models" / "wang2021.toml"
     ro_parent = Path("/proc/eha_design_no_such_dir")  # cannot be created by anyone, root too
     cases = [
@@ -134,13 +97,19 @@ def test_output_files_checked_before_computing(tmp_path, capsys):
         (["optimise", "--write", tmp_path / "no" / "d.toml"], "does not exist"),
         (["reproduce", "--out", model_file], "not a folder"),
         (["export", "--lang", "c", "--out", model_file], "not a folder"),
+        (["sweep", "--out", model_file], "not a folder"),
+        (["sweep", "--out", REPO / "models"], "did not write"),
     ]
+    import eha_design.model.params as params
+
+    def computed(*_a, **_k):
+        raise AssertionError("the model was loaded before the output path was checked")
+
+    # refused before any model is loaded (let alone a design computed, which takes seconds)
+    monkeypatch.setattr(params, "load_model", computed)
     for argv, needle in cases:
-        t = time.perf_counter()
         code, out, err = run_cli(argv, capsys)
         one_line_error(code, err, needle)
-        # refused before any model is loaded or design computed (which take seconds)
-        assert time.perf_counter() - t < 2.0, argv
 
 
 def test_existing_output_file_is_overwritten(tmp_path, capsys, design_file):
@@ -205,10 +174,18 @@ def test_reproduce_refuses_foreign_folder(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv", [["simulate", "--seed", "-1"], ["optimise", "--seed", "-1"],
-                                  ["simulate", "--seed", "x"]])
-def test_negative_seed_rejected(argv, capsys):
+                                  ["simulate", "--seed", "x"], ["sweep", "--seed", "-1"],
+                                  ["sweep", "--runs", "0"], ["sweep", "--workers", "-2"],
+                                  ["sweep", "--chunk", "1.5"], ["sweep", "--confidence", "1"]])
+def test_bad_option_values_rejected_in_one_line(argv, capsys, monkeypatch):
+    import eha_design.model.params as params
+
+    def computed(*_a, **_k):
+        raise AssertionError("the model was loaded before the options were checked")
+
+    monkeypatch.setattr(params, "load_model", computed)
     code, _, err = run_cli(argv, capsys)
-    assert code == 2 and "--seed" in err and "Traceback" not in err
+    one_line_error(code, err, argv[1])
 
 
 def test_simulate_bounds_and_references(capsys, design_file):

@@ -5,7 +5,8 @@ Each sub-command module defines ``add_parser(subparsers)`` and ``run(args) -> in
 Exit status and messages, the same for every command:
 
 - 0 on success; 1 when a design check fails (``check``);
-- 2 on bad input: errors raised on purpose (:class:`~eha_design.errors.EhaDesignError`), and
+- 2 on bad input: usage errors (an unknown option, a value of the wrong form) and errors raised
+  on purpose (:class:`~eha_design.errors.EhaDesignError`), and
   numerical failures that bad values cause (overflow, singular matrices), as one line
   ``eha-design COMMAND: error: ...`` on stderr naming the file or option;
 - 130 on Ctrl-C (SIGINT), with one line ``eha-design COMMAND: interrupted``;
@@ -44,9 +45,18 @@ COMMANDS = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line (exit 2), like every other error."""
+
+    def error(self, message):
+        from ..sanitize import one_line
+
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command registered."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="eha-design",
         description="Design, verify and export the controller of an electro-hydrostatic "
         "actuator. SI units throughout.",

@@ -22,7 +22,7 @@ from ..errors import ParameterError
 from ..sanitize import one_line
 
 __all__ = ["add_backend", "apply_backend", "check_output_dir", "check_output_file",
-           "model_path", "seed"]
+           "int_at_least", "model_path", "seed", "settle_backend"]
 
 
 def add_backend(parser, choices=("c", "casadi")) -> None:
@@ -42,15 +42,37 @@ def apply_backend(args) -> str | None:
     return chosen
 
 
-def seed(text: str) -> int:
-    """argparse type of a random seed: an integer >= 0 (numpy's requirement)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0; received {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0; received {v}")
-    return v
+def settle_backend(args) -> str:
+    """Decide the automatic backend now (after :func:`apply_backend` and the input checks,
+    before the computation) and make it the process default: C with a compiler, else
+    CasADi's VM with its one warning line. For commands that record the warnings of their
+    runs (``reproduce``, ``check``), where the first run's warning would land in the record
+    instead of on stderr."""
+    from ..sim import backend
+
+    chosen = backend.resolve(getattr(args, "backend", None))
+    backend.set_default(chosen)
+    return chosen
+
+
+def int_at_least(minimum: int):
+    """An argparse type: an integer >= ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            v = None
+        if v is None or v < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}; received "
+                                             f"{text!r}")
+        return v
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+#: argparse type of a random seed: an integer >= 0 (numpy's requirement).
+seed = int_at_least(0)
 
 
 def _writable_dir(folder: Path, flag: str) -> None:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import sys
 
-from ._common import add_backend, apply_backend
+from ._common import add_backend, apply_backend, settle_backend
 
 __all__ = [
     "add_parser",
@@ -76,6 +76,8 @@ def run(args) -> int:
     design = resolve_design(model, args.design)
     limits = LoopLimits(ms_max=args.ms_max, delay_margin_samples=args.delay_margin,
                         overshoot_pct=args.overshoot)
+    if not (args.no_runs or args.no_closed_loop):  # only the step runs simulate
+        settle_backend(args)
     results, data = check_all(model, design, disturbance_rate=args.disturbance_rate,
                               closed_loop=not args.no_closed_loop, controllers=args.controller,
                               limits=limits, runs=not args.no_runs)

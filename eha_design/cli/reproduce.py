@@ -37,11 +37,12 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from ..model.params import load_model
     from ..study.reproduction import reproduce
-    from ._common import apply_backend, check_output_dir
+    from ._common import apply_backend, check_output_dir, settle_backend
 
     check_output_dir(args.out, "--out", force=args.force,
                      ours=lambda q: q.is_file() and bool(_OURS.fullmatch(q.name)))
     apply_backend(args)
     model = load_model(args.model)  # a bad model file: one line before the study starts
+    settle_backend(args)
     reproduce(model, args.out, quick=args.quick)
     return 0

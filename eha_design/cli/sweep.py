@@ -12,11 +12,23 @@ Examples::
 Writes ``runs.csv`` (or ``runs.parquet``), ``summary.json``, histograms of the spec metrics and,
 with a grid, heat maps; prints the yield with its Clopper-Pearson 95 % interval (``--interval
 wilson`` for Wilson's) and the parameters that drive failures (Spearman rank correlation).
+
+``--out`` is checked before the sweep starts: created if missing; an existing folder may hold
+only what a previous ``sweep`` wrote (``runs.csv``/``.parquet``, ``summary.json``, ``hist_*.png``,
+``heatmap_*.png``), else it is refused without ``--force``. Without a C compiler the runs roll
+on CasADi's VM (``--backend casadi``, automatic with one warning line; same numbers, slower).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import re
+
+from ._common import add_backend, apply_backend, check_output_dir, int_at_least, seed
+
+#: Files ``sweep --out`` writes into its folder.
+_OURS = re.compile(r"runs\.(csv|parquet)|summary\.json|(hist|heatmap)_[A-Za-z0-9_.+-]*\.png")
 
 __all__ = [
     "add_parser",
@@ -35,9 +47,10 @@ def add_parser(sub) -> None:
                    help="TOML file with a [sweep] section (command-line options add to it)")
     p.add_argument("--design", default=None, help="design TOML file (its [design] section)")
     p.add_argument("--controller", choices=("pid", "smc", "dvsmc"), default=None)
-    p.add_argument("--runs", type=int, default=None,
+    p.add_argument("--runs", type=int_at_least(1), default=None,
                    help="Monte Carlo samples (default 100 with --param, else 1)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the samples (default 0)")
+    p.add_argument("--seed", type=seed, default=None,
+                   help="seed of the samples, an integer >= 0 (default 0)")
     p.add_argument("--param", action="append", default=[], metavar="KEY=DIST",
                    help="e.g. load.mass=uniform:200:300, cylinder.leakage=pct:20, "
                    "cylinder.bulk_modulus=lognormal:7e8:0.2, load.force=normal:5000:500")
@@ -55,19 +68,52 @@ def add_parser(sub) -> None:
     p.add_argument("--noise", type=float, default=None, help="position noise std [m]")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="address of an existing Dask scheduler (default: a LocalCluster)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=int_at_least(1), default=None,
                    help="worker processes of the LocalCluster (default: the CPUs available)")
-    p.add_argument("--chunk", type=int, default=None, help="runs per Dask task")
+    p.add_argument("--chunk", type=int_at_least(1), default=None, help="runs per Dask task")
     p.add_argument("--interval", choices=("clopper-pearson", "wilson"),
                    default="clopper-pearson", help="confidence interval of the yield")
-    p.add_argument("--confidence", type=float, default=0.95)
+    p.add_argument("--confidence", type=_fraction, default=0.95,
+                   help="confidence level of the yield's interval, in (0, 1) (default 0.95)")
     p.add_argument("--heatmap", action="append", default=[], metavar="VALUE",
                    help="heat map of 'yield' (default with a grid) or a metric's median")
     p.add_argument("--format", choices=("csv", "parquet"), default="csv")
-    p.add_argument("--out", default=None, metavar="DIR", help="write table, summary, figures")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write table, summary, figures (created if missing)")
+    p.add_argument("--force", action="store_true",
+                   help="write into a folder holding files sweep did not write")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_backend(p)
     p.set_defaults(run=run)
+
+
+def _fraction(text: str) -> float:
+    """argparse type: a number strictly between 0 and 1."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0 < v < 1:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1); received {text!r}")
+    return v
+
+
+def _check_outputs(args) -> None:
+    """``--out`` and ``--format`` checked before the sweep (see eha_design.cli._common)."""
+    from ..errors import ParameterError
+
+    if args.out is None:
+        return
+    check_output_dir(args.out, "--out", force=args.force,
+                     ours=lambda q: q.is_file() and bool(_OURS.fullmatch(q.name)))
+    if args.format == "parquet":
+        from importlib.util import find_spec
+
+        if find_spec("pandas") is None or (find_spec("pyarrow") is None
+                                           and find_spec("fastparquet") is None):
+            raise ParameterError("--format parquet needs pandas and pyarrow (pip install "
+                                 "pandas pyarrow); use --format csv")
 
 
 def _pairs(items, what):
@@ -120,9 +166,12 @@ def run(args) -> int:
     from ..sim.results import jsonable
     from ..sweep import run_sweep
 
+    _check_outputs(args)
+    apply_backend(args)
     spec = build_spec(args)
     res = run_sweep(spec, scheduler=args.scheduler, n_workers=args.workers,
-                    chunk_size=args.chunk, progress=not args.no_progress and not args.json)
+                    chunk_size=args.chunk, progress=not args.no_progress and not args.json,
+                    backend=args.backend)
     summary = res.summary(confidence=args.confidence, method=args.interval)
     files = []
     if args.out:

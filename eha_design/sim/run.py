@@ -75,6 +75,7 @@ from ..model.params import Model
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
 from .backend import resolve as resolve_backend
+from .backend import rollout_runner
 from .graph import IDX, KF, N_CONT, N_PLANT_LOOP, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
 from .results import BatchResult, SimResult
@@ -824,7 +825,8 @@ def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
 def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
                    duration: float = 1.0, design: Design | None = None, *,
                    models: list[Model] | None = None, gains: np.ndarray | None = None,
-                   threads: int | None = None, raw: bool = False, **options):
+                   threads: int | None = None, raw: bool = False,
+                   backend: str | None = None, **options):
     """Many runs of one structure in one compiled call (C backend, threaded).
 
     Parameters
@@ -837,6 +839,9 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
         Default: the CPUs available.
     raw : bool
         Return the arrays ``(t, X, OUT)`` only (the 0.1.0 return value).
+    backend : {"c", "casadi"}, optional
+        Default (:func:`eha_design.sim.backend.resolve`): C if a compiler is found, else
+        CasADi's VM (one run after the other, same numbers) with one warning.
     **options
         The run options of :func:`simulate` (:data:`RUN_OPTIONS`).
 
@@ -866,7 +871,7 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
                              f"{g.shape}")
     stack = (lambda f: np.array([f(p) for p in preps])) if len(preps) > 1 else \
         (lambda f: f(preps[0]))
-    runner = preps[0].runner()
+    runner = rollout_runner(preps[0], backend)
     X, O, _ = runner.run(stack(lambda p: p.xc0), preps[0].ref, stack(lambda p: p.F_L),
                          preps[0].noise, stack(lambda p: p.p), g, stack(lambda p: p.cm),
                          stack(lambda p: p.aux),

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, SimulationError
+from ..sim.backend import rollout_runner
 from ..sim.engine import default_threads
 from ..sim.graph import OUT
 from ..sim.metrics import trapezoid
@@ -99,7 +100,7 @@ def _reference(model, scenario: Scenario):
     return scenario.start * s, scenario.start * s
 
 
-def _build_job(spec: SweepSpec) -> _Job:
+def _build_job(spec: SweepSpec, backend: str | None = None) -> _Job:
 
     model, design = spec.model, spec.design
     scen_jobs = []
@@ -109,7 +110,7 @@ def _build_job(spec: SweepSpec) -> _Job:
         duration = spec.duration or default_duration(design, spec.controller, sc)
         tpl = prepare(model, spec.controller, ref, duration, design, x0=x0, law=spec.law,
                       controller_model=model, **spec.options)
-        r = tpl.runner()
+        r = rollout_runner(tpl, backend)
         if runner is None:
             runner = r
         elif r is not runner:
@@ -268,7 +269,8 @@ def _default_workers() -> int:
 
 def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
               n_workers: int | None = None, chunk_size: int | None = None,
-              progress: bool = False, inline: bool = False) -> SweepResult:
+              progress: bool = False, inline: bool = False,
+              backend: str | None = None) -> SweepResult:
     """Run ``spec`` and return a :class:`SweepResult` (see the module docstring).
 
     Parameters
@@ -285,9 +287,12 @@ def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
         Show a text progress bar on stderr.
     inline : bool
         Run the chunks in this process without Dask.
+    backend : {"c", "casadi"}, optional
+        Rollout of the runs (:func:`eha_design.sim.backend.rollout_runner`; default: C if a
+        compiler is found, else CasADi's VM with one warning).
     """
     t0 = time.perf_counter()
-    job = _build_job(spec)
+    job = _build_job(spec, backend)
     n = spec.total_runs
     own = None
     if inline:
