@@ -214,7 +214,25 @@ def test_report_html_structure(study):
     assert not re.search(r"<h3>\d+\. ", html)  # no numbered section nested one level down
 
 
-@pytest.mark.skipif(_BROWSER is None, reason="no headless browser (apt-get install chromium)")
+def test_figures_sit_beside_their_tables(study):
+    """Section 5: the step table, then the step figures, then the claims; the tracking table,
+    then the sine figures, then section 6 (in report.md and report.html alike)."""
+    md = (study[0] / "report.md").read_text()
+    html = (study[0] / "report.html").read_text()
+    for text, table, figure in ((md, "| step | controller |", "](fig_step_50mm.png)"),
+                                (html, "<th>step</th><th>controller</th>",
+                                 'alt="Response to a 50 mm step')):
+        i_table, i_fig = text.index(table), text.index(figure)
+        assert text.rindex("5. This toolkit beside the paper", 0, i_table) > 0
+        assert i_table < i_fig < text.index("claim of the paper")
+    for text, table, figure in ((md, "| tracking |", "](fig_sine.png)"),
+                                (html, "<th>tracking</th>", 'alt="Sinusoidal tracking')):
+        i_table, i_fig = text.index(table), text.index(figure)
+        assert text.index("claim of the paper") < i_table < i_fig < text.index("6. Beyond")
+
+
+@pytest.mark.skipif(_BROWSER is None, reason="no headless browser: .ci/run installs Debian's "
+                    "chromium when it runs as root with apt-get; else apt-get install chromium")
 def test_report_html_renders_in_a_browser(study, tmp_path):
     """Debian's chromium parses and draws report.html: the DOM has every section and figure,
     and the screenshot is not blank."""

@@ -356,6 +356,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                 + ("" if r.required else " (advisory)")] for r in rows])
     tick("design checks")
 
+    # Figures of the comparison, placed beside its tables in section 5 (_comparison).
+    step_figs, track_figs = Report(""), Report("")
     # 4. Step responses (Fig. 4 / 7 / 10).
     steps: dict = {}
     runs: dict = {}
@@ -364,12 +366,12 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
         for c in CONTROLLERS:
             runs[s][c], steps[s][c] = runs_log.run(f"{LABELS[c]}, {_label(model, s)} step", c, s,
                                                    duration=t_step, design=design)
-        _figure(doc, {LABELS[c]: r for c, r in runs[s].items()},
+        _figure(step_figs, {LABELS[c]: r for c, r in runs[s].items()},
                 lambda d, s=s: plots.plot_step_comparison(
                     d, title=f"{_label(model, s)} step under {model.load.force:g} N, 200 Hz",
                     zoom=True), out / f"fig_step_{s * 1e3:g}mm.png",
                 f"Response to a {_label(model, s)} step (cf. paper Figs. 4 and 7)")
-    _figure(doc, {LABELS[c]: r for c, r in runs[big].items()},
+    _figure(step_figs, {LABELS[c]: r for c, r in runs[big].items()},
             lambda d: plots.plot_response(d, signals=("x", "omega", "i", "voltage"),
                                           title=f"{_label(model, big)} step: position, motor "
                                           "speed, current, voltage"),
@@ -390,7 +392,7 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                             design=design)
         m["max_abs_error_m"] = float(np.max(np.abs(r.x - r.reference)))
         track[c], sine_runs[LABELS[c]] = m, r
-    _figure(doc, sine_runs,
+    _figure(track_figs, sine_runs,
             lambda d: plots.plot_response(d, signals=("x", "voltage"), title="Sinusoidal "
                                           f"tracking: {amp * 1e3:.3g} mm at {freq:g} Hz"),
             out / "fig_sine.png", "Sinusoidal tracking (cf. paper Fig. 11)")
@@ -398,8 +400,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
         LABELS[c]: _plot_value(_mm(track[c]["max_abs_error_m"])) for c in CONTROLLERS},
         "mean |error|": {LABELS[c]: _plot_value(_mm(track[c]["mae_m"])) for c in CONTROLLERS}},
         "tracking error [mm]", "Sinusoidal tracking errors (cf. paper Fig. 12)")
-    doc.figure(plots.save(fig, out / "fig_tracking_errors.png"),
-               "Tracking errors: the paper's MAE is the maximum absolute error")
+    track_figs.figure(plots.save(fig, out / "fig_tracking_errors.png"),
+                      "Tracking errors: the paper's MAE is the maximum absolute error")
     results["tracking"] = track
     results["sine"] = {"amplitude_m": amp, "frequency_hz": freq}
     tick("sinusoidal tracking")
@@ -412,18 +414,20 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                                              else steps[s][c][key] * scale)
                             for cat, s in zip(cats, STEPS_M, strict=True)} for c in CONTROLLERS}
 
-    doc.figure(plots.save(plots.plot_bars(bars("overshoot_m", 1e3), "overshoot [mm]",
-                                          "Overshoot (cf. Fig. 8)"),
-                          out / "fig_overshoot.png"), "Overshoot per controller and step")
-    doc.figure(plots.save(plots.plot_bars(bars("settling_time_first_entry_s"),
-                                          "settling time [s]",
-                                          "Settling, first entry into ±1 % (paper's, Fig. 9)"),
-                          out / "fig_settling_first.png"),
-               "Settling time, first entry ±1 % (a missing bar: never settled)")
-    doc.figure(plots.save(plots.plot_bars(bars("settling_time_s"), "settling time [s]",
-                                          "Settling, last entry into ±1 % (usual definition)"),
-                          out / "fig_settling_last.png"),
-               "Settling time, last entry ±1 % (a missing bar: never settled)")
+    step_figs.figure(plots.save(plots.plot_bars(bars("overshoot_m", 1e3), "overshoot [mm]",
+                                                "Overshoot (cf. Fig. 8)"),
+                                out / "fig_overshoot.png"), "Overshoot per controller and step")
+    step_figs.figure(plots.save(plots.plot_bars(bars("settling_time_first_entry_s"),
+                                                "settling time [s]",
+                                                "Settling, first entry into ±1 % (paper's, "
+                                                "Fig. 9)"),
+                                out / "fig_settling_first.png"),
+                     "Settling time, first entry ±1 % (a missing bar: never settled)")
+    step_figs.figure(plots.save(plots.plot_bars(bars("settling_time_s"), "settling time [s]",
+                                                "Settling, last entry into ±1 % (usual "
+                                                "definition)"),
+                                out / "fig_settling_last.png"),
+                     "Settling time, last entry ±1 % (a missing bar: never settled)")
     tick("bar charts")
 
     # 7. Damping-ratio selection: xi_max sweep (Fig. 5), xi(e, delta) (Fig. 2), delta.
@@ -494,7 +498,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     tick("beyond the paper")
 
     # 9. Report.
-    _comparison(doc, steps, sweep, track, extra, status=runs_log.status, model=model)
+    _comparison(doc, steps, sweep, track, extra, status=runs_log.status, model=model,
+                step_figs=step_figs, track_figs=track_figs)
     problems = runs_log.problems()
     results["problems"] = problems
     results["runs"] = runs_log.status
@@ -523,9 +528,11 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     return results
 
 
-def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=None) -> None:
-    """The table that sets this run's numbers beside the published ones, row by row, and the
-    verdict on each claim (:func:`claim_verdict`; ``status``: :attr:`Runs.status`)."""
+def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=None,
+                step_figs: Report | None = None, track_figs: Report | None = None) -> None:
+    """The table that sets this run's numbers beside the published ones, row by row, the
+    verdict on each claim (:func:`claim_verdict`; ``status``: :attr:`Runs.status`) and the
+    tracking table, each table followed by its figures (``step_figs``, ``track_figs``)."""
     doc.heading("5. This toolkit beside the paper")
     paper = model is None or model.name == PAPER_MODEL
     steps_m = sorted(steps)
@@ -552,6 +559,8 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
     doc.table(["step", "controller", "overshoot [mm]", "paper exp. [mm] (Fig. 8)",
                "paper sim. [%] (Fig. 4)", "overshoot [%]", "settling first ±1 % [s]",
                "paper [s] (Fig. 9)", "settling last ±1 % [s]"], rows)
+    if step_figs is not None:
+        doc.extend(step_figs)
 
     def of(*cs):
         return [st(f"{LABELS[c]}, {label(s)} step", steps[s][c]) for s in steps_m for c in cs]
@@ -586,6 +595,13 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
                   "on stayed in the stroke, did not diverge, settled and ended off the limits; "
                   "otherwise it reads 'failed' or 'not applicable' with the reason and the "
                   "runs (section 7).")
+    doc.table(["tracking", "max |error| [mm] (paper's MAE)", "mean |error| [mm]",
+               "MSE [mm²]"],
+              [[LABELS[c], _mm(track[c]["max_abs_error_m"]), _mm(track[c]["mae_m"]),
+                None if track[c]["mse_m2"] is None else track[c]["mse_m2"] * 1e6]
+               for c in CONTROLLERS])
+    if track_figs is not None:
+        doc.extend(track_figs)
     doc.paragraph(
         "Why results differ: the paper gives none of its PID gains, ωn, ε, φ, ESO gains or τ, "
         "and Table 1's Ks cannot be what it simulated; this run uses the toolkit's tuned "
@@ -623,8 +639,3 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
         "The unit of δ: with e in metres the paper's δ = 1 leaves ξ at ξmin + ξmax throughout a "
         "5–50 mm step (δe² ≤ 0.0025); δ = 1 with e in millimetres is δ = 1e6 1/m² in SI. "
         "The δ sweep above runs both.")
-    doc.table(["tracking", "max |error| [mm] (paper's MAE)", "mean |error| [mm]",
-               "MSE [mm²]"],
-              [[LABELS[c], _mm(track[c]["max_abs_error_m"]), _mm(track[c]["mae_m"]),
-                None if track[c]["mse_m2"] is None else track[c]["mse_m2"] * 1e6]
-               for c in CONTROLLERS])
