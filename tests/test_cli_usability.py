@@ -296,3 +296,24 @@ def test_sigint_during_reproduce(tmp_path):
     assert r.returncode == 130, r.stderr[-2000:]
     assert r.stderr.strip().splitlines()[-1] == "eha-design reproduce: interrupted"
     assert "Traceback" not in r.stderr
+
+
+def test_recording_end_stops_passes_other_warnings_on():
+    """Recording a run's end stops (simulate, check, reproduce) never swallows another
+    warning, e.g. the compiled-code cache's or the missing compiler's, even when the run
+    raises."""
+    import warnings
+
+    from eha_design.codegen.compile import CacheWarning
+    from eha_design.sim.run import EndStopWarning, recording_end_stops
+
+    with warnings.catch_warnings(record=True) as outer:
+        warnings.simplefilter("always")
+        with recording_end_stops() as notes:
+            warnings.warn("left the stroke", EndStopWarning)
+            warnings.warn("cache not usable", CacheWarning)
+        with pytest.raises(ZeroDivisionError), recording_end_stops() as notes2:
+            warnings.warn("second", CacheWarning)
+            _ = 1 / 0
+    assert notes == ["left the stroke"] and notes2 == []
+    assert [str(w.message) for w in outer] == ["cache not usable", "second"]

@@ -54,6 +54,18 @@ def test_only_the_paper_column_holds_published_numbers(study):
 def test_printed_eq21_diverges(study):
     _, res = study
     assert res["beyond"]["printed_eq21"]["diverged"] is True
+    # the errata's demonstration: listed as expected, not as a problem of the study
+    labels = [st["label"] for st in res["expected_divergences"]]
+    assert labels == ["DV-SMC printed Eq. 21, 50 mm step"], labels
+    assert not any(st["label"] in labels for st in res["problems"])
+
+
+def test_sine_keeps_off_the_end_stops(study):
+    """The sine starts from rest at 5 % of the stroke: no run of it reaches an end stop."""
+    _, res = study
+    assert res["sine"]["start_m"] == pytest.approx(0.05 * 0.1)  # wang2021: 0.1 m stroke
+    sine_runs = [st for label, st in res["runs"].items() if label.endswith(", sine")]
+    assert len(sine_runs) == 3 and not any(st["end_stops"] for st in sine_runs)
 
 
 def _sweep(first_entry):

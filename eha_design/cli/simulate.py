@@ -175,7 +175,7 @@ def run(args) -> int:
     from ..model.params import load_model
     from ..sim.backend import resolve
     from ..sim.results import jsonable
-    from ..sim.run import EndStopWarning, simulate
+    from ..sim.run import recording_end_stops, simulate
     from ..tuning.resolve import design_for
 
     inputs = (model_path(args.model), args.design)
@@ -193,11 +193,9 @@ def run(args) -> int:
         options["load"] = args.load
     if args.substeps is not None:
         options["n_sub"] = args.substeps
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", EndStopWarning)
+    with recording_end_stops() as notes:
         res = simulate(model, args.controller, args.reference, args.duration, design,
                        backend=backend, **options)
-    notes = [str(w.message) for w in caught if issubclass(w.category, EndStopWarning)]
     if args.controller == "open-loop":
         metrics = {k: None for k in JSON_METRICS}
         metrics.update(max_current_A=float(abs(res.i).max()),

@@ -52,6 +52,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import inspect
@@ -83,7 +84,7 @@ from .results import BatchResult, SimResult
 __all__ = ["BACKENDS", "MAX_SUBSTEPS", "RK4_STABILITY_RADIUS", "RK4_STEP_BOUND",
            "EndStopWarning", "Prepared", "check_substeps", "continuous_eigenvalues",
            "divergence_limits", "gain_vector", "initial_state", "prepare", "prepare_variant",
-           "simulate", "simulate_batch", "substeps_for"]
+           "recording_end_stops", "simulate", "simulate_batch", "substeps_for"]
 
 BACKENDS = Backend.values()
 #: The fixed RK4 substep count of 0.1.0 (kept for callers that report it; the default of
@@ -102,6 +103,29 @@ MAX_SUBSTEPS = 200
 
 class EndStopWarning(UserWarning):
     """The piston left the stroke [0, stroke] during a simulation."""
+
+
+@contextlib.contextmanager
+def recording_end_stops():
+    """Record every :class:`EndStopWarning` raised inside the block, pass on every other one.
+
+    Yields a list that holds, once the block has exited, the end-stop messages (str). Other
+    warnings (a cache that cannot be written, a missing compiler, ...) are re-issued after the
+    block, so that recording the end stops of a run never swallows them.
+    """
+    notes: list[str] = []
+    caught: list = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", EndStopWarning)
+            yield notes
+    finally:  # also when the block raises: its warnings are not lost with it
+        for w in caught:
+            if issubclass(w.category, EndStopWarning):
+                notes.append(str(w.message))
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno,
+                                       source=w.source)
 
 
 def _inner_updates(design: Design) -> dict[str, int]:

@@ -40,7 +40,7 @@ from ..model.plant import reduced_form
 from ..sim import plots
 from ..sim.references import Sine
 from ..sim.results import jsonable
-from ..sim.run import EndStopWarning, simulate
+from ..sim.run import recording_end_stops, simulate
 from ..tuning.defaults import paper_design
 from ..tuning.resolve import design_for
 from ..verify import errata
@@ -60,6 +60,7 @@ __all__ = [
     "DELTA_SWEEP",
     "LABELS",
     "SINE",
+    "SINE_START_FRACTION",
     "STEPS",
     "XI_MAX_SWEEP",
     "reproduce",
@@ -72,8 +73,12 @@ CONTROLLERS = (Controller.PID.value, Controller.SMC.value, Controller.DVSMC.valu
 LABELS = {"pid": "PID (3 loops)", "smc": "SMC ξ=0.707", "dvsmc": "DV-SMC"}
 XI_MAX_SWEEP = (0.5, 0.65, 0.8, 0.9, 1.0)
 DELTA_SWEEP = (1.0, 1e2, 1e3, 1e4, 1e5, 1e6)
-#: Sinusoidal tracking: 20 mm amplitude at 0.5 Hz from rest at 0 (the paper gives no values).
+#: Sinusoidal tracking: 20 mm amplitude at 0.5 Hz (the paper gives no values).
 SINE = (0.02, 0.5)
+#: The sine starts from rest at this fraction of the stroke (5 mm on the paper's 0.1 m), so its
+#: trough keeps off the retracted end stop by more than a tracking error (from rest at 0 the
+#: trough touched the stop and PID's lag pushed the piston past it).
+SINE_START_FRACTION = 0.05
 #: The model the paper's absolute steps and published numbers belong to.
 PAPER_MODEL = "wang2021"
 #: Steps on any other model, fractions of its stroke (the paper's 5/15/50 mm on a 0.1 m stroke).
@@ -122,23 +127,25 @@ class Runs:
     :meth:`run` simulates with ``on_divergence="return"`` (a diverging run is reported, not
     raised), records the end-stop warnings instead of silencing them, and keeps a status per
     run: ``diverged`` (time or None), ``end_stops`` (events), ``settling_time_s`` and
-    ``limit_cycle`` (for steps: at the current or voltage limit in the last third of the run).
+    ``limit_cycle`` (for steps: at the current or voltage limit in the last third of the run),
+    and ``expected`` (why the run is expected to diverge, or None: such a run that diverges
+    is listed in section 7 as expected, not as a problem).
     """
 
     def __init__(self, model: Model):
         self.model = model
         self.status: dict[str, dict] = {}
 
-    def run(self, label: str, controller: str, reference, *, step: bool = True, **kw):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", EndStopWarning)
+    def run(self, label: str, controller: str, reference, *, step: bool = True,
+            expected: str | None = None, **kw):
+        with recording_end_stops() as notes:
             res = simulate(self.model, controller, reference, on_divergence="return", **kw)
         st = {"label": label, "diverged": (res.meta["diverged"]["t"]
                                            if res.meta.get("diverged") else None),
               "end_stops": [e for e in res.events if e["kind"] == "end_stop"],
-              "warnings": [str(w.message) for w in caught
-                           if issubclass(w.category, EndStopWarning)],
-              "limit_cycle": False, "settling_time_s": None, "step": step}
+              "warnings": notes,
+              "limit_cycle": False, "settling_time_s": None, "step": step,
+              "expected": expected}
         if step and len(res.time) > 1:
             tail = res.time >= res.time[-1] - (res.time[-1] - res.time[0]) / 3
             st["limit_cycle"] = bool(np.any(res.flags["current_limited"][tail])
@@ -149,8 +156,15 @@ class Runs:
         return res, m
 
     def problems(self) -> list[dict]:
-        """The runs that diverged, left the stroke, did not settle or end in a limit cycle."""
-        return [st for st in self.status.values() if _problem([st]) is not None]
+        """The runs that diverged, left the stroke, did not settle or end in a limit cycle
+        (except a run expected to diverge that did: :meth:`expected_divergences`)."""
+        return [st for st in self.status.values() if _problem([st]) is not None
+                and st not in self.expected_divergences()]
+
+    def expected_divergences(self) -> list[dict]:
+        """The runs expected to diverge (``expected``) that did."""
+        return [st for st in self.status.values()
+                if st.get("expected") and st["diverged"] is not None]
 
 
 def _problem(statuses) -> str | None:
@@ -385,16 +399,18 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
         SINE_FRACTIONS[0] * model.cylinder.stroke,
         SINE_FRACTIONS[1] * model.ratings.bandwidth_hz)
     sine = Sine(amp, freq)
+    x0_sine = SINE_START_FRACTION * model.cylinder.stroke
     track = {}
     sine_runs = {}
     for c in CONTROLLERS:
         r, m = runs_log.run(f"{LABELS[c]}, sine", c, sine, step=False, duration=t_sine,
-                            design=design)
+                            design=design, x0=x0_sine)
         m["max_abs_error_m"] = float(np.max(np.abs(r.x - r.reference)))
         track[c], sine_runs[LABELS[c]] = m, r
     _figure(track_figs, sine_runs,
             lambda d: plots.plot_response(d, signals=("x", "voltage"), title="Sinusoidal "
-                                          f"tracking: {amp * 1e3:.3g} mm at {freq:g} Hz"),
+                                          f"tracking: {amp * 1e3:.3g} mm at {freq:g} Hz from "
+                                          f"rest at {x0_sine * 1e3:.3g} mm"),
             out / "fig_sine.png", "Sinusoidal tracking (cf. paper Fig. 11)")
     fig = plots.plot_bars({"max |error| (paper's 'MAE')": {
         LABELS[c]: _plot_value(_mm(track[c]["max_abs_error_m"])) for c in CONTROLLERS},
@@ -403,7 +419,7 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     track_figs.figure(plots.save(fig, out / "fig_tracking_errors.png"),
                       "Tracking errors: the paper's MAE is the maximum absolute error")
     results["tracking"] = track
-    results["sine"] = {"amplitude_m": amp, "frequency_hz": freq}
+    results["sine"] = {"amplitude_m": amp, "frequency_hz": freq, "start_m": x0_sine}
     tick("sinusoidal tracking")
 
     # 6. Bar charts (Figs. 8, 9).
@@ -490,7 +506,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
             f"{LABELS[c]} true states, {_label(model, s)} step", c, s, duration=t_step,
             design=design, estimates="true")[1] for s in STEPS_M}
     printed, _ = runs_log.run(f"DV-SMC printed Eq. 21, {_label(model, big)} step", "dvsmc", big,
-                              duration=t_step, design=design, law="printed")
+                              duration=t_step, design=design, law="printed",
+                              expected="the printed Eq. 21's sign slips (errata, section 2)")
     extra["printed_eq21"] = {"diverged": bool(printed.meta.get("diverged", False)),
                              "t_end_s": float(printed.time[-1]),
                              "max_abs_x_m": float(np.nanmax(np.abs(printed.x)))}
@@ -502,6 +519,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                 step_figs=step_figs, track_figs=track_figs)
     problems = runs_log.problems()
     results["problems"] = problems
+    expected = runs_log.expected_divergences()
+    results["expected_divergences"] = expected
     results["runs"] = runs_log.status
     doc.heading("7. Runs that diverged, left the stroke, did not settle or ended in a limit "
                 "cycle")
@@ -514,8 +533,13 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                          if st.get("step") and st["diverged"] is None and not st["warnings"]
                          else []))] for st in problems])
     else:
-        doc.paragraph(f"None: all {len(runs_log.status)} runs stayed in the stroke, finite, and "
-                      "every step settled off the limits.")
+        n_other = len(runs_log.status) - len(expected)
+        doc.paragraph(f"None: {'the other' if expected else 'all'} {n_other} runs stayed in the "
+                      "stroke, finite, and every step settled off the limits.")
+    if expected:
+        doc.paragraph("Expected to diverge, and did: " + "; ".join(
+            f"{st['label']} (at t = {st['diverged']:.4g} s: {st['expected']})"
+            for st in expected) + ".")
     results["warnings"] = _warning_summary(caught or [])
     doc.paragraph(f"Warnings raised during the study: {len(results['warnings']) or 'none'}"
                   + ("." if not results["warnings"] else " (also in results.json):"))

@@ -46,7 +46,6 @@ True
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -557,7 +556,7 @@ def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTION
     :func:`run_horizon`; options as :func:`eha_design.simulate.simulate`."""
     band = (limits or LoopLimits()).settle_band
     from ..sim.metrics import overshoot, settling_time_last_entry
-    from ..sim.run import EndStopWarning, simulate
+    from ..sim.run import recording_end_stops, simulate
 
     runs = []
     for fr in fractions:
@@ -565,8 +564,7 @@ def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTION
             raise ParameterError(f"step fractions must lie in (0, 1]; received {fr!r}")
         target = float(fr) * model.cylinder.stroke
         settle_by, T = run_horizon(model, fr, limits)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", EndStopWarning)
+        with recording_end_stops() as notes:
             res = simulate(model, controller, target, duration=T, design=design,
                            on_divergence="return", **options)
         diverged = bool(res.meta.get("diverged"))
@@ -583,8 +581,7 @@ def verification_runs(model, design, controller: str, *, fractions=STEP_FRACTION
         runs.append(StepRun(float(fr), target, float(res.time[-1]), settle_by, float(ts),
                             float(os_pct), diverged,
                             [e for e in res.events if e["kind"] == "end_stop"], lim,
-                            [str(w.message) for w in caught
-                             if issubclass(w.category, EndStopWarning)], res))
+                            notes, res))
     return runs
 
 
