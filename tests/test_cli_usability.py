@@ -310,10 +310,10 @@ def test_recording_end_stops_passes_other_warnings_on():
     with warnings.catch_warnings(record=True) as outer:
         warnings.simplefilter("always")
         with recording_end_stops() as notes:
-            warnings.warn("left the stroke", EndStopWarning)
-            warnings.warn("cache not usable", CacheWarning)
+            warnings.warn("left the stroke", EndStopWarning, stacklevel=1)
+            warnings.warn("cache not usable", CacheWarning, stacklevel=1)
         with pytest.raises(ZeroDivisionError), recording_end_stops() as notes2:
-            warnings.warn("second", CacheWarning)
+            warnings.warn("second", CacheWarning, stacklevel=1)
             _ = 1 / 0
     assert notes == ["left the stroke"] and notes2 == []
     assert [str(w.message) for w in outer] == ["cache not usable", "second"]

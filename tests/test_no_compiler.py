@@ -56,15 +56,25 @@ def no_compiler_env(tmp_path: Path) -> dict:
 
 
 def run_both(tmp_path: Path, *args: str, timeout: float = 600):
-    """The command with and without a compiler, each in its own folder: (C, VM) results as
-    ``(CompletedProcess, folder)``."""
-    out = []
+    """The command with and without a compiler, each in its own folder, at the same time (two
+    processes: half the wall time on CI's two cores): ``[(C result, folder), (VM result,
+    folder)]``, results as ``subprocess.CompletedProcess``."""
+    argv = [sys.executable, "-m", "eha_design", *args]
+    procs = []
     for name, env in (("c", os.environ.copy()), ("vm", no_compiler_env(tmp_path))):
         folder = tmp_path / name
         folder.mkdir()
-        r = subprocess.run([sys.executable, "-m", "eha_design", *args], capture_output=True,
-                           text=True, cwd=folder, env=env, timeout=timeout)
-        out.append((r, folder))
+        procs.append((subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                       text=True, cwd=folder, env=env), folder))
+    out = []
+    for p, folder in procs:
+        try:
+            stdout, stderr = p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            for q, _ in procs:
+                q.kill()
+            raise
+        out.append((subprocess.CompletedProcess(argv, p.returncode, stdout, stderr), folder))
     return out
 
 
@@ -196,7 +206,7 @@ def test_sweep_small(tmp_path, design_file):
     same_csv(fc / "out" / "runs.csv", fv / "out" / "runs.csv")
 
 
-@pytest.mark.slow  # two quick studies: ~20 s on an idle 2-core machine, more on a loaded one
+@pytest.mark.slow  # two quick studies at once: ~10-20 s on an idle 2-core machine
 def test_reproduce_quick(tmp_path):
     (c, fc), (vm, fv) = run_both(tmp_path, "reproduce", "--quick", "--out", "out")
     assert_same_run(c, vm, simulates=True)

@@ -47,3 +47,20 @@ def test_readme_cites_only_its_own_documents():
     for target in re.findall(r"\]\(([^)#]+)\)", text):
         if not target.startswith("http"):
             assert (README.parent / target).exists(), target
+
+
+def test_every_generated_block_has_its_generator():
+    """Each ``<!-- readme_numbers.py: NAME -->`` block of the README is one that
+    ``benchmarks/readme_numbers.py`` regenerates (and it regenerates no block the README
+    lacks), so no computed table can be left without the command that rewrites it."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "readme_numbers", README.parent / "benchmarks" / "readme_numbers.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = README.read_text()
+    blocks = [m.group(1) for m in mod.BEGIN.finditer(text)]
+    assert sorted(blocks) == sorted(mod.BLOCKS), (blocks, mod.BLOCKS)
+    # every opened block is closed: as many markers of each kind
+    assert text.count("<!-- readme_numbers.py: ") == text.count("<!-- /readme_numbers.py -->")

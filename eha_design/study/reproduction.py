@@ -501,6 +501,11 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
             extra[f"{c}_cascade"] = {_key(s): runs_log.run(
                 f"{LABELS[c]} cascade law (default design), {_label(model, s)} step", c, s,
                 duration=t_step, design=default)[1] for s in STEPS_M}
+        # the paper's comparison on the cascade law: DV-SMC against SMC with xi = 0.707
+        d707 = default.replace(smc=replace(default.smc, xi=0.707))
+        extra["smc707_cascade"] = {_key(s): runs_log.run(
+            f"SMC ξ = 0.707 cascade law (default design otherwise), {_label(model, s)} step",
+            "smc", s, duration=t_step, design=d707)[1] for s in STEPS_M}
     for c in ("smc", "dvsmc"):  # the law alone: true states instead of the ESO's estimates
         extra[f"{c}_true_states"] = {_key(s): runs_log.run(
             f"{LABELS[c]} true states, {_label(model, s)} step", c, s, duration=t_step,
@@ -645,6 +650,7 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
                        ("smc_true_states", "SMC, true states (no ESO)"),
                        ("dvsmc_true_states", "DV-SMC, true states (no ESO)"),
                        ("smc_cascade", "SMC ξ = 1, cascade law + Kalman (default design)"),
+                       ("smc707_cascade", "SMC ξ = 0.707, cascade law + Kalman"),
                        ("dvsmc_cascade", "DV-SMC, cascade law + Kalman (default design)")):
         if key not in extra:
             continue
