@@ -17,6 +17,8 @@ Examples
 'Li_et_al_2018_EHA_v1_2'
 >>> identifier("eha_controller", "basename")
 'eha_controller'
+>>> print(markdown_text("<b>x</b> [a](b) compact_eha _y_"))
+\<b\>x\</b\> \[a\](b) compact_eha \_y\_
 """
 
 from __future__ import annotations
@@ -85,6 +87,22 @@ def one_line(text: str, max_chars: int | None = None) -> str:
             out.append(ch)
     s = "".join(out)
     return s if max_chars is None else shorten(s, max_chars)
+
+
+#: Markdown's inline syntax characters, each shown literally after a backslash (CommonMark
+#: allows the escape before any ASCII punctuation): emphasis, code, links and images, HTML
+#: and entities, table cells, strike-through, the ``$`` of GitHub's and pandoc's math; ``_``
+#: inside a word is literal already (no emphasis), so ``compact_eha`` stays as written. Model
+#: text never starts a line here, so line-start syntax (``#``, ``-``, ``1.``) needs no escape.
+_MARKDOWN_SYNTAX = re.compile(r"([\\`*\[\]<>!|~$&]|(?<![A-Za-z0-9])_|_(?![A-Za-z0-9]))")
+
+
+def markdown_text(text: str) -> str:
+    """``text`` for running Markdown text (the study's report.md): every syntax character
+    backslash-escaped, so that model text is shown as written and never becomes markup, a
+    link, HTML or math (:meth:`eha_design.study.report.Report.html` undoes the escapes after
+    HTML-escaping)."""
+    return _MARKDOWN_SYNTAX.sub(r"\\\1", one_line(text))
 
 
 def mathtext_safe(text: str) -> str:

@@ -317,3 +317,35 @@ def test_recording_end_stops_passes_other_warnings_on():
             _ = 1 / 0
     assert notes == ["left the stroke"] and notes2 == []
     assert [str(w.message) for w in outer] == ["cache not usable", "second"]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--grid", "dvsmc.xi_max=0.5,1", "--heatmap", "nonsense", "--out", "OUT"],
+     "--heatmap 'nonsense'"),
+    (["--grid", "dvsmc.xi_max=0.5,1", "--heatmap", "yield"], "--out"),
+    (["--heatmap", "yield", "--out", "OUT"], "design grid"),
+    # 1e7 s at 200 Hz is 2e9 samples per run (about 1 TB): refused from the estimate
+    (["--duration", "1e7"], "--duration"),
+    (["--runs", "100000000000", "--param", "load.mass=pct:5"], "--runs"),
+])
+def test_sweep_refuses_before_running(argv, needle, tmp_path, capsys, monkeypatch):
+    """Options a sweep cannot honour end in one line before any run (no Dask cluster is
+    started: run_sweep is never reached)."""
+    import eha_design.sweep as sweep_pkg
+
+    def started(*_a, **_k):
+        raise AssertionError("the sweep started")
+
+    monkeypatch.setattr(sweep_pkg, "run_sweep", started)
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
+    code, _, err = run_cli(["sweep", "--workers", "1", "--no-progress", *argv], capsys)
+    one_line_error(code, err, needle)
+
+
+def test_sweep_unreachable_scheduler_is_one_line(tmp_path):
+    # a port nobody listens on; Dask's connect timeout shortened to keep the test cheap
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
+    r = subprocess.run([sys.executable, "-m", "eha_design", "sweep", "--scheduler",
+                        "tcp://127.0.0.1:9", "--no-progress"], capture_output=True, text=True,
+                       cwd=tmp_path, env=env, timeout=300)
+    one_line_error(r.returncode, r.stderr, "--scheduler", "cannot connect")

@@ -14,6 +14,7 @@ import dataclasses
 import importlib.util
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -140,7 +141,11 @@ def design_file(tmp_path_factory, design):
 
 @pytest.fixture(scope="module")
 def functions(model, design):
-    return ex.build_functions(model, design)
+    """Every exported function of the default design: the laws, the ESO and the cascade law's
+    steps (codegen/cascade.py), so that hostile text is tried on every generated file part."""
+    fns = ex.all_functions(model, design)
+    assert any(isinstance(f, ex.CascadeExport) for f in fns)  # the default law is "cascade"
+    return fns
 
 
 # --------------------------------------------------------------------------- sanitisers
@@ -472,3 +477,52 @@ def test_info_of_a_dotted_name_through_the_cli(tmp_path, capsys):
     path = write_model(tmp_path, meta__name="Li et al. 2018 EHA v1.2")
     code, out, err = run_cli(["info", path], capsys)
     assert code == 0 and "Li et al. 2018 EHA v1.2" in out, err
+
+
+# --------------------------------------------------------------------------- the study's report
+
+
+def _rendered_text(html_text: str) -> str:
+    import html as html_mod
+
+    return html_mod.unescape(re.sub(r"<[^>]+>", "", html_text))
+
+
+@pytest.mark.parametrize("key", HOSTILE_NAMES)
+def test_report_shows_model_text_as_written(key, model):
+    """A hostile name or source in the study's report (report.md and report.html): shown as
+    written, never markup, a link, HTML or math. Independent truth for the Markdown: a
+    CommonMark renderer (markdown-it-py, a dependency of jupytext in the test extras)."""
+    markdown_it = pytest.importorskip("markdown_it")
+    from eha_design.sanitize import markdown_text, one_line
+    from eha_design.study.report import Report
+    from eha_design.study.reproduction import model_phrase
+
+    name = HOSTILE_NAMES[key]
+    hm = dataclasses.replace(model, name=name, source=name)
+    doc = Report("T").paragraph(f"Model: {model_phrase(hm)}. Source: "
+                                f"{markdown_text(hm.source)}.")
+    shown = one_line(name)  # as every terminal line: control and bidi characters as \\uXXXX
+    expected = f"Model: the model '{shown}'. Source: {shown}."
+    md_html = markdown_it.MarkdownIt("commonmark").render(doc.markdown())
+    ours = doc.html()
+    for page in (md_html, ours):
+        body = page[page.index("<p>"):page.rindex("</p>") + 4]
+        assert _rendered_text(body) == expected, body
+        assert re.findall(r"<(\w+)", body) == ["p"], body  # no tag but the paragraph's
+
+
+@pytest.mark.parametrize("body, needle", [
+    ("parameters = 5", "sweep.parameters must be a table"),
+    ("grid = 5", "sweep.grid must be a table"),
+    ('scenarios = "step:0.1"', "sweep.scenarios must be a list"),
+    ('specs = "overshoot_pct<=1"', "sweep.specs must be a list"),
+    ('parameters = {"load.mass" = 5}', "load.mass"),
+    ("runs = -3", "runs"),
+    ("seed = 1.5", "seed"),
+])
+def test_sweep_file_wrong_types_one_line(body, needle, tmp_path, capsys):
+    path = tmp_path / "sweep.toml"
+    path.write_text(f"[sweep]\n{body}\n")
+    code, _, err = run_cli(["sweep", "--config", path, "--no-progress"], capsys)
+    assert_one_line_error(code, err, needle)

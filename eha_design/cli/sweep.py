@@ -99,6 +99,59 @@ def _fraction(text: str) -> float:
     return v
 
 
+def _check_heatmaps(args) -> None:
+    """``--heatmap`` values known, and drawable: they need a grid and an ``--out`` folder."""
+    from ..errors import ParameterError
+    from ..sweep import METRICS
+
+    for value in args.heatmap:
+        if value != "yield" and value not in METRICS:
+            raise ParameterError(f"--heatmap {value!r}: must be 'yield' or a metric "
+                                 f"({', '.join(METRICS)})")
+    if args.heatmap and args.out is None:
+        raise ParameterError("--heatmap draws into the --out folder; give --out DIR")
+
+
+def memory_estimate(spec, chunk: int | None, workers: int | None) -> tuple[int, str]:
+    """Bytes a sweep needs at its peak [B] and how that is made up: on each local worker one
+    chunk of runs (the states twice, the outputs, the per-run load and noise, float64, for
+    the longest scenario), and here the table of every run's metrics (twice: the chunks and
+    their concatenation). ``workers`` None: a remote scheduler (its workers' memory is theirs).
+    """
+    import math
+
+    from ..sim.graph import N_STATE, OUT_NAMES
+    from ..sweep.run import default_duration
+
+    ts = spec.design.sample_time
+    k = max(math.ceil((spec.duration or default_duration(spec.design, spec.controller, sc))
+                      / ts) + 1 for sc in spec.scenarios)
+    n = spec.total_runs
+    per_chunk = min(n, chunk or 1000) * k * (2 * N_STATE + len(OUT_NAMES) + 2) * 8
+    table = n * (len(spec.scenarios) * 20 + len(spec.parameters) + 4) * 8 * 2
+    need = (workers or 0) * per_chunk + table
+    what = (f"{n} runs of {k} samples: {workers} worker(s) x {per_chunk / 2**20:.3g} MiB per "
+            f"chunk + {table / 2**20:.3g} MiB of results" if workers else
+            f"{n} runs: {table / 2**20:.3g} MiB of results")
+    return need, what
+
+
+def _check_memory(args, spec) -> None:
+    """Refuse a sweep that needs more than half the memory available, before it starts."""
+    from ..errors import ParameterError
+    from ..sim.engine import default_threads
+    from .simulate import MEMORY_FRACTION, _available_memory
+
+    workers = None if args.scheduler else (args.workers or default_threads())
+    need, what = memory_estimate(spec, args.chunk, workers)
+    avail = _available_memory()
+    if avail is not None and need > MEMORY_FRACTION * avail:
+        raise ParameterError(
+            f"the sweep needs about {need / 2**30:.3g} GiB ({what}), more than "
+            f"{MEMORY_FRACTION:.0%} of the {avail / 2**30:.3g} GiB available; shorten "
+            "--duration, or lower --runs, --chunk or --workers")
+
+
 def _check_outputs(args) -> None:
     """``--out`` and ``--format`` checked before the sweep (see eha_design.cli._common)."""
     from ..errors import ParameterError
@@ -167,8 +220,14 @@ def run(args) -> int:
     from ..sweep import run_sweep
 
     _check_outputs(args)
+    _check_heatmaps(args)
     apply_backend(args)
     spec = build_spec(args)
+    if args.heatmap and not spec.grid:
+        from ..errors import ParameterError
+
+        raise ParameterError("--heatmap needs a design grid (--grid KEY=VALUES)")
+    _check_memory(args, spec)
     res = run_sweep(spec, scheduler=args.scheduler, n_workers=args.workers,
                     chunk_size=args.chunk, progress=not args.no_progress and not args.json,
                     backend=args.backend)

@@ -25,8 +25,11 @@ from pathlib import Path
 #: A table cell that is a number (right-aligned in HTML; text cells are left-aligned).
 _NUMBER = re.compile(r"[-+−]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?( / [-+−]?[\d.eE+-]+)?"
                      r"|[-–∞]|-∞|n/a|> ?\d+(\.\d*)?")
-#: A Markdown code span: `text` (no backtick inside).
-_CODE_SPAN = re.compile(r"`([^`]+)`")
+#: A Markdown code span: `text` (no backtick inside, the opening one not escaped).
+_CODE_SPAN = re.compile(r"(?<!\\)`([^`]+)`")
+#: A Markdown backslash escape after HTML escaping: ``\`` before an ASCII punctuation
+#: character or before the entity html.escape made of one (``\&lt;``).
+_MD_ESCAPE = re.compile(r"\\(&(?:lt|gt|amp|quot|#x27);|[!-/:-@\[-`{-~])")
 
 __all__ = [
     "fmt",
@@ -120,10 +123,12 @@ class Report:
         return "\n".join(out)
 
     def html(self) -> str:
-        """Self-contained HTML (figures embedded as base64 PNG; Markdown's `code` spans as
-        ``<code>``, text escaped first)."""
+        """Self-contained HTML (figures embedded as base64 PNG; text HTML-escaped first, then
+        Markdown's `code` spans as ``<code>`` and its backslash escapes undone, so that text
+        made safe by :func:`eha_design.sanitize.markdown_text` reads as written)."""
         def esc(text) -> str:
-            return _CODE_SPAN.sub(r"<code>\1</code>", html.escape(str(text)))
+            return _MD_ESCAPE.sub(r"\1", _CODE_SPAN.sub(r"<code>\1</code>",
+                                                      html.escape(str(text))))
 
         body = [f"<h1>{esc(self.title)}</h1>"]
         for kind, *rest in self.blocks:
@@ -156,7 +161,7 @@ class Report:
                  "overflow-x:auto}figcaption{font-style:italic}"
                  "code{background:#f1f1f1;padding:0 .2em;border-radius:3px}"
                  "figure{margin:1em 0}")
-        return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(self.title)}"
+        return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(self.title)}"
                 f"</title><style>{style}</style></head><body>{''.join(body)}</body></html>")
 
     def write(self, out_dir: str | Path, stem: str = "report") -> tuple[Path, Path]:

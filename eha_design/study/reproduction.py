@@ -37,6 +37,7 @@ from ..errors import ParameterError
 from ..model.derived import derived_quantities, plausibility
 from ..model.params import DEFAULT_MODEL, Model, load_model
 from ..model.plant import reduced_form
+from ..sanitize import markdown_text
 from ..sim import plots
 from ..sim.references import Sine
 from ..sim.results import jsonable
@@ -108,7 +109,7 @@ def model_phrase(model: Model) -> str:
         return "the corrected model (Table 1 with Ks replaced, models/wang2021.toml)"
     if model.name == "wang2021_as_printed":
         return "the model as printed (Table 1's Ks = 8e8 N/m, not corrected)"
-    return f"the model '{model.name}'"
+    return f"the model '{markdown_text(model.name)}'"  # model text: shown, never markup
 
 
 def _key(s: float) -> str:
@@ -319,7 +320,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     tick = _Progress(9, progress)
     results: dict = {"model": model.name, "quick": quick, "steps_m": list(STEPS_M),
                      "step_duration_s": t_step, "sine_duration_s": t_sine}
-    doc = Report(f"eha_design: reproducing Wang et al. (2021) on model '{model.name}'")
+    doc = Report("eha_design: reproducing Wang et al. (2021) on model "
+                 f"'{markdown_text(model.name)}'")
     doc.paragraph("Every number below was computed by `eha-design reproduce` in this run; the "
                   "columns headed 'paper' hold the published values (Actuators 2021, 10, 3). "
                   "SI units; positions in the tables in mm where stated.")
@@ -334,7 +336,7 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     results["derived"] = derived_quantities(model).to_dict()
     results["findings"] = [f.to_dict() for f in findings]
     doc.heading("1. Model and plausibility")
-    doc.paragraph(f"Model source: {model.source}.")
+    doc.paragraph(f"Model source: {markdown_text(model.source)}.")
     doc.bullets([f"{f.severity}: {f.message}" for f in findings] or ["no findings"])
     if model.name == "wang2021":
         printed = plausibility(load_model("wang2021_as_printed"))

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, SimulationError
+from ..sanitize import one_line
 from ..sim.backend import rollout_runner
 from ..sim.engine import default_threads
 from ..sim.graph import OUT
@@ -301,7 +302,12 @@ def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
         from dask.distributed import Client, LocalCluster
 
         if scheduler:
-            own = Client(scheduler)
+            try:
+                own = Client(scheduler)
+            except OSError as exc:  # refused, unreachable, timed out: the address is wrong
+                raise ParameterError(f"scheduler {scheduler!r} (--scheduler): cannot connect "
+                                     f"to a Dask scheduler there ({one_line(exc, 200)})"
+                                     ) from None
         else:
             nw = _default_workers() if n_workers is None else int(n_workers)
             if nw < 1:

@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,7 @@ import numpy as np
 from ..controller.design import Design
 from ..errors import ParameterError
 from ..model.params import parameter_keys, read_toml_section
+from ..sanitize import shorten
 from ..tuning.resolve import design_for
 
 __all__ = ["DISTRIBUTIONS", "SCENARIO_KINDS", "Distribution", "GridAxis", "Scenario", "Spec",
@@ -443,6 +445,13 @@ def load_sweep(path: str | Path, model=None, design=None) -> dict[str, Any]:
                              f"{', '.join(sorted(known))}")
     out: dict[str, Any] = {k: data[k] for k in ("controller", "runs", "seed", "duration",
                                                  "noise_std", "law") if k in data}
+    for key, kind in (("parameters", Mapping), ("grid", Mapping), ("scenarios", list),
+                      ("specs", list)):
+        if key in data and not isinstance(data[key], kind):
+            form = (f"a table ([sweep.{key}])" if kind is Mapping else
+                    f"a list of strings ({key} = [\"...\", ...])")
+            raise ParameterError(f"{path}: sweep.{key} must be {form}; received "
+                                 f"{type(data[key]).__name__} {shorten(repr(data[key]), 60)}")
     out["parameters"] = tuple(parse_distribution(k, v)
                               for k, v in dict(data.get("parameters", {})).items())
     out["grid"] = tuple(parse_grid_axis(k, v) for k, v in dict(data.get("grid", {})).items())
