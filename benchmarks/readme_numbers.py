@@ -104,8 +104,10 @@ def _verdict(data: dict, controller: str) -> str:
         return "pass"
     short = []
     for n in failed:
-        what = ("spectral radius" if "spectral radius" in n else "Ms" if "Ms" in n else
-                "delay margin" if "delay margin" in n else "steps")
+        what = ("spectral radius" if "spectral radius" in n else
+                "Ms" if "sensitivity peak Ms" in n else
+                "delay margin" if "delay margin >=" in n else
+                "perturbed steps" if " step with " in n else "steps")
         if what not in short:
             short.append(what)
     return f"FAIL ({', '.join(short)})"
