@@ -108,9 +108,10 @@ class VmRollout:
             self._functions = (step, zoh)
         return self._functions
 
-    def run(self, xc0, ref, fl, noise, p, g, cm, aux, *, threads: int = 1):
+    def run(self, xc0, ref, fl, noise, p, g, cm, aux, *, threads: int = 1, out=None):
         """Arguments and returns as :meth:`eha_design.sim.engine.CompiledRollout.run`
-        (``threads`` is accepted and ignored: the VM holds the GIL)."""
+        (``threads`` is accepted and ignored: the VM holds the GIL; ``out``: buffers to write
+        into, as there)."""
         step, zoh = self._parts()
         ref = np.asarray(ref, dtype=float)
         K = ref.shape[-2]
@@ -122,8 +123,12 @@ class VmRollout:
             raise SimulationError(f"batch inputs disagree on the number of runs: "
                                   f"{sorted(sizes)}")
         B = sizes.pop() if sizes else 1
-        X = np.empty((B, K, engine.N_STATE))
-        OUT = np.empty((B, K, engine.N_OUT))
+        if out is None:
+            X = np.empty((B, K, engine.N_STATE))
+            OUT = np.empty((B, K, engine.N_OUT))
+        else:
+            X, OUT = (engine._view(buf, (B, K, n))
+                      for buf, n in zip(out, (engine.N_STATE, engine.N_OUT), strict=True))
         done = np.full(B, K, dtype=np.int64)
         for b in range(B):
             run = {k: (a[b] if a.ndim > core[k] else a) for k, a in arrays.items()}
