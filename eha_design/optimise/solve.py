@@ -10,6 +10,8 @@ start that passes both; a result that no start passes is returned with its ``fai
 and exactly on the re-simulation, each scenario's overshoot and settling time, the design checks
 (:func:`eha_design.checks.check_design`) and, on request, a derivative-free baseline
 (:func:`run_baseline`: SciPy differential evolution or Nelder-Mead on the same compiled cost).
+For the cascade law (the default design's) :func:`optimise` hands over to
+:func:`eha_design.optimise.cascade.optimise_cascade`, which uses the same verification.
 """
 
 from __future__ import annotations
@@ -144,6 +146,12 @@ class OptimisationResult:
     failures: list[str] = field(default_factory=list)
     #: The scenarios actually run: step sizes [m], horizon [s], NLP substeps.
     scenario: dict = field(default_factory=dict)
+    #: Cascade law only: the IPOPT stage at the start's disturbance rate (NLP and true cost,
+    #: wall time; what the derivative-free baseline is compared with).
+    stage1: dict | None = None
+    #: Cascade law only: the linear loop's Ms and delay small-gain value before and after,
+    #: their NLP bounds and the disturbance rates screened.
+    loop: dict | None = None
 
     @property
     def passed(self) -> bool:
@@ -193,6 +201,8 @@ class OptimisationResult:
                 else self.baseline.true.objective},
             "variations": self.variations,
             "tradeoff": self.tradeoff,
+            "stage1": self.stage1,
+            "loop": self.loop,
             "timing": self.timing,
             "notes": self.notes,
             "config": self.config.to_dict(),
@@ -205,12 +215,29 @@ class OptimisationResult:
 
 
 
-def _start_design(model, design):
-    """The design the optimiser starts from: it tunes the paper's laws with the ESO, so a
-    cascade-law design (the default) is replaced by the paper design of the same model (the
-    same tuned inner loops, :func:`eha_design.tuning.defaults.paper_design`)."""
+def _law(config: OptimiseConfig, design: Design | None) -> str:
+    """The law to optimise: ``config.law``, else the starting design's ("cascade" for the
+    default design; a paper-law design keeps its law)."""
+    if config.law is not None:
+        return config.law
+    if design is None or design.law == "cascade":
+        return "cascade"
+    return design.law if design.law in ("continuous", "sampled") else "continuous"
+
+
+def _start_design(model, design, law: str = "continuous"):
+    """The design the optimiser starts from. The cascade law: ``design`` (default
+    :func:`eha_design.tuning.resolve.design_for`). The paper's laws with the ESO: a
+    cascade-law design is replaced by the paper design of the same model (the same tuned inner
+    loops, :func:`eha_design.tuning.defaults.paper_design`)."""
     if design is None:
         design = design_for(model)
+    if law == "cascade":
+        if design.law != "cascade":
+            raise DesignError(f"optimise law 'cascade' needs a cascade-law design; the design's "
+                              f"law is {design.law!r} (set optimise.law to it, or start from "
+                              "the default design)")
+        return design
     if design.law == "cascade":
         base = paper_design(model)
         design = base.replace(position_loop=design.position_loop,
@@ -229,6 +256,9 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
     divergence.
     """
     c = problem.config
+    # the cascade law drives the motor at the limits it predicts: the drive's clips of the
+    # voltage and the current reference are part of the design there, not violations
+    clips = getattr(problem, "law", None) != "cascade"
     runs, violations, positions = [], [], []
     costs = [[] for _ in problem.variations]
     w = np.array([c.weights.itae, c.weights.overshoot, c.weights.effort, c.weights.tracking])
@@ -252,16 +282,16 @@ def resimulate(problem: Problem, design: Design) -> TrueEvaluation:
             terms = run_terms(r.kind, res.x[1:K + 1], res.reference[1:K + 1],
                               res.outputs["voltage"][:K], Ts=problem.Ts, size=r.size,
                               target=r.target, direction=r.direction,
-                              bus=bus, ops=ExactOps)
+                              bus=bus, ops=ExactOps, itae_time=_itae_time(problem))
         lim = {"max_voltage_V": float(np.max(res.outputs["voltage_peak"])),
                "max_current_A": float(np.max(np.abs(res.i))),
                "max_current_ref_A": float(np.max(res.outputs["current_ref_peak"])),
                "max_pressure_Pa": float(np.max(np.abs(res.dp))),
                "voltage_saturated": bool(res.flags["voltage_saturated"].any()),
                "current_limited": bool(res.flags["current_limited"].any())}
-        if lim["voltage_saturated"]:
+        if clips and lim["voltage_saturated"]:
             bad.append(f"voltage saturated at the {bus:g} V bus")
-        if lim["current_limited"] or lim["max_current_A"] > ilim:
+        if (clips and lim["current_limited"]) or lim["max_current_A"] > ilim:
             bad.append(f"current beyond the {ilim:g} A limit")
         if lim["max_pressure_Pa"] > plim:
             bad.append(f"pressure beyond {plim:g} Pa")
@@ -302,6 +332,11 @@ class Recheck:
     def to_dict(self) -> dict:
         return {"factor": self.factor, "duration_s": self.duration, "objective": self.objective,
                 "ok": self.ok, "failures": self.failures, "runs": self.runs}
+
+
+def _itae_time(problem) -> float | None:
+    """The ITAE normalisation time of ``problem``'s horizon cost (None: the run's length)."""
+    return getattr(problem, "itae_time", None)
 
 
 def _weighted(w: np.ndarray, terms) -> float:
@@ -479,9 +514,15 @@ def prepare_problem(model: Model, config: OptimiseConfig | None = None,
                     progress=None) -> tuple[Problem, Compiled, _Progress]:
     """Build and compile the problem (see :func:`optimise`)."""
     config = config_for(model) if config is None else config
-    design = _start_design(model, design)
+    law = _law(config, design)
+    design = _start_design(model, design, law)
     t0 = time.perf_counter()
-    problem = Problem(model, config, design)
+    if law == "cascade":
+        from .cascade import CascadeProblem
+
+        problem = CascadeProblem(model, config, design)
+    else:
+        problem = Problem(model, config.replace(law=law), design)
     nx = len(problem.names) + (1 if problem.epigraph else 0)
     cb = _Progress(nx, problem.lbg, problem.ubg, problem.P.size)
     _say(progress, f"problem: {len(problem.names)} gains, {len(problem.runs)} runs, "
@@ -563,7 +604,11 @@ def run_starts(problem: Problem, built: Compiled, cb: _Progress, *, progress=Non
 
 def optimise(model: Model, config: OptimiseConfig | None = None, design: Design | None = None,
              *, compile: bool | None = None, progress=None) -> OptimisationResult:
-    """Optimise the DV-SMC (or SMC) and ESO gains of ``design`` for ``model``.
+    """Optimise the DV-SMC (or SMC) gains of ``design`` for ``model``.
+
+    The law is ``config.law``, else the design's: the cascade law (the default design) goes to
+    :func:`eha_design.optimise.cascade.optimise_cascade`; the paper's laws (``"continuous"``,
+    ``"sampled"``) are optimised here with their ESO gains, from the paper design.
 
     Parameters
     ----------
@@ -609,7 +654,18 @@ def optimise(model: Model, config: OptimiseConfig | None = None, design: Design 
     """
     t_all = time.perf_counter()
     config = config_for(model) if config is None else config
-    design = _start_design(model, design)
+    law = _law(config, design)
+    design = _start_design(model, design, law)
+    if law == "cascade":
+        from .cascade import optimise_cascade
+
+        if config.robust.enabled:
+            raise DesignError("optimise: the robust set is implemented for the paper laws "
+                              "only (law = 'continuous' or 'sampled'); the cascade law's "
+                              "optimiser is nominal")
+        return optimise_cascade(model, config.replace(law="cascade"), design,
+                                compile=compile, progress=progress)
+    config = config.replace(law=law)
     nominal = None
     first = None
     if config.robust.enabled:
@@ -799,7 +855,7 @@ def smoothing_gap(problem: Problem, u: np.ndarray, nlp_objective: float,
             terms = run_terms(r.kind, x, p.ref[1:r.K + 1, 0], O[:, OUT["voltage"]],
                               Ts=problem.Ts, size=r.size, target=r.target,
                               direction=r.direction, bus=p.aux[0],
-                              ops=ExactOps)
+                              ops=ExactOps, itae_time=_itae_time(problem))
         else:
             terms = [math.inf] * 4
         costs[r.variation].append(_weighted(w, terms))
