@@ -7,7 +7,6 @@ in README.md and is rewritten from what these commands print (nothing is typed b
 - ``study-steps``, ``study-claims``, ``study-variants``, ``study-tracking``: the tables of
   ``eha-design reproduce --out DIR`` (the full study on wang2021), copied from its
   ``report.md``; ``docs/fig_step_50mm.png`` is copied from ``DIR``;
-- ``check``: ``eha-design check MODEL --json`` on wang2021 and compact_eha (default designs);
 - ``check-notes``: the paper design's Ms (:func:`eha_design.verify.checks.check_design` on
   :func:`eha_design.tuning.defaults.paper_design`, as the study's section 3) and the cascade
   law's Ms by the second route, :func:`eha_design.controller.cascade_design.loop_analysis`;
@@ -15,8 +14,9 @@ in README.md and is rewritten from what these commands print (nothing is typed b
 - ``substeps``: :func:`eha_design.sim.run.substeps_for` and the fastest eigenvalue
   (:func:`eha_design.sim.run.continuous_eigenvalues`) on the default designs.
 
-The README's other numbers name their own command where they stand (``bench_controllers.py``,
-the Speed section's ``bench_simulate.py`` / ``bench_sweep.py``).
+The README's other numbers name their own command where they stand (the check table
+``bench_check.py``, ``bench_controllers.py``, the Speed section's ``bench_simulate.py`` /
+``bench_sweep.py``).
 
 Usage::
 
@@ -46,9 +46,7 @@ BEGIN = re.compile(r"<!-- readme_numbers\.py: ([a-z-]+) -->\n(.*?)<!-- /readme_n
 STUDY_TABLES = {"study-steps": "| step | controller |", "study-claims": "| claim of the paper |",
                 "study-variants": "| variant |", "study-tracking": "| tracking |"}
 #: Every block this script writes (main() regenerates each one).
-BLOCKS = (*STUDY_TABLES, "check", "check-notes", "family", "substeps")
-CHECK_MODELS = ("wang2021", "compact_eha")
-LABELS = {"pid": "PID", "smc": "SMC (cascade law)", "dvsmc": "DV-SMC (cascade law)"}
+BLOCKS = (*STUDY_TABLES, "check-notes", "family", "substeps")
 
 
 def eha(*args: str) -> str:
@@ -98,34 +96,6 @@ def check_notes_block() -> str:
         "no RK4, no limits).", width=95) + "\n"
 
 
-def _verdict(data: dict, controller: str) -> str:
-    failed = [n for n in data["failed"] if n.startswith(f"closed loop ({controller}):")]
-    if not failed:
-        return "pass"
-    short = []
-    for n in failed:
-        what = ("spectral radius" if "spectral radius" in n else
-                "Ms" if "sensitivity peak Ms" in n else
-                "delay margin" if "delay margin >=" in n else
-                "perturbed steps" if " step with " in n else "steps")
-        if what not in short:
-            short.append(what)
-    return f"FAIL ({', '.join(short)})"
-
-
-def check_block() -> str:
-    rows = ["| model | controller | spectral radius | Ms | gain margin | delay margin "
-            "[samples] | verdict |", "|---|---|---|---|---|---|---|"]
-    for name in CHECK_MODELS:
-        data = json.loads(eha("check", name, "--json"))
-        for c, label in LABELS.items():
-            lin = data["closed_loop"][c]["linear"]
-            rows.append(f"| {name} | {label} | {lin['spectral_radius']:.4f} | {lin['ms']:.2f} | "
-                        f"{lin['gain_margin']:.2f} | {lin['delay_margin_samples']:.3g} | "
-                        f"{_verdict(data, c)} |")
-    return "\n".join(rows) + "\n"
-
-
 def family_block(current: str) -> str:
     rows = current.splitlines()
     out = rows[:2]
@@ -169,8 +139,6 @@ def main(argv=None) -> int:
     if wanted & set(STUDY_TABLES):
         with tempfile.TemporaryDirectory() as tmp:
             new.update(study_blocks(Path(args.out) if args.out else Path(tmp) / "study"))
-    if "check" in wanted:
-        new["check"] = check_block()
     if "check-notes" in wanted:
         new["check-notes"] = check_notes_block()
     if "family" in wanted:
