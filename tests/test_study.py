@@ -54,6 +54,18 @@ def test_only_the_paper_column_holds_published_numbers(study):
 def test_printed_eq21_diverges(study):
     _, res = study
     assert res["beyond"]["printed_eq21"]["diverged"] is True
+    # the errata's demonstration: listed as expected, not as a problem of the study
+    labels = [st["label"] for st in res["expected_divergences"]]
+    assert labels == ["DV-SMC printed Eq. 21, 50 mm step"], labels
+    assert not any(st["label"] in labels for st in res["problems"])
+
+
+def test_sine_keeps_off_the_end_stops(study):
+    """The sine starts from rest at 5 % of the stroke: no run of it reaches an end stop."""
+    _, res = study
+    assert res["sine"]["start_m"] == pytest.approx(0.05 * 0.1)  # wang2021: 0.1 m stroke
+    sine_runs = [st for label, st in res["runs"].items() if label.endswith(", sine")]
+    assert len(sine_runs) == 3 and not any(st["end_stops"] for st in sine_runs)
 
 
 def _sweep(first_entry):
@@ -214,7 +226,25 @@ def test_report_html_structure(study):
     assert not re.search(r"<h3>\d+\. ", html)  # no numbered section nested one level down
 
 
-@pytest.mark.skipif(_BROWSER is None, reason="no headless browser (apt-get install chromium)")
+def test_figures_sit_beside_their_tables(study):
+    """Section 5: the step table, then the step figures, then the claims; the tracking table,
+    then the sine figures, then section 6 (in report.md and report.html alike)."""
+    md = (study[0] / "report.md").read_text()
+    html = (study[0] / "report.html").read_text()
+    for text, table, figure in ((md, "| step | controller |", "](fig_step_50mm.png)"),
+                                (html, "<th>step</th><th>controller</th>",
+                                 'alt="Response to a 50 mm step')):
+        i_table, i_fig = text.index(table), text.index(figure)
+        assert text.rindex("5. This toolkit beside the paper", 0, i_table) > 0
+        assert i_table < i_fig < text.index("claim of the paper")
+    for text, table, figure in ((md, "| tracking |", "](fig_sine.png)"),
+                                (html, "<th>tracking</th>", 'alt="Sinusoidal tracking')):
+        i_table, i_fig = text.index(table), text.index(figure)
+        assert text.index("claim of the paper") < i_table < i_fig < text.index("6. Beyond")
+
+
+@pytest.mark.skipif(_BROWSER is None, reason="no headless browser: .ci/run installs Debian's "
+                    "chromium when it runs as root with apt-get; else apt-get install chromium")
 def test_report_html_renders_in_a_browser(study, tmp_path):
     """Debian's chromium parses and draws report.html: the DOM has every section and figure,
     and the screenshot is not blank."""

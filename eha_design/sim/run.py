@@ -54,6 +54,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import inspect
@@ -80,6 +81,7 @@ from ..model.params import Model, ModelArrays
 from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
 from .backend import resolve as resolve_backend
+from .backend import rollout_runner
 from .graph import IDX, KF, N_CONT, N_PLANT_LOOP, N_STATE, OUT, gain_names
 from .references import Constant, as_profile
 from .results import BatchResult, SimResult
@@ -87,7 +89,7 @@ from .results import BatchResult, SimResult
 __all__ = ["BACKENDS", "MAX_SUBSTEPS", "RK4_STABILITY_RADIUS", "RK4_STEP_BOUND",
            "EndStopWarning", "Prepared", "check_substeps", "continuous_eigenvalues",
            "divergence_limits", "gain_vector", "initial_state", "prepare", "prepare_variant",
-           "simulate", "simulate_batch", "substeps_for"]
+           "recording_end_stops", "simulate", "simulate_batch", "substeps_for"]
 
 BACKENDS = Backend.values()
 #: The fixed RK4 substep count of 0.1.0 (kept for callers that report it; the default of
@@ -106,6 +108,29 @@ MAX_SUBSTEPS = 200
 
 class EndStopWarning(UserWarning):
     """The piston left the stroke [0, stroke] during a simulation."""
+
+
+@contextlib.contextmanager
+def recording_end_stops():
+    """Record every :class:`EndStopWarning` raised inside the block, pass on every other one.
+
+    Yields a list that holds, once the block has exited, the end-stop messages (str). Other
+    warnings (a cache that cannot be written, a missing compiler, ...) are re-issued after the
+    block, so that recording the end stops of a run never swallows them.
+    """
+    notes: list[str] = []
+    caught: list = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", EndStopWarning)
+            yield notes
+    finally:  # also when the block raises: its warnings are not lost with it
+        for w in caught:
+            if issubclass(w.category, EndStopWarning):
+                notes.append(str(w.message))
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno,
+                                       source=w.source)
 
 
 def _inner_updates(design: Design) -> dict[str, int]:
@@ -921,7 +946,8 @@ def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
 def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
                    duration: float = 1.0, design: Design | None = None, *,
                    models: list[Model] | None = None, gains: np.ndarray | None = None,
-                   threads: int | None = None, raw: bool = False, **options):
+                   threads: int | None = None, raw: bool = False,
+                   backend: str | None = None, **options):
     """Many runs of one structure in one compiled call (C backend, threaded).
 
     Parameters
@@ -934,6 +960,9 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
         Default: the CPUs available.
     raw : bool
         Return the arrays ``(t, X, OUT)`` only (the 0.1.0 return value).
+    backend : {"c", "casadi"}, optional
+        Default (:func:`eha_design.sim.backend.resolve`): C if a compiler is found, else
+        CasADi's VM (one run after the other, same numbers) with one warning.
     **options
         The run options of :func:`simulate` (:data:`RUN_OPTIONS`).
 
@@ -968,7 +997,7 @@ def simulate_batch(model: Model, controller: str = "dvsmc", reference=0.05,
     if g.shape != (B, first.gains.size):
         raise ParameterError(f"gains must have shape ({B}, {first.gains.size}); received "
                              f"{g.shape}")
-    runner = first.runner()
+    runner = rollout_runner(first, backend)
     X, O, _ = runner.run(per_run["xc0"], first.ref, per_run["F_L"], first.noise, per_run["p"],
                          g, per_run["cm"], per_run["aux"],
                          threads=engine.default_threads() if threads is None else threads)

@@ -40,10 +40,11 @@ from ..errors import ParameterError
 from ..model.derived import derived_quantities, plausibility
 from ..model.params import DEFAULT_MODEL, Model, load_model
 from ..model.plant import reduced_form
+from ..sanitize import markdown_text
 from ..sim import plots
 from ..sim.references import Sine
 from ..sim.results import jsonable
-from ..sim.run import EndStopWarning, simulate
+from ..sim.run import recording_end_stops, simulate
 from ..tuning.defaults import paper_design
 from ..tuning.resolve import design_for
 from ..verify import errata
@@ -63,6 +64,7 @@ __all__ = [
     "DELTA_SWEEP",
     "LABELS",
     "SINE",
+    "SINE_START_FRACTION",
     "STEPS",
     "XI_MAX_SWEEP",
     "reproduce",
@@ -77,8 +79,12 @@ CONTROLLERS = (Controller.PID.value, Controller.SMC.value, Controller.DVSMC.valu
 LABELS = {"pid": "PID 1-DOF (3 loops)", "smc": "SMC ξ=0.707", "dvsmc": "DV-SMC"}
 XI_MAX_SWEEP = (0.5, 0.65, 0.8, 0.9, 1.0)
 DELTA_SWEEP = (1.0, 1e2, 1e3, 1e4, 1e5, 1e6)
-#: Sinusoidal tracking: 20 mm amplitude at 0.5 Hz from rest at 0 (the paper gives no values).
+#: Sinusoidal tracking: 20 mm amplitude at 0.5 Hz (the paper gives no values).
 SINE = (0.02, 0.5)
+#: The sine starts from rest at this fraction of the stroke (5 mm on the paper's 0.1 m), so its
+#: trough keeps off the retracted end stop by more than a tracking error (from rest at 0 the
+#: trough touched the stop and PID's lag pushed the piston past it).
+SINE_START_FRACTION = 0.05
 #: The model the paper's absolute steps and published numbers belong to.
 PAPER_MODEL = "wang2021"
 #: Steps on any other model, fractions of its stroke (the paper's 5/15/50 mm on a 0.1 m stroke).
@@ -108,7 +114,7 @@ def model_phrase(model: Model) -> str:
         return "the corrected model (Table 1 with Ks replaced, models/wang2021.toml)"
     if model.name == "wang2021_as_printed":
         return "the model as printed (Table 1's Ks = 8e8 N/m, not corrected)"
-    return f"the model '{model.name}'"
+    return f"the model '{markdown_text(model.name)}'"  # model text: shown, never markup
 
 
 def _key(s: float) -> str:
@@ -127,23 +133,25 @@ class Runs:
     :meth:`run` simulates with ``on_divergence="return"`` (a diverging run is reported, not
     raised), records the end-stop warnings instead of silencing them, and keeps a status per
     run: ``diverged`` (time or None), ``end_stops`` (events), ``settling_time_s`` and
-    ``limit_cycle`` (for steps: at the current or voltage limit in the last third of the run).
+    ``limit_cycle`` (for steps: at the current or voltage limit in the last third of the run),
+    and ``expected`` (why the run is expected to diverge, or None: such a run that diverges
+    is listed in section 7 as expected, not as a problem).
     """
 
     def __init__(self, model: Model):
         self.model = model
         self.status: dict[str, dict] = {}
 
-    def run(self, label: str, controller: str, reference, *, step: bool = True, **kw):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", EndStopWarning)
+    def run(self, label: str, controller: str, reference, *, step: bool = True,
+            expected: str | None = None, **kw):
+        with recording_end_stops() as notes:
             res = simulate(self.model, controller, reference, on_divergence="return", **kw)
         st = {"label": label, "diverged": (res.meta["diverged"]["t"]
                                            if res.meta.get("diverged") else None),
               "end_stops": [e for e in res.events if e["kind"] == "end_stop"],
-              "warnings": [str(w.message) for w in caught
-                           if issubclass(w.category, EndStopWarning)],
-              "limit_cycle": False, "settling_time_s": None, "step": step}
+              "warnings": notes,
+              "limit_cycle": False, "settling_time_s": None, "step": step,
+              "expected": expected}
         if step and len(res.time) > 1:
             tail = res.time >= res.time[-1] - (res.time[-1] - res.time[0]) / 3
             st["limit_cycle"] = bool(np.any(res.flags["current_limited"][tail])
@@ -154,8 +162,15 @@ class Runs:
         return res, m
 
     def problems(self) -> list[dict]:
-        """The runs that diverged, left the stroke, did not settle or end in a limit cycle."""
-        return [st for st in self.status.values() if _problem([st]) is not None]
+        """The runs that diverged, left the stroke, did not settle or end in a limit cycle
+        (except a run expected to diverge that did: :meth:`expected_divergences`)."""
+        return [st for st in self.status.values() if _problem([st]) is not None
+                and st not in self.expected_divergences()]
+
+    def expected_divergences(self) -> list[dict]:
+        """The runs expected to diverge (``expected``) that did."""
+        return [st for st in self.status.values()
+                if st.get("expected") and st["diverged"] is not None]
 
 
 def _problem(statuses) -> str | None:
@@ -310,7 +325,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     tick = _Progress(9, progress)
     results: dict = {"model": model.name, "quick": quick, "steps_m": list(STEPS_M),
                      "step_duration_s": t_step, "sine_duration_s": t_sine}
-    doc = Report(f"eha_design: reproducing Wang et al. (2021) on model '{model.name}'")
+    doc = Report("eha_design: reproducing Wang et al. (2021) on model "
+                 f"'{markdown_text(model.name)}'")
     doc.paragraph("Every number below was computed by `eha-design reproduce` in this run; the "
                   "columns headed 'paper' hold the published values (Actuators 2021, 10, 3). "
                   "SI units; positions in the tables in mm where stated.")
@@ -325,7 +341,7 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     results["derived"] = derived_quantities(model).to_dict()
     results["findings"] = [f.to_dict() for f in findings]
     doc.heading("1. Model and plausibility")
-    doc.paragraph(f"Model source: {model.source}.")
+    doc.paragraph(f"Model source: {markdown_text(model.source)}.")
     doc.bullets([f"{f.severity}: {f.message}" for f in findings] or ["no findings"])
     if model.name == "wang2021":
         printed = plausibility(load_model("wang2021_as_printed"))
@@ -361,6 +377,8 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                 + ("" if r.required else " (advisory)")] for r in rows])
     tick("design checks")
 
+    # Figures of the comparison, placed beside its tables in section 5 (_comparison).
+    step_figs, track_figs = Report(""), Report("")
     # 4. Step responses (Fig. 4 / 7 / 10).
     steps: dict = {}
     runs: dict = {}
@@ -369,12 +387,12 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
         for c in CONTROLLERS:
             runs[s][c], steps[s][c] = runs_log.run(f"{LABELS[c]}, {_label(model, s)} step", c, s,
                                                    duration=t_step, design=design)
-        _figure(doc, {LABELS[c]: r for c, r in runs[s].items()},
+        _figure(step_figs, {LABELS[c]: r for c, r in runs[s].items()},
                 lambda d, s=s: plots.plot_step_comparison(
                     d, title=f"{_label(model, s)} step under {model.load.force:g} N, 200 Hz",
                     zoom=True), out / f"fig_step_{s * 1e3:g}mm.png",
                 f"Response to a {_label(model, s)} step (cf. paper Figs. 4 and 7)")
-    _figure(doc, {LABELS[c]: r for c, r in runs[big].items()},
+    _figure(step_figs, {LABELS[c]: r for c, r in runs[big].items()},
             lambda d: plots.plot_response(d, signals=("x", "omega", "i", "voltage"),
                                           title=f"{_label(model, big)} step: position, motor "
                                           "speed, current, voltage"),
@@ -388,25 +406,27 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
         SINE_FRACTIONS[0] * model.cylinder.stroke,
         SINE_FRACTIONS[1] * model.ratings.bandwidth_hz)
     sine = Sine(amp, freq)
+    x0_sine = SINE_START_FRACTION * model.cylinder.stroke
     track = {}
     sine_runs = {}
     for c in CONTROLLERS:
         r, m = runs_log.run(f"{LABELS[c]}, sine", c, sine, step=False, duration=t_sine,
-                            design=design)
+                            design=design, x0=x0_sine)
         m["max_abs_error_m"] = float(np.max(np.abs(r.x - r.reference)))
         track[c], sine_runs[LABELS[c]] = m, r
-    _figure(doc, sine_runs,
+    _figure(track_figs, sine_runs,
             lambda d: plots.plot_response(d, signals=("x", "voltage"), title="Sinusoidal "
-                                          f"tracking: {amp * 1e3:.3g} mm at {freq:g} Hz"),
+                                          f"tracking: {amp * 1e3:.3g} mm at {freq:g} Hz from "
+                                          f"rest at {x0_sine * 1e3:.3g} mm"),
             out / "fig_sine.png", "Sinusoidal tracking (cf. paper Fig. 11)")
     fig = plots.plot_bars({"max |error| (paper's 'MAE')": {
         LABELS[c]: _plot_value(_mm(track[c]["max_abs_error_m"])) for c in CONTROLLERS},
         "mean |error|": {LABELS[c]: _plot_value(_mm(track[c]["mae_m"])) for c in CONTROLLERS}},
         "tracking error [mm]", "Sinusoidal tracking errors (cf. paper Fig. 12)")
-    doc.figure(plots.save(fig, out / "fig_tracking_errors.png"),
-               "Tracking errors: the paper's MAE is the maximum absolute error")
+    track_figs.figure(plots.save(fig, out / "fig_tracking_errors.png"),
+                      "Tracking errors: the paper's MAE is the maximum absolute error")
     results["tracking"] = track
-    results["sine"] = {"amplitude_m": amp, "frequency_hz": freq}
+    results["sine"] = {"amplitude_m": amp, "frequency_hz": freq, "start_m": x0_sine}
     tick("sinusoidal tracking")
 
     # 6. Bar charts (Figs. 8, 9).
@@ -417,18 +437,20 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                                              else steps[s][c][key] * scale)
                             for cat, s in zip(cats, STEPS_M, strict=True)} for c in CONTROLLERS}
 
-    doc.figure(plots.save(plots.plot_bars(bars("overshoot_m", 1e3), "overshoot [mm]",
-                                          "Overshoot (cf. Fig. 8)"),
-                          out / "fig_overshoot.png"), "Overshoot per controller and step")
-    doc.figure(plots.save(plots.plot_bars(bars("settling_time_first_entry_s"),
-                                          "settling time [s]",
-                                          "Settling, first entry into ±1 % (paper's, Fig. 9)"),
-                          out / "fig_settling_first.png"),
-               "Settling time, first entry ±1 % (a missing bar: never settled)")
-    doc.figure(plots.save(plots.plot_bars(bars("settling_time_s"), "settling time [s]",
-                                          "Settling, last entry into ±1 % (usual definition)"),
-                          out / "fig_settling_last.png"),
-               "Settling time, last entry ±1 % (a missing bar: never settled)")
+    step_figs.figure(plots.save(plots.plot_bars(bars("overshoot_m", 1e3), "overshoot [mm]",
+                                                "Overshoot (cf. Fig. 8)"),
+                                out / "fig_overshoot.png"), "Overshoot per controller and step")
+    step_figs.figure(plots.save(plots.plot_bars(bars("settling_time_first_entry_s"),
+                                                "settling time [s]",
+                                                "Settling, first entry into ±1 % (paper's, "
+                                                "Fig. 9)"),
+                                out / "fig_settling_first.png"),
+                     "Settling time, first entry ±1 % (a missing bar: never settled)")
+    step_figs.figure(plots.save(plots.plot_bars(bars("settling_time_s"), "settling time [s]",
+                                                "Settling, last entry into ±1 % (usual "
+                                                "definition)"),
+                                out / "fig_settling_last.png"),
+                     "Settling time, last entry ±1 % (a missing bar: never settled)")
     tick("bar charts")
 
     # 7. Damping-ratio selection: xi_max sweep (Fig. 5), xi(e, delta) (Fig. 2), delta.
@@ -489,12 +511,18 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
             extra[f"{c}_cascade"] = {_key(s): runs_log.run(
                 f"{LABELS[c]} cascade law (default design), {_label(model, s)} step", c, s,
                 duration=t_step, design=default)[1] for s in STEPS_M}
+        # the paper's comparison on the cascade law: DV-SMC against SMC with xi = 0.707
+        d707 = default.replace(smc=replace(default.smc, xi=0.707))
+        extra["smc707_cascade"] = {_key(s): runs_log.run(
+            f"SMC ξ = 0.707 cascade law (default design otherwise), {_label(model, s)} step",
+            "smc", s, duration=t_step, design=d707)[1] for s in STEPS_M}
     for c in ("smc", "dvsmc"):  # the law alone: true states instead of the ESO's estimates
         extra[f"{c}_true_states"] = {_key(s): runs_log.run(
             f"{LABELS[c]} true states, {_label(model, s)} step", c, s, duration=t_step,
             design=design, estimates="true")[1] for s in STEPS_M}
     printed, _ = runs_log.run(f"DV-SMC printed Eq. 21, {_label(model, big)} step", "dvsmc", big,
-                              duration=t_step, design=design, law="printed")
+                              duration=t_step, design=design, law="printed",
+                              expected="the printed Eq. 21's sign slips (errata, section 2)")
     extra["printed_eq21"] = {"diverged": bool(printed.meta.get("diverged", False)),
                              "t_end_s": float(printed.time[-1]),
                              "max_abs_x_m": float(np.nanmax(np.abs(printed.x)))}
@@ -502,9 +530,12 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     tick("beyond the paper")
 
     # 9. Report.
-    _comparison(doc, steps, sweep, track, extra, status=runs_log.status, model=model)
+    _comparison(doc, steps, sweep, track, extra, status=runs_log.status, model=model,
+                step_figs=step_figs, track_figs=track_figs)
     problems = runs_log.problems()
     results["problems"] = problems
+    expected = runs_log.expected_divergences()
+    results["expected_divergences"] = expected
     results["runs"] = runs_log.status
     doc.heading("7. Runs that diverged, left the stroke, did not settle or ended in a limit "
                 "cycle")
@@ -517,8 +548,13 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
                          if st.get("step") and st["diverged"] is None and not st["warnings"]
                          else []))] for st in problems])
     else:
-        doc.paragraph(f"None: all {len(runs_log.status)} runs stayed in the stroke, finite, and "
-                      "every step settled off the limits.")
+        n_other = len(runs_log.status) - len(expected)
+        doc.paragraph(f"None: {'the other' if expected else 'all'} {n_other} runs stayed in the "
+                      "stroke, finite, and every step settled off the limits.")
+    if expected:
+        doc.paragraph("Expected to diverge, and did: " + "; ".join(
+            f"{st['label']} (at t = {st['diverged']:.4g} s: {st['expected']})"
+            for st in expected) + ".")
     results["warnings"] = _warning_summary(caught or [])
     doc.paragraph(f"Warnings raised during the study: {len(results['warnings']) or 'none'}"
                   + ("." if not results["warnings"] else " (also in results.json):"))
@@ -531,9 +567,11 @@ def _reproduce(model: Model, out: Path, quick: bool, progress: bool,
     return results
 
 
-def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=None) -> None:
-    """The table that sets this run's numbers beside the published ones, row by row, and the
-    verdict on each claim (:func:`claim_verdict`; ``status``: :attr:`Runs.status`)."""
+def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=None,
+                step_figs: Report | None = None, track_figs: Report | None = None) -> None:
+    """The table that sets this run's numbers beside the published ones, row by row, the
+    verdict on each claim (:func:`claim_verdict`; ``status``: :attr:`Runs.status`) and the
+    tracking table, each table followed by its figures (``step_figs``, ``track_figs``)."""
     doc.heading("5. This toolkit beside the paper")
     paper = model is None or model.name == PAPER_MODEL
     steps_m = sorted(steps)
@@ -560,6 +598,8 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
     doc.table(["step", "controller", "overshoot [mm]", "paper exp. [mm] (Fig. 8)",
                "paper sim. [%] (Fig. 4)", "overshoot [%]", "settling first ±1 % [s]",
                "paper [s] (Fig. 9)", "settling last ±1 % [s]"], rows)
+    if step_figs is not None:
+        doc.extend(step_figs)
 
     def of(*cs):
         return [st(f"{LABELS[c]}, {label(s)} step", steps[s][c]) for s in steps_m for c in cs]
@@ -594,6 +634,13 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
                   "on stayed in the stroke, did not diverge, settled and ended off the limits; "
                   "otherwise it reads 'failed' or 'not applicable' with the reason and the "
                   "runs (section 7).")
+    doc.table(["tracking", "max |error| [mm] (paper's MAE)", "mean |error| [mm]",
+               "MSE [mm²]"],
+              [[LABELS[c], _mm(track[c]["max_abs_error_m"]), _mm(track[c]["mae_m"]),
+                None if track[c]["mse_m2"] is None else track[c]["mse_m2"] * 1e6]
+               for c in CONTROLLERS])
+    if track_figs is not None:
+        doc.extend(track_figs)
     doc.paragraph(
         "Why results differ: the paper gives none of its PID gains, ωn, ε, φ, ESO gains or τ, "
         "and Table 1's Ks cannot be what it simulated; this run uses the toolkit's tuned "
@@ -614,6 +661,7 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
                        ("dvsmc_true_states", "DV-SMC, true states (no ESO)"),
                        ("pid_2dof", "PID 2-DOF, 3 loops (default design)"),
                        ("smc_cascade", "SMC ξ = 1, cascade law + Kalman (default design)"),
+                       ("smc707_cascade", "SMC ξ = 0.707, cascade law + Kalman"),
                        ("dvsmc_cascade", "DV-SMC, cascade law + Kalman (default design)")):
         if key not in extra:
             continue
@@ -632,8 +680,3 @@ def _comparison(doc: Report, steps, sweep, track, extra, *, status=None, model=N
         "The unit of δ: with e in metres the paper's δ = 1 leaves ξ at ξmin + ξmax throughout a "
         "5–50 mm step (δe² ≤ 0.0025); δ = 1 with e in millimetres is δ = 1e6 1/m² in SI. "
         "The δ sweep above runs both.")
-    doc.table(["tracking", "max |error| [mm] (paper's MAE)", "mean |error| [mm]",
-               "MSE [mm²]"],
-              [[LABELS[c], _mm(track[c]["max_abs_error_m"]), _mm(track[c]["mae_m"]),
-                None if track[c]["mse_m2"] is None else track[c]["mse_m2"] * 1e6]
-               for c in CONTROLLERS])

@@ -36,6 +36,8 @@ import numpy as np
 
 from ..errors import ParameterError, SimulationError
 from ..model.params import ModelArrays
+from ..sanitize import one_line
+from ..sim.backend import rollout_runner
 from ..sim.engine import N_OUT, default_threads
 from ..sim.graph import OUT
 from ..sim.metrics import trapezoid
@@ -102,7 +104,7 @@ def _reference(model, scenario: Scenario):
     return scenario.start * s, scenario.start * s
 
 
-def _build_job(spec: SweepSpec) -> _Job:
+def _build_job(spec: SweepSpec, backend: str | None = None) -> _Job:
 
     model, design = spec.model, spec.design
     scen_jobs = []
@@ -112,7 +114,7 @@ def _build_job(spec: SweepSpec) -> _Job:
         duration = spec.duration or default_duration(design, spec.controller, sc)
         tpl = prepare(model, spec.controller, ref, duration, design, x0=x0, law=spec.law,
                       controller_model=model, **spec.options)
-        r = tpl.runner()
+        r = rollout_runner(tpl, backend)
         if runner is None:
             runner = r
         elif r is not runner:
@@ -306,7 +308,8 @@ def _default_workers() -> int:
 
 def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
               n_workers: int | None = None, chunk_size: int | None = None,
-              progress: bool = False, inline: bool = False) -> SweepResult:
+              progress: bool = False, inline: bool = False,
+              backend: str | None = None) -> SweepResult:
     """Run ``spec`` and return a :class:`SweepResult` (see the module docstring).
 
     Parameters
@@ -323,9 +326,12 @@ def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
         Show a text progress bar on stderr.
     inline : bool
         Run the chunks in this process without Dask.
+    backend : {"c", "casadi"}, optional
+        Rollout of the runs (:func:`eha_design.sim.backend.rollout_runner`; default: C if a
+        compiler is found, else CasADi's VM with one warning).
     """
     t0 = time.perf_counter()
-    job = _build_job(spec)
+    job = _build_job(spec, backend)
     n = spec.total_runs
     own = None
     if inline:
@@ -334,7 +340,12 @@ def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
         from dask.distributed import Client, LocalCluster
 
         if scheduler:
-            own = Client(scheduler)
+            try:
+                own = Client(scheduler)
+            except OSError as exc:  # refused, unreachable, timed out: the address is wrong
+                raise ParameterError(f"scheduler {scheduler!r} (--scheduler): cannot connect "
+                                     f"to a Dask scheduler there ({one_line(exc, 200)})"
+                                     ) from None
         else:
             nw = _default_workers() if n_workers is None else int(n_workers)
             if nw < 1:
