@@ -216,7 +216,8 @@ def run(args) -> int:
         out = {"model": model.name, "controller": args.controller, "reference": args.reference,
                "duration_s": args.duration, "sample_time_s": design.sample_time,
                "design_source": design.source or "model/design file",
-               "law": args.law or design.law,
+               # the law of an SMC / DV-SMC (PID and open loop have none)
+               "law": (args.law or design.law) if args.controller in ("smc", "dvsmc") else None,
                "metrics": metrics, "final": final, "events": res.events,
                "saturation": {k: bool(v.any()) for k, v in res.flags.items()},
                "limit_excursions": excursions, "backend": backend, "warnings": notes}
