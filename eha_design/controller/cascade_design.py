@@ -56,12 +56,12 @@ from .cascade_law import (
 from .zoh import zoh
 
 #: Default standard deviation of the measured current, as a fraction of the current limit [-].
-#: Measured (the +60 % load step while holding half the stroke, as in
-#: benchmarks/bench_robustness.py): a filter that trusts the current to a 10-bit quantisation
-#: (0.056 % of the limit) reacts to a load step later: aerospace_fcs_20kn deviated 0.42 mm
-#: against 0.15 mm with this class, wang2021 2.00 against 1.85 mm; under a plant-input gain
-#: of 1.5 the aerospace 5 % step dipped 0.9 mm below its start, with this class not at all
-#: (`eha-design check aerospace_fcs_20kn`). Ms falls slightly on every shipped model.
+#: Measured: a filter that trusts the current to a 10-bit quantisation (0.056 % of the limit)
+#: reacts to a load step later: on the +50 % load step of benchmarks/bench_controllers.py
+#: aerospace_fcs_20kn deviated 0.39 mm against 0.124 mm with this class, and wang2021's
+#: 5 -> 8 kN step (benchmarks/bench_robustness.py) 2.00 against 1.845 mm; under a plant-input
+#: gain of 1.5 the aerospace 5 % step dipped 0.9 mm below its start, with this class not at
+#: all (`eha-design check aerospace_fcs_20kn`). Ms falls slightly on every shipped model.
 CURRENT_NOISE_FRACTION = 0.005
 
 #: The Kalman states held constant by the model (random walks of the process noise).
