@@ -82,7 +82,6 @@ from .problem import (
     SmoothOps,
     _ks,
     _Pack,
-    _to_gain,
     _variations,
     _violation,
     run_terms,
@@ -353,16 +352,6 @@ class CascadeProblem(GainScaling):
         nominal = self.variations[0].model
         return cascade_data(nominal, self._rate_design(rate), self.controller,
                             filtered=self.runs[0].prep.structure["filtered"])
-
-    def gains_expr(self, u, base):
-        """The full gain vector (MX) from the scaled variables ``u`` and the base gains."""
-        idx = {n: i for i, n in enumerate(self.gain_order)}
-        g = [base[i] for i in range(len(self.gain_order))]
-        val = {}
-        for k, n in enumerate(self.names):
-            val[n] = _to_gain(n, u[k], self.lower[k], self.upper[k])
-            g[idx[n]] = val[n]
-        return ca.vertcat(*g), val
 
     def design_values(self, design: Design | None = None) -> dict[str, float]:
         """The decision variables' values in a design."""

@@ -296,6 +296,25 @@ class GainScaling:
         return {n: float(_to_gain(n, u[k], self.lower[k], self.upper[k]))
                 for k, n in enumerate(self.names)}
 
+    #: Decision variables that are not entries of the gain vector (:meth:`_derived_gains`
+    #: places what they determine).
+    DERIVED: tuple[str, ...] = ()
+
+    def gains_expr(self, u, base):
+        """The full gain vector (MX) from the scaled variables ``u`` and the base gains."""
+        idx = {n: i for i, n in enumerate(self.gain_order)}
+        g = [base[i] for i in range(len(self.gain_order))]
+        val = {}
+        for k, n in enumerate(self.names):
+            val[n] = _to_gain(n, u[k], self.lower[k], self.upper[k])
+            if n not in self.DERIVED:
+                g[idx[n]] = val[n]
+        self._derived_gains(g, idx, val)
+        return ca.vertcat(*g), val
+
+    def _derived_gains(self, g, idx, val) -> None:
+        """Place the entries the :data:`DERIVED` variables determine (none here)."""
+
     def unit(self, values: dict[str, float]) -> np.ndarray:
         """The scaled point of gains in SI units (each clipped into its bounds: a start only)."""
         out = []
@@ -427,21 +446,15 @@ class Problem(GainScaling):
         return runs
 
     # ------------------------------------------------------------------ gains
-    def gains_expr(self, u, base):
-        """The full gain vector (MX) from the scaled variables ``u`` and the base gains."""
-        idx = {n: i for i, n in enumerate(self.gain_order)}
-        g = [base[i] for i in range(len(self.gain_order))]
-        val = {}
-        for k, n in enumerate(self.names):
-            val[n] = _to_gain(n, u[k], self.lower[k], self.upper[k])
-            if n != "omega0":
-                g[idx[n]] = val[n]
+    #: omega0 is no entry of the gain vector: it sets the observer gains L1..L4
+    DERIVED = ("omega0",)
+
+    def _derived_gains(self, g, idx, val) -> None:
         if "omega0" in val:
             L = _bandwidth_function(self.variant, self.placement)(val["omega0"],
                                                                   self._cm_sym)
             for j in range(4):
                 g[idx[f"L{j + 1}"]] = L[j]
-        return ca.vertcat(*g), val
 
     def design_values(self, design: Design | None = None) -> dict[str, float]:
         """The decision variables' values in a design (omega0 / tau from its observer block)."""
