@@ -53,6 +53,7 @@ from .cascade_law import (
     data_layout,
     data_size,
 )
+from .margins import margins_from_loop
 from .zoh import zoh
 
 #: Default standard deviation of the measured current, as a fraction of the current limit [-].
@@ -443,6 +444,13 @@ class LoopAnalysis:
     observer_slowest_rate: float
     #: Overshoot of the linear loop's response to a small reference step [fraction of the step].
     step_overshoot: float
+    #: Gain margin [-] and delay margin [samples] of the loop broken at the held command
+    #: (:func:`eha_design.controller.margins.margins_from_loop`, the check's numbers).
+    gain_margin: float = math.nan
+    delay_margin_samples: float = math.nan
+    #: Peak position deviation of the linear loop after a step of the force opposing extension,
+    #: per newton [m/N] (the load-step rejection the default design ranks by).
+    load_deviation: float = math.nan
 
 
 @lru_cache(maxsize=32)
@@ -463,7 +471,7 @@ def _loop_jacobian(controller, reaching, horizon, sample_time, filtered) -> ca.F
 
 
 def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
-                  n_freq: int = 400) -> LoopAnalysis:
+                  n_freq: int = 400, n_freq_margins: int = 1500) -> LoopAnalysis:
     """Linearise the cascade law (its CasADi function, by exact Jacobians) on ``plant``'s ZOH
     cascade model while it believes ``model``; the design's gains and ``[design.cascade]``.
 
@@ -510,9 +518,16 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     Br = np.zeros(n)
     Br[:NK] = cm_plant.Gamma * float(ur[0, 0])
     Br[-1] = float(ur[0, 0])
+    # and a unit step of the plant's force disturbance (its estimate starts at 0)
     z, peak = np.zeros(n), 0.0
+    zf, load = np.zeros(n), 0.0
+    zf[KALMAN_IDX["force"]] = 1.0
     for _ in range(int(10.0 / (block.omega_n * Ts)) + 1):
         z = A @ z + Br
+        zf = A @ zf
         peak = max(peak, z[KALMAN_IDX["x"]])
+        load = max(load, abs(zf[KALMAN_IDX["x"]]))
+    mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins)
     return LoopAnalysis(float(np.max(np.abs(ev))), float(np.abs(S[k])), float(w[k] / Ts),
-                        kal.slowest_rate, max(peak - 1.0, 0.0))
+                        kal.slowest_rate, max(peak - 1.0, 0.0), float(mg.gain_margin),
+                        float(mg.delay_margin_samples), float(load))

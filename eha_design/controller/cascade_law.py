@@ -177,9 +177,11 @@ class CascadeLaw:
     (:data:`eha_design.laws.REFERENCE`), the surface gains, epsilon, phi (k_exp) and ``Ts``;
     ``sigma`` is the surface now, ``sigma_pred[j]`` the predicted surface at ``k + j + 1`` as a
     function of :data:`U`. ``u`` takes the targets as the symbols ``t1..tN``
-    (:func:`target_symbols`); ``targets[j]`` is the reaching-law target at ``k + j + 1`` in terms
-    of the symbol :data:`eha_design.laws.sigma` (the surface now): the flow of
-    :func:`reaching_flow` applied ``j + 1`` times.
+    (:func:`target_symbols`); ``flow`` is the reaching-law target one sample ahead in terms of
+    the symbol :data:`eha_design.laws.sigma` (the surface now, :func:`reaching_flow`). The
+    target at ``k + j + 1`` is that flow applied ``j + 1`` times, which the controller composes
+    numerically: composed symbolically, the nested Piecewise grew with the horizon as a power
+    (three samples took 6 s, four more than 5 min).
     """
 
     surface: Surface
@@ -188,7 +190,7 @@ class CascadeLaw:
     u: sp.Expr
     sigma: sp.Expr
     sigma_pred: tuple[sp.Expr, ...]
-    targets: tuple[sp.Expr, ...]
+    flow: sp.Expr
 
 
 @cache
@@ -232,25 +234,25 @@ def cascade_law(surface_kind: str = "dvsmc", reaching: str = "sat",
         r = reference_prediction((j + 1) * TS)
         e = [f[3 * j + q] + h[3 * j + q] * U - r[q] for q in range(3)]
         preds.append(e[2] + D_frozen * e[1] + K * e[0])
-    fit = sum((p - tj) ** 2 for p, tj in zip(preds, t, strict=True))
-    # every predicted surface is affine in u, so the fit is quadratic in u with curvature
-    # 2 S, S = sum_j (d sigma_j / du)^2 > 0; the move penalty is scaled by S, so that the
-    # weight lambda is dimensionless: lambda = 1 halves the step towards the fit's optimum
-    S = sp.expand(sp.diff(fit, U, 2) / 2)
-    if S == 0 or S.has(U):
+    # every predicted surface is affine in u, sigma_j = alpha_j + beta_j u, so the fit
+    # sum_j (sigma_j - t_j)^2 + lambda S (u - u_prev)^2 is quadratic in u with curvature
+    # 2 (1 + lambda) S, S = sum_j beta_j^2 > 0; the move penalty is scaled by S, so that the
+    # weight lambda is dimensionless: lambda = 1 halves the step towards the fit's optimum.
+    # The stationary point, from the affine parts (tests/test_cascade_law.py checks it against
+    # the cost rebuilt from sigma_pred).
+    alpha = [p.subs(U, 0) for p in preds]
+    beta = [sp.diff(p, U) for p in preds]
+    if any(b.has(U) for b in beta):
         raise DesignError(f"cascade law ({surface_kind}): the predicted surface does not depend "
                           "on u affinely")
-    cost = fit + MOVE_WEIGHT * S * (U - U_PREV) ** 2
-    grad = sp.diff(cost, U)
-    curvature = sp.diff(grad, U)
-    u_star = -grad.subs(U, 0) / curvature
-    targets = []
-    target = sigma
-    for _ in range(horizon):
-        target = reaching_flow(reaching, target)
-        targets.append(target)
+    S = sum(b**2 for b in beta)
+    if S == 0:
+        raise DesignError(f"cascade law ({surface_kind}): the predicted surface does not depend "
+                          "on u")
+    u_star = (sum(b * (tj - a) for a, b, tj in zip(alpha, beta, t, strict=True))
+              + MOVE_WEIGHT * S * U_PREV) / ((1 + MOVE_WEIGHT) * S)
     return CascadeLaw(surface, reaching, horizon, u_star, sigma_now, tuple(preds),
-                      tuple(targets))
+                      reaching_flow(reaching, sigma))
 
 
 # --------------------------------------------------------------------------- the controller step
@@ -378,9 +380,9 @@ def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
             values[h_sym[3 * (j - 1) + q]] = hj[-1][q]
     (sigma_now,) = to_casadi([law.sigma], values)
     s_in = ca.SX.sym("s")
-    flow_values = {k: v for k, v in values.items() if k in law.targets[0].free_symbols}
+    flow_values = {k: v for k, v in values.items() if k in law.flow.free_symbols}
     flow_values[sigma] = s_in
-    (flow_expr,) = to_casadi([reaching_flow(reaching, sigma)], flow_values)
+    (flow_expr,) = to_casadi([law.flow], flow_values)
     flow = ca.Function("reaching_flow", [s_in, gains], [flow_expr])
     target = sigma_now
     for t in target_symbols(horizon):

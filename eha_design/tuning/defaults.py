@@ -30,7 +30,8 @@ from ..model.plant import equilibrium
 if TYPE_CHECKING:
     from .cascade import CascadeTargets, CascadeTuning
 
-__all__ = ["CASCADE_DELAY_PRODUCT", "CASCADE_HYDRAULIC_FRACTION", "CONTROLLER_MODE_FRACTION",
+__all__ = ["CASCADE_DELAY_MARGIN_TARGET", "CASCADE_DELAY_PRODUCT", "CASCADE_HORIZONS",
+           "CASCADE_HYDRAULIC_FRACTION", "CASCADE_MS_TARGET", "CONTROLLER_MODE_FRACTION",
            "controller_time_scale", "default_cascade_gains", "default_controller_model",
            "default_design", "default_outer_gains", "default_targets", "design_from_tuning",
            "fastest_model_mode", "loop_delay", "paper_design", "POSITION_MIN_PM",
@@ -152,16 +153,23 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       ``delta = 1/(0.1 stroke)^2``; SMC ``xi = 1``.
     * Kalman measurement noise of the sensor classes of
       :func:`eha_design.controller.cascade_design.noise_levels`; horizon 3 samples.
-    * The move penalty ``lambda`` and the disturbance rate (``kd * omega_n``) are chosen, with
-      ``base`` given (a design carrying the tuned inner loops), from the grid
-      :data:`CASCADE_MOVE_WEIGHTS` x :data:`CASCADE_DISTURBANCE_FACTORS`: the largest ``kd``
-      (the fastest load rejection) among the pairs whose input-sensitivity peak is within
-      :data:`CASCADE_MS_TOLERANCE` of the smallest Ms of the linear sampled loop on the model
+    * The horizon ``N``, the move penalty ``lambda`` and the disturbance rate (``kd *
+      omega_n``) are chosen, with ``base`` given (a design carrying the tuned inner loops), from
+      the grid :data:`CASCADE_HORIZONS` x :data:`CASCADE_MOVE_WEIGHTS` x
+      :data:`CASCADE_DISTURBANCE_FACTORS` on the linear sampled loop of the model
       (:func:`eha_design.controller.cascade_design.loop_analysis`: plant, inner loops, filter,
-      ZOH, Kalman, law), among those whose loop is stable and whose linear step response
-      overshoots at most :data:`CASCADE_LINEAR_OVERSHOOT` (the penalty slows the command: a
-      larger lambda lowers Ms and adds overshoot; docs/controllers.md has the measured
-      table). No pole of the observer is then slower than ``min(kd) * omega_n``.
+      ZOH, Kalman, law). A pair is *robust* when its loop is stable, its linear step response
+      overshoots at most :data:`CASCADE_LINEAR_OVERSHOOT`, its Ms is at most
+      :data:`CASCADE_MS_TARGET` and its delay margin at least
+      :data:`CASCADE_DELAY_MARGIN_TARGET` samples (targets inside the closed-loop check's limits
+      Ms <= 2 and 1 sample, so that a design chosen on the exact linear model passes the check's
+      RK4 graph too). Among the robust ones the default takes the shortest horizon (the law
+      holds ``u`` over its horizon, so a longer one lags a moving reference), then the best
+      load rejection (the smallest peak deviation after a force step), within
+      :data:`CASCADE_LOAD_TOLERANCE` of it the smallest Ms. When none is robust it takes the most robust (largest
+      ``min(DM / DM_target, Ms_target / Ms)`` among the stable, not overshooting ones): the
+      closed-loop check then fails it and names the margin. docs/controllers.md has the
+      measured tables. No pole of the observer is slower than ``min(kd) * omega_n``.
     """
     from ..controller.cascade_design import loop_analysis, noise_levels
     from ..model.derived import derived_quantities
@@ -178,30 +186,45 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     out = {"omega_n": omega_n, "phi": phi, "epsilon": _round(3.0 * omega_n * phi),
            "delta": _round(1.0 / (0.1 * stroke) ** 2), "xi_min": 0.7, "xi_max": 0.3, "xi": 1.0,
            "disturbance_rate": _round(CASCADE_DISTURBANCE_FACTORS[0] * omega_n),
-           "move_weight": CASCADE_MOVE_WEIGHTS[0], "position_noise": nz[0],
+           "move_weight": CASCADE_MOVE_WEIGHTS[0], "horizon": CASCADE_HORIZONS[0],
+           "position_noise": nz[0],
            "speed_noise": nz[1], "current_noise": nz[2], "loop_delay": delay, "ms": math.nan}
     if base is None:
         return out
-    # rank: stable and not overshooting first, then stable, then by Ms (a model no pair
-    # stabilises still gets a design, which the closed-loop check then fails, naming why);
-    # within CASCADE_MS_TOLERANCE of the best Ms of the first class, the largest kd
     found = []
-    for lam in CASCADE_MOVE_WEIGHTS:
-        for kd in CASCADE_DISTURBANCE_FACTORS:
-            trial = {**out, "move_weight": lam, "disturbance_rate": _round(kd * omega_n)}
-            try:
-                la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
-            except DesignError:
-                continue
-            stable = la.spectral_radius < 1
-            ms = la.ms if math.isfinite(la.ms) else math.inf
-            cls = (not (stable and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT), not stable)
-            found.append((cls, ms, kd, {**trial, "ms": la.ms}))
-    if not found:
+    for horizon in CASCADE_HORIZONS:
+        for lam in CASCADE_MOVE_WEIGHTS:
+            for kd in CASCADE_DISTURBANCE_FACTORS:
+                trial = {**out, "horizon": horizon, "move_weight": lam,
+                         "disturbance_rate": _round(kd * omega_n)}
+                try:
+                    la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
+                except DesignError:
+                    continue
+                ms = la.ms if math.isfinite(la.ms) else math.inf
+                dm = la.delay_margin_samples if math.isfinite(la.delay_margin_samples) else (
+                    math.inf if la.spectral_radius < 1 else 0.0)
+                sound = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
+                robust = sound and ms <= CASCADE_MS_TARGET and dm >= CASCADE_DELAY_MARGIN_TARGET
+                found.append({"trial": {**trial, "ms": la.ms, "delay_margin": dm,
+                                        "load_deviation": la.load_deviation},
+                              "sound": sound, "robust": robust, "ms": ms, "dm": dm,
+                              "load": la.load_deviation,
+                              "margin": min(dm / CASCADE_DELAY_MARGIN_TARGET,
+                                            CASCADE_MS_TARGET / ms)})
+    robust = [f for f in found if f["robust"]]
+    if robust:
+        # the shortest robust horizon: the law holds u over the horizon, so a longer one lags
+        # a moving reference (wang2021's sine of bench_controllers.py: 2.3 mm with N = 8)
+        shortest = min(f["trial"]["horizon"] for f in robust)
+        robust = [f for f in robust if f["trial"]["horizon"] == shortest]
+        best = min(f["load"] for f in robust)
+        near = [f for f in robust if f["load"] <= (1 + CASCADE_LOAD_TOLERANCE) * best]
+        return min(near, key=lambda f: f["ms"])["trial"]
+    pool = [f for f in found if f["sound"]] or found
+    if not pool:
         return out
-    cls0, ms0 = min((f[0], f[1]) for f in found)
-    near = [f for f in found if f[0] == cls0 and f[1] <= (1 + CASCADE_MS_TOLERANCE) * ms0]
-    return max(near, key=lambda f: (f[2], -f[1]))[3]
+    return max(pool, key=lambda f: f["margin"])["trial"]
 
 
 def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
@@ -214,11 +237,18 @@ def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
                      reaching="sat"),
         cascade=CascadeGains(disturbance_rate=g["disturbance_rate"],
                              position_noise=g["position_noise"], speed_noise=g["speed_noise"],
-                             current_noise=g["current_noise"], move_weight=g["move_weight"]))
+                             current_noise=g["current_noise"], move_weight=g["move_weight"],
+                             horizon=g.get("horizon", CASCADE_HORIZONS[0])))
 
 
-#: The grid of the default design's move penalty lambda [-] and disturbance-rate factor kd.
-CASCADE_MOVE_WEIGHTS = (0.0, 0.3, 0.6, 0.8)
+#: The grid of the default design: prediction horizons N [samples], move penalties lambda [-]
+#: and disturbance-rate factors kd [-] (:func:`default_cascade_gains`). A longer horizon fits
+#: the surface over more of the hydraulic response and, with a move penalty, raises the delay
+#: margin without the overshoot a large penalty alone adds (measured on the exact linear loop,
+#: ``python benchmarks/bench_cascade_grid.py``: industrial_press_100kn lambda = 1.5 gives a
+#: delay margin of 1.08 samples and 4.1 % linear overshoot with N = 3, 1.65 and 0 % with N = 5).
+CASCADE_HORIZONS = (3, 5, 8)
+CASCADE_MOVE_WEIGHTS = (0.0, 0.3, 0.6, 0.8, 1.5)
 #: (With the command-offset disturbance state Ms hardly depends on kd: on wang2021 with
 #: lambda = 0.8, kd = 1 / 2 / 4 give Ms 1.430 / 1.431 / 1.432. It stops at 2: an estimate
 #: faster than that chases the law's own transients when the plant differs from the model;
@@ -226,9 +256,15 @@ CASCADE_MOVE_WEIGHTS = (0.0, 0.3, 0.6, 0.8)
 #: kd = 1 let aerospace_fcs_20kn limit-cycle at the current limit under the same gain
 #: (measured with the 10-bit current class; docs/controllers.md).)
 CASCADE_DISTURBANCE_FACTORS = (1.0, 1.5, 2.0)
-#: Pairs whose Ms is within this fraction of the smallest count as equally robust; among them
-#: the fastest disturbance estimate is taken (load rejection), then the smallest Ms.
-CASCADE_MS_TOLERANCE = 0.02
+#: Robustness targets of the default design's linear loop: Ms [-] and delay margin [samples],
+#: inside the closed-loop check's limits (2 and 1): the check's loop is the RK4 graph
+#: linearised at mid-stroke, the design's the exact ZOH at rest; they differ by up to 11 % in
+#: Ms (the press, NOTES.md).
+CASCADE_MS_TARGET = 1.7
+CASCADE_DELAY_MARGIN_TARGET = 1.2
+#: Robust designs whose load-step deviation is within this fraction of the smallest count as
+#: equal; among them the smallest Ms is taken.
+CASCADE_LOAD_TOLERANCE = 0.02
 #: Largest overshoot of the linear loop's step response the default design accepts [-].
 CASCADE_LINEAR_OVERSHOOT = 1e-3
 #: omega_n times the loop delay of :func:`loop_delay` for the cascade law's default.
@@ -474,8 +510,9 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
     return _with_cascade(paper, cg).replace(
         source=f"tuning.default_design v3 (cascade law): {summary}; "
                f"omega_n={cg['omega_n']:g} rad/s (loop delay {1e3 * cg['loop_delay']:.3g} ms), "
-               f"move weight {cg['move_weight']:g}, Kalman disturbance rate "
-               f"{cg['disturbance_rate']:g} 1/s, linear-loop Ms {cg['ms']:.3g}")
+               f"horizon {cg['horizon']}, move weight {cg['move_weight']:g}, Kalman disturbance "
+               f"rate {cg['disturbance_rate']:g} 1/s, linear-loop Ms {cg['ms']:.3g}, delay "
+               f"margin {cg.get('delay_margin', math.nan):.3g} samples")
 
 
 #: Default designs computed in this process, keyed by the model's values (content, not

@@ -56,6 +56,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..controller.margins import (  # noqa: F401  (re-exported: the check's margins)
+    LoopMargins,
+    _freq_response,
+    _time_constant,
+    margins_from_loop,
+)
 from ..errors import DesignError, ParameterError
 from ..sim import graph
 
@@ -154,65 +160,6 @@ class LoopLinearisation:
     kept: list[int]
     removed: list[tuple[int, str, float]]
     labels: list[str]
-
-
-@dataclass
-class LoopMargins:
-    """Stability and robustness of one linearised loop [SI; frequencies in rad/s]."""
-
-    spectral_radius: float
-    eigenvalues: np.ndarray
-    ms: float
-    ms_frequency: float
-    gain_margin: float
-    gain_margin_frequency: float
-    phase_margin_deg: float
-    phase_margin_frequency: float
-    delay_margin_s: float
-    delay_margin_frequency: float
-    crossovers: list[float]
-    controller_poles: np.ndarray
-    slowest_controller_pole: float
-    sample_time: float
-
-    @property
-    def stable(self) -> bool:
-        return bool(self.spectral_radius < 1)
-
-    @property
-    def delay_margin_samples(self) -> float:
-        return self.delay_margin_s / self.sample_time
-
-    def to_dict(self) -> dict:
-        """Every number (JSON-ready: inf as the string "inf")."""
-        def num(v):
-            v = float(v)
-            return v if math.isfinite(v) else str(v)
-
-        return {"spectral_radius": num(self.spectral_radius),
-                "eigenvalues_abs_top": [num(abs(z)) for z in
-                                        sorted(self.eigenvalues, key=abs)[::-1][:6]],
-                "ms": num(self.ms), "ms_frequency_rad_s": num(self.ms_frequency),
-                "gain_margin": num(self.gain_margin),
-                "gain_margin_frequency_rad_s": num(self.gain_margin_frequency),
-                "phase_margin_deg": num(self.phase_margin_deg),
-                "phase_margin_frequency_rad_s": num(self.phase_margin_frequency),
-                "delay_margin_s": num(self.delay_margin_s),
-                "delay_margin_samples": num(self.delay_margin_samples),
-                "delay_margin_frequency_rad_s": num(self.delay_margin_frequency),
-                "gain_crossovers_rad_s": [num(w) for w in self.crossovers],
-                "slowest_controller_pole_abs": num(self.slowest_controller_pole),
-                "slowest_controller_pole_time_constant_s": num(
-                    _time_constant(self.slowest_controller_pole, self.sample_time))}
-
-
-def _time_constant(z_abs: float, Ts: float) -> float:
-    """Continuous time constant [s] of a discrete pole of magnitude ``z_abs`` (inf at 1)."""
-    if z_abs <= 0:
-        return 0.0
-    if z_abs >= 1:
-        return math.inf
-    return -Ts / math.log(z_abs)
 
 
 # --------------------------------------------------------------------------- linearisation
@@ -347,14 +294,6 @@ def _unused_states(A, B, C, labels) -> tuple[list[int], list[tuple[int, str, flo
 # --------------------------------------------------------------------------- margins
 
 
-def _freq_response(A, B, C, D, z):
-    """``C (zI - A)^-1 B + D`` at every point of ``z`` (SISO)."""
-    n = A.shape[0]
-    M = z[:, None, None] * np.eye(n)[None] - A[None]
-    X = np.linalg.solve(M, np.broadcast_to(B.reshape(n, 1), (z.size, n, 1)))
-    return (C.reshape(1, n) @ X)[:, 0, 0] + D
-
-
 def loop_margins(lin: LoopLinearisation, n_freq: int = 4000) -> LoopMargins:
     """Eigenvalues, Ms and the margins of ``lin`` (see the module docstring).
 
@@ -385,113 +324,6 @@ def _controller_block(lin: LoopLinearisation) -> list[int]:
                     plant.add(j)
                     grow = True
     return [k for k in range(n) if k not in plant]
-
-
-def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
-                      controller_block: list[int] | None = None) -> LoopMargins:
-    """Margins of the closed loop ``x+ = A x + B du``, ``u* = C x`` broken at ``du``.
-
-    ``S_i(z) = 1 + C (zI - A)^-1 B``, ``L(z) = -C (zI - (A - B C))^-1 B``. Gain margin: the
-    smallest ``1 / |L|`` over the phase crossings where ``|L| < 1`` (inf if none); phase margin
-    and delay margin over every gain crossover.
-    """
-    A, B, C = np.asarray(A, float), np.asarray(B, float).ravel(), np.asarray(C, float).ravel()
-    eig = np.linalg.eigvals(A)
-    rho = float(np.max(np.abs(eig))) if eig.size else 0.0
-    A_ol = A - np.outer(B, C)
-    wN = math.pi / Ts
-    w = np.logspace(math.log10(1e-4 * wN), math.log10(wN), n_freq)
-
-    def L(wv):
-        wv = np.atleast_1d(np.asarray(wv, dtype=float))
-        return -_freq_response(A_ol, B, C, 0.0, np.exp(1j * wv * Ts))
-
-    def S(wv):
-        wv = np.atleast_1d(np.asarray(wv, dtype=float))
-        return _freq_response(A, B, C, 1.0, np.exp(1j * wv * Ts))
-
-    with np.errstate(all="ignore"):
-        Lw, Sw = L(w), S(w)
-    # Ms: the grid's peak refined by golden-section search between its neighbours.
-    k = int(np.nanargmax(np.abs(Sw)))
-    lo, hi = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
-    ms_w = _golden_max(lambda x: float(np.abs(S(x))[0]), lo, hi)
-    ms = max(float(np.abs(S(ms_w))[0]), float(np.abs(Sw[k])))
-    if float(np.abs(Sw[k])) > ms - 1e-15:
-        ms_w = float(w[k]) if float(np.abs(Sw[k])) >= float(np.abs(S(ms_w))[0]) else ms_w
-    # Gain crossovers |L| = 1 and phase crossovers Im L = 0 with Re L < 0.
-    mag = np.abs(Lw) - 1.0
-    cross = _roots(lambda x: float(np.abs(L(x))[0]) - 1.0, w, mag)
-    pm_best, pm_w, dm, dm_w = math.inf, math.nan, math.inf, math.nan
-    for wc in cross:
-        ph = float(np.angle(L(wc))[0])           # in (-pi, pi]
-        pm = ph + math.pi                         # distance to -180 deg, in (0, 2 pi]
-        pm = pm - 2 * math.pi if pm > math.pi else pm
-        if abs(pm) < abs(pm_best):
-            pm_best, pm_w = pm, wc
-        tau = (pm % (2 * math.pi)) / wc           # extra delay that puts L(wc) at -1
-        if tau < dm:
-            dm, dm_w = tau, wc
-    im = np.imag(Lw)
-    phase_x = [x for x in _roots(lambda x: float(np.imag(L(x))[0]), w, im)
-               if float(np.real(L(x))[0]) < 0]
-    # the Nyquist frequency is a phase crossing when L(-1) is real and negative
-    LN = complex(L(wN)[0])
-    if abs(LN.imag) <= 1e-9 * max(abs(LN), 1e-300) and LN.real < 0:
-        phase_x.append(wN)
-    gm, gm_w = math.inf, math.nan
-    for wp in phase_x:
-        a = float(np.abs(L(wp))[0])
-        if a < 1 and 1 / a < gm:
-            gm, gm_w = 1 / a, wp
-    ctrl = np.array([], dtype=complex)
-    if controller_block:
-        ix = np.array(controller_block)
-        ctrl = np.linalg.eigvals(A_ol[np.ix_(ix, ix)])
-    # integral action (a pole at exactly 1 in the controller) is closed by the loop: not slow
-    ctrl_dyn = ctrl[np.abs(ctrl - 1) > 1e-12]
-    slow = float(np.max(np.abs(ctrl_dyn))) if ctrl_dyn.size else math.nan
-    return LoopMargins(rho, eig, ms, float(ms_w), gm, gm_w, math.degrees(pm_best)
-                       if math.isfinite(pm_best) else math.inf, pm_w, dm, dm_w,
-                       [float(x) for x in cross], ctrl, slow, float(Ts))
-
-
-def _roots(fun, w, vals) -> list[float]:
-    """Sign changes of ``vals`` on the grid ``w``, refined by bisection of ``fun``."""
-    out = []
-    s = np.sign(vals)
-    for k in np.flatnonzero((s[:-1] * s[1:] < 0) & np.isfinite(vals[:-1]) & np.isfinite(vals[1:])):
-        a, b = float(w[k]), float(w[k + 1])
-        fa = fun(a)
-        for _ in range(80):
-            m = 0.5 * (a + b)
-            fm = fun(m)
-            if (fm < 0) == (fa < 0):
-                a, fa = m, fm
-            else:
-                b = m
-            if b - a <= 1e-12 * b:
-                break
-        out.append(0.5 * (a + b))
-    return out
-
-
-def _golden_max(fun, a: float, b: float) -> float:
-    g = (math.sqrt(5) - 1) / 2
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = fun(c), fun(d)
-    for _ in range(100):
-        if b - a <= 1e-10 * b:
-            break
-        if fc > fd:
-            b, d, fd = d, c, fc
-            c = b - g * (b - a)
-            fc = fun(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + g * (b - a)
-            fd = fun(d)
-    return 0.5 * (a + b)
 
 
 # --------------------------------------------------------------------------- nonlinear runs
