@@ -166,8 +166,9 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       RK4 graph too). Among the robust ones the default takes the shortest horizon (the law
       holds ``u`` over its horizon, so a longer one lags a moving reference), then the best
       load rejection (the smallest peak deviation after a force step), within
-      :data:`CASCADE_LOAD_TOLERANCE` of it the smallest Ms. When none is robust it takes the most robust (largest
-      ``min(DM / DM_target, Ms_target / Ms)`` among the stable, not overshooting ones): the
+      :data:`CASCADE_LOAD_TOLERANCE` of it the smallest Ms. When none is robust it takes the
+      most robust (largest ``min(DM / DM_target, Ms_target / Ms)`` among the stable, not
+      overshooting ones): the
       closed-loop check then fails it and names the margin. docs/controllers.md has the
       measured tables. No pole of the observer is slower than ``min(kd) * omega_n``.
     """
