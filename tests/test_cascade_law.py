@@ -65,12 +65,13 @@ def test_one_sample_law_is_the_hand_solution():
         assert float(expr.subs(vals)) == pytest.approx(float(hand.subs(vals)), rel=1e-12)
 
 
-@pytest.mark.parametrize("kind", ["smc", "dvsmc"])
-def test_law_minimises_the_cost(kind):
+@pytest.mark.parametrize(("kind", "horizon"), [("smc", 3), ("dvsmc", 3), ("dvsmc", 8)])
+def test_law_minimises_the_cost(kind, horizon):
     """At random numbers, the derived u makes the cost stationary and is a minimum (the cost
-    is rebuilt here from the predicted surfaces and targets, not taken from the law)."""
-    law = cascade_law(kind, "sat", horizon=3)
-    t = target_symbols(3)
+    is rebuilt here from the predicted surfaces and targets and expanded by SymPy, not taken
+    from the law's affine form)."""
+    law = cascade_law(kind, "sat", horizon=horizon)
+    t = target_symbols(horizon)
     fit = sum((p - tj) ** 2 for p, tj in zip(law.sigma_pred, t, strict=True))
     S = sum(sp.diff(p, U) ** 2 for p in law.sigma_pred)
     cost = fit + MOVE_WEIGHT * S * (U - U_PREV) ** 2
@@ -244,6 +245,30 @@ def test_check_reports_and_judges_the_kalman_error_poles(model, design):
     bad = kalman_rows(slow)
     row = bad["Kalman filter: slowest error mode >= 1 omega_n"]
     assert not row.passed and row.value < design.dvsmc.omega_n and "decay rates" in row.detail
+
+
+@pytest.mark.parametrize("name", ["wang2021", "industrial_press_100kn"])
+def test_design_margins_agree_with_the_check(name):
+    """The default design reads Ms and the delay margin off the exact ZOH model of the linear
+    cascade (loop_analysis); the check reads them off the whole RK4 graph linearised at
+    mid-stroke (an independent linearisation and margin search). They agree to 3 % in Ms and
+    5 % in the delay margin (RK4 against the matrix exponential, the equilibrium's pressure
+    and the 1500- against 4000-point frequency grids), and the default meets the robustness
+    targets it was chosen by on both routes."""
+    from eha_design.controller.cascade_design import loop_analysis
+    from eha_design.model.params import load_model
+    from eha_design.tuning import defaults
+    from eha_design.verify.closed_loop import linearise_loop, loop_margins
+
+    model = load_model(name)
+    d = default_design(model)
+    la = loop_analysis(model, model, d, "dvsmc")
+    mg = loop_margins(linearise_loop(model, d, "dvsmc"))
+    assert la.ms == pytest.approx(mg.ms, rel=0.03)
+    assert la.delay_margin_samples == pytest.approx(mg.delay_margin_samples, rel=0.05)
+    assert la.ms <= defaults.CASCADE_MS_TARGET
+    assert la.delay_margin_samples >= defaults.CASCADE_DELAY_MARGIN_TARGET
+    assert mg.delay_margin_samples >= 1.0 and mg.ms <= 2.0
 
 
 def test_build_step_takes_a_structure():
