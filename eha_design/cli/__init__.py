@@ -119,6 +119,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"eha-design {command}: interrupted", file=sys.stderr)
         return 130
+    except SystemError as exc:
+        # Ctrl-C inside a CasADi call that returns to Python (e.g. DM.__array__) surfaces as
+        # "returned a result with an exception set", the KeyboardInterrupt as its cause
+        if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            print(f"eha-design {command}: interrupted", file=sys.stderr)
+            return 130
+        raise
     except BrokenPipeError:
         return _stdout_closed()
     finally:
