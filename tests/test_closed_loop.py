@@ -141,14 +141,20 @@ def perturbed_runs_settle(model, design, controller, *, duration=3.0,
     settles (last entry ±1 % within ``duration``, no limit cycle over the last 10 % of it)
     inside the stroke, nominally and with what
     the stated limits promise to tolerate at the plant input: a gain of 0.75 or 1.5 (inside
-    (2/3, 2), the range Ms <= 2 guarantees) and one extra sample of delay."""
+    (2/3, 2), the range Ms <= 2 guarantees) and one extra sample of delay.
+
+    ``duration`` is at least three times the step's travel at the model's command speed (a
+    step of half the press's 0.5 m stroke travels for 1.9 s at its command speed, and a plant
+    gain of 0.75 slows that by a third: 3 s was the model's time scale of a small EHA, not of a
+    press)."""
     Ts = design.sample_time
-    K = int(round(duration / Ts))
-    t = np.arange(K + 1) * Ts
     for fr in fractions:
         target = fr * model.cylinder.stroke
+        run = max(duration, 3.0 * target / cl.command_speed(model))
+        K = int(round(run / Ts))
+        t = np.arange(K + 1) * Ts
         step, _ = cl.loop_step(model, design, controller, target)  # the graph with du_star
-        prep = prepare(model, controller, target, duration=duration, design=design)
+        prep = prepare(model, controller, target, duration=run, design=design)
         xs, up = ca.SX.sym("xc", step.size1_in("xc")), ca.SX.sym("u_prev")
         ins = {"xc": xs, "ref": ca.SX.sym("ref", 4), "F_L": ca.SX.sym("fl"), "noise": 0,
                "p": prep.p, "gains": prep.gains, "cm": prep.cm, "aux": prep.aux}

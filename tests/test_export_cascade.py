@@ -24,11 +24,27 @@ GCC_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
 NAMES = ("eha_dvsmc_cascade_step", "eha_smc_cascade_step")
 
 
+@pytest.fixture(scope="module", params=["wang2021", "industrial_press_100kn"])
+def model(request):
+    """The shipped default model (horizon 3) and the press, whose default design predicts over
+    5 samples: the exported step is the same code for any horizon."""
+    from eha_design.model.params import load_model
+
+    return load_model(request.param)
+
+
 @pytest.fixture(scope="module")
 def design(model):
     d = default_design(model)
     assert d.law == "cascade"
     return d
+
+
+def test_the_exported_designs_span_horizons(model, design):
+    """Coverage guard: the two models keep exporting different horizons (if the default
+    design's grid changes its choice, pick another model here)."""
+    expected = {"wang2021": 3, "industrial_press_100kn": 5}
+    assert design.cascade.horizon == expected[model.path.stem]
 
 
 @pytest.fixture(scope="module")
