@@ -93,3 +93,6 @@ def test_warm_command_line_skips_the_derivation(tmp_path):
     warm = _cli(args, env)
     assert json.loads(warm["out"]) == json.loads(cold["out"])
     assert cold["control"] and not warm["control"]  # the default design was not re-tuned
+    # the simulator's constants and numeric helpers live in SymPy-free modules
+    # (eha_design.model.numeric, eha_design.controller.numeric): a warm simulate needs no SymPy
+    assert cold["sympy"] and not warm["sympy"]

@@ -209,3 +209,40 @@ def test_every_module_declares_its_public_names():
             continue
         wrong += [f"{name}.{n}" for n in module.__all__ if not hasattr(module, n)]
     assert missing == [] and wrong == []
+
+
+#: Names that moved into the SymPy-free modules and stay importable where they were:
+#: new module -> (old module, names).
+SYMPY_FREE = {
+    "eha_design.model.numeric": ("eha_design.model.plant", (
+        "DYNAMIC_KEYS", "STATE_NAMES", "STATE_UNITS", "OperatingPoint", "equilibrium",
+        "parameter_vector")),
+    "eha_design.controller.numeric": ("eha_design.controller.laws", (
+        "LAW_KINDS", "controller_coefficients", "gain_vector", "model_coefficients")),
+}
+CASCADE_NAMES = ("HORIZON", "MAX_HORIZON", "KALMAN_LABELS", "KALMAN_UNITS", "KALMAN_IDX", "NK",
+                 "MEASUREMENTS", "PREDICTED", "data_layout", "data_size")
+
+
+def test_moved_numeric_names_are_the_same_objects_at_their_old_place():
+    from eha_design.controller import cascade_law, laws
+    from eha_design.controller import numeric as cn
+
+    for new, (old, names) in SYMPY_FREE.items():
+        a, b = importlib.import_module(new), importlib.import_module(old)
+        assert all(getattr(a, n) is getattr(b, n) for n in names), (new, old)
+    assert all(getattr(cn, n) is getattr(cascade_law, n) for n in CASCADE_NAMES)
+    # the SymPy-free gain order is the order of the laws' symbols
+    assert cn.LAW_GAIN_NAMES == {k: tuple(s.name for s in v) for k, v in laws.GAINS.items()}
+
+
+def test_numeric_modules_import_no_sympy():
+    # a fresh interpreter: what importing the simulator's numeric side loads
+    import subprocess
+    import sys
+
+    code = ("import sys, eha_design.model.numeric, eha_design.controller.numeric, "
+            "eha_design.sim.run, eha_design.tuning.defaults; print('sympy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False"]

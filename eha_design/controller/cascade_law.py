@@ -82,19 +82,24 @@ from .laws import (
     sigma,
     surface_parts,
 )
+from .numeric import (
+    HORIZON,
+    KALMAN_IDX,
+    KALMAN_LABELS,
+    KALMAN_UNITS,
+    MAX_HORIZON,
+    MEASUREMENTS,
+    NK,
+    PREDICTED,
+    _check_horizon,
+    data_layout,
+    data_size,
+)
 
 __all__ = ["CascadeLaw", "HORIZON", "KALMAN_IDX", "KALMAN_LABELS", "KALMAN_UNITS", "MAX_HORIZON",
            "MEASUREMENTS", "NK", "PREDICTED", "cascade_law", "controller_function",
            "data_layout", "data_size", "prediction_symbols",
            "reaching_flow", "target_symbols"]
-
-#: Default prediction horizon [samples]: a one-sample fit was fragile on lightly damped
-#: hydraulic modes (the first-sample sensitivity h_1 of the acceleration is small), three
-#: samples see the hydraulic response without relying on the model far ahead
-#: (docs/controllers.md).
-HORIZON = 3
-#: Longest horizon the graph builds (each sample adds 6 prediction symbols).
-MAX_HORIZON = 10
 
 #: Estimates at the sample k: position [m], velocity [m/s], acceleration [m/s^2].
 x0, v0, a0 = sp.symbols("x0 v0 a0", real=True)
@@ -121,14 +126,6 @@ def target_symbols(horizon: int) -> tuple[sp.Symbol, ...]:
     """Symbols ``t1..tN`` [m/s^2]: the reaching-law targets of the surface at ``k + 1..k + N``."""
     _check_horizon(horizon)
     return tuple(sp.Symbol(f"t{j}", real=True) for j in range(1, horizon + 1))
-
-
-def _check_horizon(horizon) -> int:
-    if isinstance(horizon, bool) or not isinstance(horizon, int) or not (
-            1 <= horizon <= MAX_HORIZON):
-        raise DesignError(f"horizon must be an integer in [1, {MAX_HORIZON}] samples; "
-                          f"received {horizon!r}")
-    return horizon
 
 
 def reaching_flow(reaching: str, s: sp.Expr, Ts: sp.Expr = TS) -> sp.Expr:
@@ -254,58 +251,6 @@ def cascade_law(surface_kind: str = "dvsmc", reaching: str = "sat",
 
 
 # --------------------------------------------------------------------------- the controller step
-
-#: The states of the controller's model of the cascade (and of its Kalman filter): the nine
-#: continuous states the simulation integrates within a sample (plant, speed- and current-loop
-#: integral terms, feedback filter) and three offset-free disturbance states, held constant by
-#: the model: the force opposing extension ``F_L + F_f`` [N], the unmodelled flow term ``Q_un``
-#: [m^3/s] of the pressure equation and an offset of the speed command ``u*`` [rad/s] (what
-#: the drive really receives is ``u* + d``). Three disturbances for three measurements is what
-#: makes the estimate offset-free: at a steady state the predicted measurements then equal the
-#: measured ones for any constant model error (a gain error at the drive input included),
-#: which two disturbances cannot promise (docs/controllers.md).
-KALMAN_LABELS = ("x", "v", "dp", "omega", "i", "speed_integral", "current_integral",
-                 "filter_y", "filter_dy", "force", "flow", "command_offset")
-KALMAN_UNITS = ("m", "m/s", "Pa", "rad/s", "A", "A", "V", "m", "m/s", "N", "m^3/s", "rad/s")
-NK = len(KALMAN_LABELS)
-KALMAN_IDX = {name: k for k, name in enumerate(KALMAN_LABELS)}
-#: Measurements a drive has, in this order: position (through the feedback filter when there is
-#: one) [m], motor speed [rad/s], motor current [A].
-MEASUREMENTS = ("position", "omega", "i")
-#: Predicted quantities, rows of the prediction matrices: position [m], velocity [m/s],
-#: acceleration [m/s^2], motor speed [rad/s], speed-loop integral term [A], current [A],
-#: current-loop integral term [V].
-PREDICTED = ("x", "v", "a", "omega", "speed_integral", "i", "current_integral")
-
-
-def data_layout(horizon: int = HORIZON) -> dict[str, tuple[int, tuple[int, int]]]:
-    """Where each block of the controller's data vector sits: ``name -> (offset, shape)``.
-
-    Blocks (matrices stored column-major, as :func:`casadi.reshape` reads them):
-
-    - ``Phi`` (NK x NK+1): ``[Phi, gamma0]``, the ZOH model acting on ``[X; 1]`` (``gamma0``: the
-      constant terms, e.g. a friction torque, over one sample);
-    - ``Gamma`` (NK x 1): the ZOH input column of the held command u [rad/s];
-    - ``M`` (NK x 3): the Kalman gain (current-estimator form) on :data:`MEASUREMENTS`;
-    - ``P{j}`` (7 x NK+1), ``H{j}`` (7 x 1), j = 0..horizon: the :data:`PREDICTED` quantities at
-      ``k + j`` are ``P_j [X_hat; 1] + H_j u``.
-    """
-    _check_horizon(horizon)
-    blocks = [("Phi", (NK, NK + 1)), ("Gamma", (NK, 1)), ("M", (NK, len(MEASUREMENTS)))]
-    for j in range(horizon + 1):
-        blocks += [(f"P{j}", (len(PREDICTED), NK + 1)), (f"H{j}", (len(PREDICTED), 1))]
-    out, off = {}, 0
-    for name, shape in blocks:
-        out[name] = (off, shape)
-        off += shape[0] * shape[1]
-    return out
-
-
-def data_size(horizon: int = HORIZON) -> int:
-    """Length of the controller's data vector (:func:`data_layout`)."""
-    off, shape = list(data_layout(horizon).values())[-1]
-    return off + shape[0] * shape[1]
-
 
 def _block(data, layout, name):
     off, (r, c) = layout[name]

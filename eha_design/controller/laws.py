@@ -41,10 +41,18 @@ import numpy as np
 import sympy as sp
 
 from ..choices import ObserverVariant, Reaching
-from ..diskcache import cached
 from ..errors import DesignError
-from ..model.plant import coefficient_function, parameter_vector
 from ..model.symbolic import casadi_function, to_casadi
+from .numeric import (
+    _BLOCK,
+    LAW_GAIN_NAMES,
+    LAW_KINDS,
+    _block,
+    _check_kind,
+    controller_coefficients,
+    gain_vector,
+    model_coefficients,
+)
 from .zoh import zoh, zoh_casadi
 
 __all__ = [
@@ -150,8 +158,6 @@ LAW_OUTPUT_MEANINGS = ("motor-speed reference u*", "sliding variable (in estimat
 #: Reduced-model coefficients, the ``model_coeffs`` input of the CasADi builders.
 MODEL_COEFFS = (g3, A1, A2, A3)
 MODEL_COEFF_UNITS = ("(m/s^3)/(rad/s)", "1/s^3", "1/s^2", "1/s")
-#: Law kinds: the derived laws and the paper's printed Eq. 14 / Eq. 21.
-LAW_KINDS = ("smc", "dvsmc", "eq14", "eq21")
 #: Gain symbols per law kind, in the order of the ``gains`` input and of :func:`gain_vector`.
 GAINS = {
     "dvsmc": (omega_n, xi_min, xi_max, delta, epsilon, phi, k_exp),
@@ -161,8 +167,7 @@ GAINS = {
 }
 GAIN_UNITS = {"omega_n": "rad/s", "xi": "-", "xi_min": "-", "xi_max": "-", "delta": "1/m^2",
               "epsilon": "m/s^3", "phi": "m/s^2", "k_exp": "1/s"}
-#: Which design block holds a law kind's gains.
-_BLOCK = {"dvsmc": "dvsmc", "eq21": "dvsmc", "smc": "smc", "eq14": "smc"}
+assert {k: tuple(s.name for s in v) for k, v in GAINS.items()} == LAW_GAIN_NAMES
 
 
 def reduced_model_rhs(control: sp.Expr = u) -> sp.Matrix:
@@ -350,12 +355,6 @@ def printed_eq21(reaching: str = "sign") -> sp.Expr:
 # --------------------------------------------------------------------------- numeric helpers
 
 
-def _check_kind(kind: str) -> str:
-    if kind not in LAW_KINDS:
-        raise DesignError(f"law kind must be one of {LAW_KINDS}; received {kind!r}")
-    return kind
-
-
 @cache
 def law_expressions(kind: str, reaching: str = "sat", variant: str = "model"
                     ) -> tuple[sp.Expr, sp.Expr]:
@@ -386,61 +385,6 @@ def law_expressions(kind: str, reaching: str = "sat", variant: str = "model"
     if variant == "integrator":
         u_expr = u_expr.subs({A1: 0, A2: 0, A3: 0})
     return u_expr, _to_estimates(surface.sigma.subs(ERRORS))
-
-
-def model_coefficients(model, p: np.ndarray | None = None) -> np.ndarray:
-    """``[g3, A1, A2, A3]`` of the reduced form for ``model`` (:data:`MODEL_COEFFS` order),
-    evaluated by :func:`eha_design.model.plant.coefficient_function` (``p``: the model's
-    :func:`~eha_design.model.plant.parameter_vector`, if already at hand).
-
-    Examples
-    --------
-    >>> from eha_design.params import load_model
-    >>> np.round(model_coefficients(load_model("wang2021")), 2).tolist()
-    [12.74, 0.0, -37008.88, -175.62]
-    """
-    p = parameter_vector(model) if p is None else p
-    # cached on disk by the parameters: a new process then needs no SymPy derivation
-    return np.array(cached("model_coefficients", tuple(p.tolist()), lambda: np.asarray(
-        coefficient_function()(p), dtype=float).ravel()))
-
-
-def controller_coefficients(model, design=None, p: np.ndarray | None = None) -> np.ndarray:
-    """``[g3, A1, A2, A3]`` of the controller's model: the plant's, time-scaled by
-    ``design.controller_time_scale`` k (g3*k^2, A1*k^3, A2*k^2, A3*k; k = 1: the plant).
-
-    Examples
-    --------
-    >>> from eha_design.params import load_model
-    >>> np.round(controller_coefficients(load_model("wang2021")), 2).tolist()
-    [12.74, 0.0, -37008.88, -175.62]
-    """
-    k = 1.0 if design is None else float(design.controller_time_scale)
-    return model_coefficients(model, p) * np.array([k**2, k**3, k**2, k])
-
-
-def _block(design, kind: str):
-    block = getattr(design, _BLOCK[_check_kind(kind)], design)
-    names = [s.name for s in GAINS[kind]]
-    missing = [n for n in names if not hasattr(block, n)]
-    if missing:
-        raise DesignError(f"design block for law {kind!r} lacks gain {missing[0]!r}")
-    return block
-
-
-def gain_vector(design, kind: str) -> np.ndarray:
-    """The gains of ``kind`` from a :class:`~eha_design.design.Design` (or its block), in the
-    order of :data:`GAINS` (DV: omega_n, xi_min, xi_max, delta, epsilon, phi, k_exp; SMC:
-    omega_n, xi, epsilon, phi, k_exp).
-
-    Examples
-    --------
-    >>> from eha_design.design import SMCGains
-    >>> gain_vector(SMCGains(omega_n=15.0, xi=0.7, epsilon=1.0, phi=0.1), "smc").tolist()
-    [15.0, 0.7, 1.0, 0.1, 0.0]
-    """
-    block = _block(design, kind)
-    return np.array([float(getattr(block, s.name)) for s in GAINS[kind]])
 
 
 def law_numeric(law_expr, model, design_block, *, kind: str | None = None,

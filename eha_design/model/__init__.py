@@ -5,6 +5,8 @@
 - :mod:`~eha_design.model.symbolic`: the SymPy → CasADi bridge every numeric function is built
   with;
 - :mod:`~eha_design.model.plant`: the SymPy 5-state model and its reduction to third order;
+- :mod:`~eha_design.model.numeric`: what the simulator needs of the plant without SymPy
+  (parameter order, state names, parameter vector, equilibrium; re-exported by ``plant``);
 - :mod:`~eha_design.model.derived`: derived quantities (natural frequencies, time scales) and
   plausibility findings.
 """

@@ -34,8 +34,15 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from ..errors import ParameterError
 from ..sanitize import system_name
+from .numeric import (
+    DYNAMIC_KEYS,
+    STATE_NAMES,
+    STATE_UNITS,
+    OperatingPoint,
+    equilibrium,
+    parameter_vector,
+)
 from .params import Model, parameter_keys
 from .symbolic import casadi_function
 
@@ -96,21 +103,6 @@ _SYMBOL_NAMES = {
 assert set(_SYMBOL_NAMES) == set(parameter_keys()), "every parameter needs a symbol"
 
 P = {key: sp.Symbol(name, positive=True) for key, name in _SYMBOL_NAMES.items()}
-
-#: Parameters that enter the dynamics, in the order of the CasADi parameter vector ``p``.
-DYNAMIC_KEYS = (
-    "motor.resistance", "motor.inductance", "motor.torque_constant",
-    "motor.back_emf_constant", "motor.inertia", "motor.viscous_friction",
-    "motor.friction_torque", "pump.displacement", "cylinder.area", "cylinder.volume",
-    "cylinder.leakage", "cylinder.viscous_friction", "cylinder.bulk_modulus", "load.mass",
-    "load.stiffness",
-)  # fmt: skip
-
-#: (section, field) of each of DYNAMIC_KEYS (parameter_vector reads them on every run).
-_DYNAMIC_PATHS = tuple(tuple(k.split(".")) for k in DYNAMIC_KEYS)
-
-STATE_NAMES = ("x", "v", "dp", "omega", "i")
-STATE_UNITS = ("m", "m/s", "Pa", "rad/s", "A")
 
 X = sp.symbols("x1:6", real=True)
 U = sp.Symbol("U", real=True)
@@ -234,15 +226,6 @@ def parameter_subs(model: Model) -> dict[sp.Symbol, float]:
     return {P[key]: model.value(key) for key in parameter_keys()}
 
 
-def parameter_vector(model: Model) -> np.ndarray:
-    """The model's values in the order :data:`DYNAMIC_KEYS` (the CasADi input ``p``); of a
-    :class:`~eha_design.model.params.ModelArrays`, one row per variant ``(B, 15)``."""
-    vals = [getattr(getattr(model, s), n) for s, n in _DYNAMIC_PATHS]
-    if isinstance(model, Model):
-        return np.array(vals, dtype=float)
-    return np.stack(np.broadcast_arrays(*vals, np.zeros(model.size)), axis=-1)[:, :-1]
-
-
 @cache
 def coefficient_function() -> ca.Function:
     """``cm(p[15]) -> [g3, A1, A2, A3]``, the reduced form of :func:`reduced_form` as a CasADi
@@ -287,45 +270,6 @@ def rhs_numeric(t: float, x, U_value: float, model: Model, F_L_value=None, F_f_v
     fl = model.load.force if F_L_value is None else F_L_value
     dx, _, _ = plant_function()(x, U_value, parameter_vector(model), fl, F_f_value, Q_un_value)
     return np.asarray(dx, dtype=float).ravel()
-
-
-@dataclass(frozen=True)
-class OperatingPoint:
-    """An equilibrium of the plant: states [SI], voltage [V], load force [N]."""
-
-    x: np.ndarray
-    U: float
-    F_L: float
-    F_f: float
-
-
-def equilibrium(model: Model, position: float = 0.0, F_L_value: float | None = None,
-                F_f_value: float | None = None) -> OperatingPoint:
-    """The plant at rest at ``position`` [m] holding the load.
-
-    Force balance A dp = FL + Ff + Ks x; the pump turns just fast enough to make up the
-    leakage (Dp omega = Lc dp); the motor torque balances the pump torque and friction;
-    the voltage drives that current against the back-EMF. Of a
-    :class:`~eha_design.model.params.ModelArrays` (or with arrays ``F_L_value``,
-    ``F_f_value``), every variant at once: ``x`` is ``(B, 5)``, the rest ``(B,)``.
-    """
-    if not 0.0 <= position <= np.min(model.cylinder.stroke):
-        raise ParameterError(
-            f"position must lie in the stroke [0, {model.cylinder.stroke}] m; received {position!r}"
-        )
-    fl = model.load.force if F_L_value is None else F_L_value
-    ff = model.load.static_friction if F_f_value is None else F_f_value
-    m, c, pu, ld = model.motor, model.cylinder, model.pump, model.load
-    dp = (fl + ff + ld.stiffness * position) / c.area
-    omega = c.leakage * dp / pu.displacement
-    current = (m.viscous_friction * omega + pu.displacement * dp + m.friction_torque) / (
-        m.torque_constant
-    )
-    voltage = m.resistance * current + m.back_emf_constant * omega
-    if np.ndim(voltage):  # variants: one row each
-        cols = np.broadcast_arrays(position, 0.0, dp, omega, current, voltage)
-        return OperatingPoint(np.stack(cols[:5], axis=-1), voltage, fl, ff)
-    return OperatingPoint(np.array([position, 0.0, dp, omega, current]), voltage, fl, ff)
 
 
 def linearize(model: Model, op: OperatingPoint | None = None):

@@ -41,15 +41,16 @@ from functools import cache
 import casadi as ca
 
 from ..choices import Controller, Law, ObserverVariant, Reaching
-from ..controller import cascade_law, laws, observer
+from ..controller.numeric import HORIZON, KALMAN_LABELS, LAW_GAIN_NAMES, NK, data_layout, data_size
 from ..errors import DesignError
-from ..model.plant import DYNAMIC_KEYS, coefficient_function, plant_function
+from ..model.numeric import DYNAMIC_KEYS
 
 __all__ = ["AUX", "AUX_NAMES", "CONTROLLERS", "ESTIMATE_SOURCES", "GAIN_NAMES", "HELD",
            "HELD_NAMES", "IDX", "KF", "LAWS", "N_CONT", "N_PLANT_LOOP", "N_STATE",
            "OBSERVER_INPUTS", "OUT", "OUT_NAMES", "STATE_LABELS", "Structure", "ZH", "build_parts",
            "build_step", "check_controller", "drive_rhs_function", "eso_zoh_function",
-           "gain_names", "law_function", "model_coefficient_function"]
+           "gain_names", "law_function",
+           "model_coefficient_function"]  # noqa: F822 (module __getattr__: lazy)
 
 CONTROLLERS = Controller.values()
 #: SMC/DV-SMC laws: the paper's derived continuous law, its printed Eq. 14/21, the sampled-data
@@ -73,7 +74,7 @@ STATE_LABELS = (
     "derivative_term",                       # filtered PID derivative term [rad/s]
     "previous_u_star",                       # u*_{k-1} [rad/s] (rate limit)
     # the cascade law's Kalman estimate (KALMAN_LABELS; zero and unused by the other laws)
-    *(f"kf_{name}" for name in cascade_law.KALMAN_LABELS),
+    *(f"kf_{name}" for name in KALMAN_LABELS),
 )  # fmt: skip
 N_STATE = len(STATE_LABELS)
 #: The first N_CONT entries of xc are integrated continuously within a sample.
@@ -83,7 +84,7 @@ N_CONT = 13
 N_PLANT_LOOP = 9
 IDX = {name: k for k, name in enumerate(STATE_LABELS)}
 #: Where the Kalman estimate of the cascade law sits in xc.
-KF = slice(IDX["kf_x"], IDX["kf_x"] + cascade_law.NK)
+KF = slice(IDX["kf_x"], IDX["kf_x"] + NK)
 
 #: Limits, friction and unmodelled flow, the ``aux`` input of the step function.
 AUX_NAMES = (
@@ -137,16 +138,16 @@ GAIN_NAMES = {
 
 
 def gain_names(controller: str, law: str = "continuous",
-               horizon: int = cascade_law.HORIZON) -> tuple[str, ...]:
+               horizon: int = HORIZON) -> tuple[str, ...]:
     """Names of the entries of the ``gains`` input of :func:`build_step` for ``controller``.
 
     With ``law="cascade"`` the ESO gains ``L1..L4`` are replaced by the controller's data vector
-    (``data0..``, :func:`eha_design.controller.cascade_law.data_layout`).
+    (``data0..``, :func:`eha_design.controller.data_layout`).
     """
     check_controller(controller)
     names = GAIN_NAMES[controller]
     if law == "cascade" and controller in ("smc", "dvsmc"):
-        data = tuple(f"data{k}" for k in range(cascade_law.data_size(horizon)))
+        data = tuple(f"data{k}" for k in range(data_size(horizon)))
         return (tuple(n for n in names if n not in _OBS and n not in _LOOPS) + ("move_weight",)
                 + data + _LOOPS)
     return names
@@ -174,7 +175,7 @@ class Structure:
     speed_updates: int = 0
     current_updates: int = 0
     #: Prediction horizon of the cascade law [samples].
-    horizon: int = cascade_law.HORIZON
+    horizon: int = HORIZON
 
     def __post_init__(self) -> None:
         check_controller(self.controller)
@@ -237,6 +238,8 @@ def law_function(s: Structure, sample_time: float = 0.005) -> ca.Function:
     design's reaching law in place of sign) or "sampled" (:func:`eha_design.laws.sampled_law`
     for the sample time ``sample_time`` [s]).
     """
+    from ..controller import laws  # SymPy: only when a graph is built
+
     if s.law == "sampled":
         return laws.sampled_law_casadi(s.controller, s.reaching, s.variant, Ts=sample_time)
     return laws.law_casadi(_LAW_KIND[s.controller, s.law], s.reaching, s.variant)
@@ -266,10 +269,10 @@ class _Parts:
         return g[i0:i0 + len(names)]
 
     def law_gains(self, g):
-        return self.block(g, [str(v) for v in laws.GAINS[self.s.controller]])
+        return self.block(g, list(LAW_GAIN_NAMES[self.s.controller]))
 
     def data(self, g):
-        n = cascade_law.data_size(self.s.horizon)
+        n = data_size(self.s.horizon)
         i0 = self.gnames.index("data0")
         return g[i0:i0 + n]
 
@@ -301,6 +304,9 @@ class _Parts:
         held = [u_hold (u* [rad/s], or U [V] open loop), y_k [m], u_obs_k [rad/s], FL [N],
         noise [m]].
         """
+        from ..controller import observer  # SymPy: only when a graph is built
+        from ..model.plant import plant_function
+
         s = self.s
         a = self.algebra(c, held, g, aux, i_ref_held, U_held)
         x = c[0:5]
@@ -339,6 +345,8 @@ class _Parts:
 
     def true_estimates(self, xc, p, fl, cm, aux):
         """[z1, z2, z3, fd or h] of the plant at the sample, exact (for estimates="true")."""
+        from ..model.plant import plant_function  # SymPy: only when a graph is built
+
         x = xc[0:5]
         c = xc[:N_CONT]
         held = ca.vertcat(x[3], x[0], x[3], fl, 0)
@@ -381,8 +389,9 @@ class _Parts:
                      + xc[IDX["position_integral"]] + dterm)
             disc["derivative_term"] = dterm
         elif s.cascade:
-            ctrl = cascade_law.controller_function(s.controller, s.reaching, s.horizon, Ts,
-                                                   s.filtered)
+            from ..controller.cascade_law import controller_function  # SymPy: graph only
+
+            ctrl = controller_function(s.controller, s.reaching, s.horizon, Ts, s.filtered)
             meas = ca.vertcat(y, x[3], x[4])
             u_raw, sigma, xh = ctrl(ref, meas, xc[KF], xc[IDX["previous_u_star"]],
                                     self.data(g), self.law_gains(g), kg["move_weight"],
@@ -444,7 +453,7 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
                observer_input: str = "omega", friction: bool = False, estimates: str = "eso",
                sample_time: float = 0.005, eso_input: bool = False, speed_updates: int = 0,
                current_updates: int = 0, loop_input: bool = False,
-               horizon: int = cascade_law.HORIZON) -> ca.Function:
+               horizon: int = HORIZON) -> ca.Function:
     """The closed loop over one controller sample, as an SX ``casadi.Function``.
 
     Parameters
@@ -559,7 +568,7 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
         # report the Kalman estimate in the ESO's slots: position, velocity, acceleration (the
         # reduced-form disturbance is not estimated as such: 0)
         xh = disc["kalman"]
-        off, (r, c_) = cascade_law.data_layout(s.horizon)["P0"]
+        off, (r, c_) = data_layout(s.horizon)["P0"]
         P0 = ca.reshape(parts.data(g)[off:off + r * c_], r, c_)
         z = ca.mtimes(P0, ca.vertcat(xh, 1))
         zh = ca.vertcat(z[0], z[1], z[2], 0)
@@ -596,6 +605,7 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
 
 def _eso_zoh(variant: str, L, cm, Ts: float):
     """Exact ZOH (Phi[4x4], Gamma[4x2]) of the linear ESO over Ts, inputs [y, u_obs]."""
+    from ..controller import observer  # SymPy: only when a graph is built
     from ..controller.zoh import zoh_casadi
 
     zh, yu = ca.SX.sym("zh", 4), ca.SX.sym("yu", 2)
@@ -608,7 +618,7 @@ def _eso_zoh(variant: str, L, cm, Ts: float):
 @cache
 def eso_zoh_function(controller: str, variant: str = "model",
                      sample_time: float = 0.005, law: str = "continuous",
-                     horizon: int = cascade_law.HORIZON) -> ca.Function:
+                     horizon: int = HORIZON) -> ca.Function:
     """``ezoh(gains, cm) -> [vec(Phi) (16); vec(Gamma) (8)]``, the ESO's exact ZOH over one
     sample (zeros for controllers without an ESO, and for the cascade law); the ``eso_zoh``
     input of the fast step (``build_step(..., eso_input=True)``)."""
@@ -630,7 +640,7 @@ def eso_zoh_function(controller: str, variant: str = "model",
 def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sat",
                 variant: str = "model", filtered: bool = True, observer_input: str = "omega",
                 friction: bool = False, estimates: str = "eso", sample_time: float = 0.005,
-                horizon: int = cascade_law.HORIZON) -> tuple[ca.Function, ca.Function]:
+                horizon: int = HORIZON) -> tuple[ca.Function, ca.Function]:
     """The two halves of :func:`build_step`, for the reference integrator.
 
     Returns
@@ -692,5 +702,11 @@ def drive_rhs_function(filtered: bool = True) -> ca.Function:
                        ["dc", "A", "B_u", "B_force", "B_flow", "c0"])
 
 
-#: 0.1.0 name of :func:`eha_design.model.plant.coefficient_function`.
-model_coefficient_function = coefficient_function
+def __getattr__(name: str):
+    # model_coefficient_function: the 0.1.0 name of
+    # :func:`eha_design.model.plant.coefficient_function`, imported on first use (SymPy)
+    if name == "model_coefficient_function":
+        from ..model.plant import coefficient_function
+
+        return coefficient_function
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -71,14 +71,13 @@ import casadi as ca
 import numpy as np
 
 from ..choices import Backend, Controller
-from ..controller import laws, observer
-from ..controller.cascade_design import cascade_data as _cascade_data
 from ..controller.design import Design
-from ..controller.laws import controller_coefficients, model_coefficients
+from ..controller.numeric import controller_coefficients, model_coefficients
+from ..controller.numeric import gain_vector as _law_gains
 from ..diskcache import cached
 from ..errors import DesignError, ParameterError, SimulationError
+from ..model.numeric import STATE_NAMES, equilibrium, parameter_vector
 from ..model.params import Model, ModelArrays
-from ..model.plant import STATE_NAMES, equilibrium, parameter_vector
 from . import engine, graph
 from .backend import resolve as resolve_backend
 from .backend import rollout_runner
@@ -189,7 +188,7 @@ def gain_vector(design: Design, controller: str, model_coeffs=None, *,
         if cascade_data is None:
             raise DesignError("gain_vector: law='cascade' needs cascade_data "
                               "(eha_design.controller.cascade_design.cascade_data)")
-        return np.array([*laws.gain_vector(design, controller), design.cascade.move_weight,
+        return np.array([*_law_gains(design, controller), design.cascade.move_weight,
                          *cascade_data, *_inner_gains(design)], dtype=float)
     key = (design, controller, None if model_coeffs is None else
            tuple(np.asarray(model_coeffs, dtype=float).ravel().tolist()))
@@ -211,14 +210,22 @@ def _gain_vector(design: Design, controller: str, model_coeffs=None) -> np.ndarr
         pl = design.position_loop
         return np.array([pl.kp, pl.ki, pl.kd, pl.tf, pl.setpoint_weight,
                          float(pl.anti_windup == "drive"), *inner], dtype=float)
-    law = laws.gain_vector(design, controller)
+    law = _law_gains(design, controller)
     obs = design.observer
     if (obs.variant == "model" and obs.l is None and obs.placement == "error"
             and model_coeffs is None):
         raise DesignError("gain_vector: the model-assisted ESO's error-pole placement depends "
                           "on the controller's model; pass model_coeffs=[g3, A1, A2, A3]")
-    L = observer.observer_gains(obs, model_coeffs)
+    from ..controller.observer import observer_gains  # SymPy: on a disk-cache miss only
+
+    L = observer_gains(obs, model_coeffs)
     return np.array([*law, *L, *inner], dtype=float)
+
+
+def _cascade_data(model, design, controller, *, filtered):
+    from ..controller.cascade_design import cascade_data  # SymPy: on a disk-cache miss only
+
+    return cascade_data(model, design, controller, filtered=filtered)
 
 
 def divergence_limits(model: Model) -> dict[int, float]:

@@ -21,11 +21,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..controller.design import CascadeGains, Design, DVSMCGains, ObserverGains, SMCGains
-from ..controller.laws import model_coefficients
+from ..controller.numeric import model_coefficients
 from ..diskcache import cached
 from ..errors import DesignError
+from ..model.numeric import equilibrium
 from ..model.params import Model
-from ..model.plant import equilibrium
 
 if TYPE_CHECKING:
     from .cascade import CascadeTargets, CascadeTuning
