@@ -321,3 +321,112 @@ def test_kalman_design_names_the_failure_when_every_retry_fails(model, design, m
     monkeypatch.setattr(cd, "_kalman", broken)
     with pytest.raises(DesignError, match="no stabilising Riccati solution"):
         cd.kalman_design(model, cm, design.cascade.disturbance_rate, noise_levels(model, design))
+
+
+# --------------------------------------------------------------------------- residualised modes
+
+
+@pytest.fixture(scope="module")
+def rig():
+    """The lightly damped rig, whose default design residualises its hydraulic mode."""
+    from eha_design.model.params import load_model
+
+    m = load_model("lightly_damped_test_rig")
+    d = default_design(m)
+    assert d.cascade.residual_damping > 0
+    return m, d
+
+
+def _equilibrium(cmod, dist, x):
+    """A steady state of the model over one sample, ``X = Phi X + Gamma u + gamma0``, with the
+    disturbance states ``dist`` and the position ``x`` given (the position is an integrator:
+    any value is an equilibrium): the other drive states and the held command ``u`` that
+    balances the flows, solved by least squares; the residual is asserted. Returns ``(X, u)``."""
+    free = [k for k in range(9) if k != KALMAN_IDX["x"]]  # the drive states but x
+    X = np.zeros(NK)
+    X[KALMAN_IDX["x"]] = x
+    for name, val in dist.items():
+        X[KALMAN_IDX[name]] = val
+    E = cmod.Phi - np.eye(NK)
+    A = np.column_stack([E[:, free], cmod.Gamma])
+    scale = np.max(np.abs(A), axis=0)  # columns in very different units (Pa, A, V, rad/s)
+    sol = np.zeros(A.shape[1])
+    for _ in range(3):  # least squares, then two steps of iterative refinement
+        X[free], u = sol[:-1], float(sol[-1])
+        res = E @ X + cmod.Gamma * u + cmod.gamma0
+        sol = sol - np.linalg.lstsq(A / scale, res, rcond=None)[0] / scale
+    X[free], u = sol[:-1], float(sol[-1])
+    res = E @ X + cmod.Gamma * u + cmod.gamma0
+    terms = np.abs(E) @ np.abs(X) + np.abs(cmod.Gamma * u) + np.abs(cmod.gamma0)
+    assert np.all(np.abs(res) <= 1e-12 * np.max(terms)), res
+    return X, u
+
+
+def _predictions(data, horizon):
+    layout = data_layout(horizon)
+
+    def block(name):
+        off, (r, c) = layout[name]
+        return data[off:off + r * c].reshape((r, c), order="F")
+
+    return [(block(f"P{j}"), block(f"H{j}")) for j in range(horizon + 1)]
+
+
+def test_residualised_prediction_keeps_every_equilibrium(rig):
+    """Offset-free still: at a steady state (a load, an unmodelled flow and a command offset,
+    with the held command that balances them; solved here from the model's own equation), the
+    residualised prediction of every sample equals the steady state, as the full prediction
+    does (to 1e-9 of the magnitude of the terms summed: matrix powers of a 13 x 13 model)."""
+    model, design = rig
+    cmod = cascade_model(model, design)
+    from eha_design.controller.cascade_design import _kalman_cached, controller_data
+
+    kal = _kalman_cached(model, cmod, design.cascade)
+    N = design.cascade.horizon
+    full = _predictions(controller_data(cmod, kal, N), N)
+    resid = _predictions(controller_data(cmod, kal, N, design.cascade.residual_damping), N)
+    r = model.ratings
+    for F, Q, d in ((0.0, 0.0, 0.0), (0.4 * r.force, 1e-6, 2.0),
+                    (-0.2 * r.force, -2e-6, -1.0)):
+        X, u = _equilibrium(cmod, {"force": F, "flow": Q, "command_offset": d},
+                            0.3 * model.cylinder.stroke)
+        Xe = np.append(X, 1.0)
+        steady = full[0][0] @ Xe
+        for (Pf, Hf), (Pr, Hr) in zip(full, resid, strict=True):
+            f, r_ = Pf @ Xe + Hf.ravel() * u, Pr @ Xe + Hr.ravel() * u
+            # per row, 1e-9 of the terms summed (the floor of their cancellation)
+            terms = np.abs(Pr) @ np.abs(Xe) + np.abs(Hr.ravel() * u)
+            assert np.all(np.abs(r_ - f) <= 1e-9 * terms)
+            # and the full prediction holds the steady state (to the least-squares solve's
+            # accuracy, asserted in _equilibrium)
+            np.testing.assert_allclose(f, steady, rtol=1e-6, atol=1e-9)
+
+
+def test_residualised_mode_is_not_predicted(rig):
+    """The residualised mode's free oscillation (the state displaced along its eigenvector) is
+    absent from the residualised prediction, present in the full one."""
+    from eha_design.controller.cascade_design import (
+        _kalman_cached,
+        controller_data,
+        residual_modes,
+    )
+
+    model, design = rig
+    cmod = cascade_model(model, design)
+    modes = residual_modes(cmod, design.cascade.residual_damping)
+    assert len(modes) == 2  # one conjugate pair: the hydraulic mode
+    z, v, _ = modes[0]
+    s = np.log(z) / cmod.Ts
+    assert 300 < abs(s) < 370 and -s.real / abs(s) < 0.1  # rad/s; the rig's 329 rad/s mode
+    kal = _kalman_cached(model, cmod, design.cascade)
+    N = design.cascade.horizon
+    full = _predictions(controller_data(cmod, kal, N), N)
+    resid = _predictions(controller_data(cmod, kal, N, design.cascade.residual_damping), N)
+    dX = np.real(v) / np.max(np.abs(v))  # a real displacement along the mode
+    dX[NK] = 0.0
+    for j in range(1, N + 1):
+        a_full = full[j][0] @ dX
+        a_res = resid[j][0] @ dX
+        scale = np.max(np.abs(a_full))
+        assert scale > 0
+        assert np.max(np.abs(a_res)) <= 1e-9 * scale

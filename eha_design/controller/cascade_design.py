@@ -68,8 +68,8 @@ CURRENT_NOISE_FRACTION = 0.005
 #: The Kalman states held constant by the model (random walks of the process noise).
 DISTURBANCES = ("force", "flow", "command_offset")
 
-__all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "cascade_data", "cascade_model",
-           "controller_data", "loop_analysis",
+__all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "RESIDUAL_MIN_FREQUENCY",
+           "cascade_data", "cascade_model", "controller_data", "loop_analysis", "residual_modes",
            "kalman_design", "noise_levels"]
 
 
@@ -360,9 +360,57 @@ def _rates_used(cmod, z, rates, used):
     return rates[keep] if keep.any() else rates
 
 
-def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZON
-                    ) -> np.ndarray:
-    """The data vector of the graph's cascade controller (layout :func:`data_layout`)."""
+#: Residualised modes are those above this fraction of the Nyquist rate pi/Ts [-]: a held
+#: command per sample cannot follow an oscillation of a few samples per period.
+RESIDUAL_MIN_FREQUENCY = 0.3
+
+
+def residual_modes(cmod: CascadeModel, damping: float) -> list[tuple[complex, np.ndarray,
+                                                                      np.ndarray]]:
+    """The oscillatory modes of the model over one sample whose damping ratio is below
+    ``damping`` and whose frequency is above :data:`RESIDUAL_MIN_FREQUENCY` of the Nyquist
+    rate: ``[(z, v, w)]``, the eigenvalue of ``F = [[Phi, gamma0], [0, 1]]`` (``[X; 1]`` over
+    one sample, u = 0) with its right and left eigenvectors (``w F = z w``, ``w v = 1``), both
+    members of each conjugate pair.
+
+    The damping and frequency are those of ``s = ln(z) / Ts`` (the principal branch: a mode
+    above the Nyquist rate shows at its alias).
+    """
+    if not damping > 0:
+        return []
+    F = np.zeros((NK + 1, NK + 1))
+    F[:NK, :NK], F[:NK, NK], F[NK, NK] = cmod.Phi, cmod.gamma0, 1.0
+    ev, V = np.linalg.eig(F)
+    evl, Wl = np.linalg.eig(F.T)
+    out = []
+    for k, z in enumerate(ev):
+        if abs(z.imag) <= 1e-9 * max(abs(z), 1e-300) or abs(z) == 0:
+            continue
+        s = np.log(z) / cmod.Ts
+        wn, zeta = abs(s), -s.real / abs(s)
+        if zeta < damping and wn * cmod.Ts > RESIDUAL_MIN_FREQUENCY * math.pi:
+            m = int(np.argmin(np.abs(evl - z)))
+            v, w = V[:, k], Wl[:, m]
+            vw = w @ v
+            if abs(vw) < 1e-12 * np.linalg.norm(v) * np.linalg.norm(w):
+                raise DesignError(f"residual mode at {wn:.4g} rad/s: defective eigenvector")
+            out.append((complex(z), v, w / vw))
+    return out
+
+
+def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZON,
+                    residual_damping: float = 0.0) -> np.ndarray:
+    """The data vector of the graph's cascade controller (layout :func:`data_layout`).
+
+    With ``residual_damping > 0`` the modes of :func:`residual_modes` are *residualised* in the
+    prediction ``P_j [X; 1] + H_j u`` (j >= 1): their free oscillation is left out of ``P_j``
+    (the projection ``I - sum v w`` on ``[X; 1]``) and their forced response to the held ``u``
+    is replaced by its steady value (``H_j`` gains ``T v z^j (w G)/(1 - z)``). An equilibrium
+    is then predicted exactly as before (the law stays offset-free), but the law no longer
+    fights an oscillation it cannot follow with one held command per sample: the mode keeps
+    the plant's own damping instead of a loop gain peak at its frequency (the lightly damped
+    rig: docs/controllers.md). ``P_0`` (the estimates now, the limits) is left whole.
+    """
     layout = data_layout(horizon)
     out = np.zeros(data_size(horizon))
 
@@ -374,7 +422,16 @@ def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZO
     put("Phi", np.column_stack([cmod.Phi, cmod.gamma0]))
     put("Gamma", cmod.Gamma)
     put("M", kal.M)
-    for j, (P, H) in enumerate(cmod.prediction(horizon)):
+    pred = cmod.prediction(horizon)
+    modes = residual_modes(cmod, residual_damping)
+    if modes:
+        T, G = pred[0][0], np.append(cmod.Gamma, 0.0)
+        proj = np.eye(NK + 1) - sum(np.real(np.outer(v, w)) for _, v, w in modes)
+        pred = [(P, H) if j == 0 else
+                (P @ proj, H + sum(np.real(T @ v * z**j * (w @ G) / (1 - z))
+                                   for z, v, w in modes))
+                for j, (P, H) in enumerate(pred)]
+    for j, (P, H) in enumerate(pred):
         put(f"P{j}", P)
         put(f"H{j}", H)
     if not np.isfinite(out).all():
@@ -396,7 +453,7 @@ def cascade_data(model, design, controller: str = "dvsmc", *, filtered: bool | N
     if kb is None:
         raise DesignError("the cascade law needs a [design.cascade] block")
     cmod = cascade_model(model, design, filtered=filtered)
-    key = (*_kalman_key(model, cmod, kb), kb.horizon)
+    key = (*_kalman_key(model, cmod, kb), kb.horizon, kb.residual_damping)
     return _data_cached(key, cmod, model, kb).copy()
 
 
@@ -407,7 +464,8 @@ def _data_cached(key, cmod, model, kb):
     if key not in _DATA:
         if len(_DATA) > 256:
             _DATA.clear()
-        _DATA[key] = controller_data(cmod, _kalman_cached(model, cmod, kb), kb.horizon)
+        _DATA[key] = controller_data(cmod, _kalman_cached(model, cmod, kb), kb.horizon,
+                                     kb.residual_damping)
     return _DATA[key]
 
 

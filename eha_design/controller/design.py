@@ -229,11 +229,14 @@ class CascadeGains(_Block):
     :mod:`eha_design.controller.cascade_law`, docs/controllers.md).
 
     ``horizon``: samples over which the predicted surface is fitted; ``move_weight`` [-]: the
-    dimensionless move penalty lambda. ``disturbance_rate`` [1/s]: the decay rate of the
-    slowest estimation-error mode, reached by weighting the disturbance random walks
-    (:func:`eha_design.controller.cascade_design.kalman_design`). The noise levels are standard
-    deviations of
-    the measurements: position [m], motor speed [rad/s], current [A].
+    dimensionless move penalty lambda; ``residual_damping`` [-]: oscillatory modes of the
+    controller's model damped less than this ratio (and faster than
+    :data:`eha_design.controller.cascade_design.RESIDUAL_MIN_FREQUENCY` of the Nyquist rate)
+    are residualised in the law's prediction (0: none;
+    :func:`eha_design.controller.cascade_design.residual_modes`). ``disturbance_rate`` [1/s]:
+    the decay rate of the slowest estimation-error mode, reached by weighting the disturbance
+    random walks (:func:`eha_design.controller.cascade_design.kalman_design`). The noise levels
+    are standard deviations of the measurements: position [m], motor speed [rad/s], current [A].
     """
 
     _section = "cascade"
@@ -243,9 +246,13 @@ class CascadeGains(_Block):
     current_noise: float = _num("A")
     horizon: float = _num("samples", default=3.0)
     move_weight: float = _num("-", positive=False, default=0.0)
+    residual_damping: float = _num("-", positive=False, default=0.0)
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not 0 <= self.residual_damping < 1:
+            raise DesignError("design.cascade.residual_damping must be in [0, 1) (a damping "
+                              f"ratio); received {self.residual_damping!r}")
         if self.horizon != int(self.horizon) or not 1 <= self.horizon <= 10:
             raise DesignError("design.cascade.horizon must be an integer in [1, 10] samples; "
                               f"received {self.horizon!r}")

@@ -15,6 +15,7 @@ Examples
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -193,26 +194,32 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     if base is None:
         return out
     found = []
-    for horizon in CASCADE_HORIZONS:
-        for lam in CASCADE_MOVE_WEIGHTS:
-            for kd in CASCADE_DISTURBANCE_FACTORS:
-                trial = {**out, "horizon": horizon, "move_weight": lam,
-                         "disturbance_rate": _round(kd * omega_n)}
-                try:
-                    la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
-                except DesignError:
-                    continue
-                ms = la.ms if math.isfinite(la.ms) else math.inf
-                dm = la.delay_margin_samples if math.isfinite(la.delay_margin_samples) else (
-                    math.inf if la.spectral_radius < 1 else 0.0)
-                sound = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
-                robust = sound and ms <= CASCADE_MS_TARGET and dm >= CASCADE_DELAY_MARGIN_TARGET
-                found.append({"trial": {**trial, "ms": la.ms, "delay_margin": dm,
-                                        "load_deviation": la.load_deviation},
-                              "sound": sound, "robust": robust, "ms": ms, "dm": dm,
-                              "load": la.load_deviation,
-                              "margin": min(dm / CASCADE_DELAY_MARGIN_TARGET,
-                                            CASCADE_MS_TARGET / ms)})
+    # residualising lightly damped fast modes is tried only where the model has one
+    from ..controller.cascade_design import cascade_model, residual_modes
+
+    residuals = [0.0]
+    if residual_modes(cascade_model(model, _with_cascade(base, out)), CASCADE_RESIDUAL_DAMPING):
+        residuals.append(CASCADE_RESIDUAL_DAMPING)
+    for residual, horizon, lam, kd in itertools.product(
+            residuals, CASCADE_HORIZONS, CASCADE_MOVE_WEIGHTS, CASCADE_DISTURBANCE_FACTORS):
+        trial = {**out, "horizon": horizon, "move_weight": lam,
+                 "residual_damping": residual,
+                 "disturbance_rate": _round(kd * omega_n)}
+        try:
+            la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
+        except DesignError:
+            continue
+        ms = la.ms if math.isfinite(la.ms) else math.inf
+        dm = la.delay_margin_samples if math.isfinite(la.delay_margin_samples) else (
+            math.inf if la.spectral_radius < 1 else 0.0)
+        sound = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
+        robust = sound and ms <= CASCADE_MS_TARGET and dm >= CASCADE_DELAY_MARGIN_TARGET
+        found.append({"trial": {**trial, "ms": la.ms, "delay_margin": dm,
+                                "load_deviation": la.load_deviation},
+                      "sound": sound, "robust": robust, "ms": ms, "dm": dm,
+                      "load": la.load_deviation,
+                      "margin": min(dm / CASCADE_DELAY_MARGIN_TARGET,
+                                    CASCADE_MS_TARGET / ms)})
     robust = [f for f in found if f["robust"]]
     if robust:
         # the shortest robust horizon: the law holds u over the horizon, so a longer one lags
@@ -239,7 +246,8 @@ def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
         cascade=CascadeGains(disturbance_rate=g["disturbance_rate"],
                              position_noise=g["position_noise"], speed_noise=g["speed_noise"],
                              current_noise=g["current_noise"], move_weight=g["move_weight"],
-                             horizon=g.get("horizon", CASCADE_HORIZONS[0])))
+                             horizon=g.get("horizon", CASCADE_HORIZONS[0]),
+                             residual_damping=g.get("residual_damping", 0.0)))
 
 
 #: The grid of the default design: prediction horizons N [samples], move penalties lambda [-]
@@ -263,6 +271,12 @@ CASCADE_DISTURBANCE_FACTORS = (1.0, 1.5, 2.0)
 #: Ms (the press, NOTES.md).
 CASCADE_MS_TARGET = 1.7
 CASCADE_DELAY_MARGIN_TARGET = 1.2
+#: Damping ratio below which a fast oscillatory mode of the cascade model (above
+#: ``cascade_design.RESIDUAL_MIN_FREQUENCY`` of the Nyquist rate) may be residualised in the
+#: law's prediction (``CascadeGains.residual_damping``): the grid tries it where such a mode
+#: exists. The hydraulic mode of lightly_damped_test_rig (336 rad/s, damping 0.036 in the
+#: cascade) is one; the shipped models' other modes are damped above 0.1 or slower.
+CASCADE_RESIDUAL_DAMPING = 0.1
 #: Robust designs whose load-step deviation is within this fraction of the smallest count as
 #: equal; among them the smallest Ms is taken.
 CASCADE_LOAD_TOLERANCE = 0.02
@@ -513,7 +527,9 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
                f"omega_n={cg['omega_n']:g} rad/s (loop delay {1e3 * cg['loop_delay']:.3g} ms), "
                f"horizon {cg['horizon']}, move weight {cg['move_weight']:g}, Kalman disturbance "
                f"rate {cg['disturbance_rate']:g} 1/s, linear-loop Ms {cg['ms']:.3g}, delay "
-               f"margin {cg.get('delay_margin', math.nan):.3g} samples")
+               f"margin {cg.get('delay_margin', math.nan):.3g} samples"
+               + (f", modes damped below {cg['residual_damping']:g} residualised"
+                  if cg.get("residual_damping") else ""))
 
 
 #: Default designs computed in this process, keyed by the model's values (content, not
