@@ -9,10 +9,14 @@ gains in this process, then per task the sampling, the per-plant inputs, the com
 and the metrics, and the table assembled here. The cluster's start-up (worker processes,
 imports, the first load of the compiled library) is timed apart.
 
-The same sweep runs on a ``LocalCluster`` of 1 and of 2 single-threaded worker processes,
-alternately ``--repeat`` times (the machine may be shared: ratios come from the same run,
-paired, and the spread is printed, with the process CPU time and the cores the machine gave
-each configuration, CPU / wall); the two tables must be bit-identical. The last line::
+The same sweep runs on the ``LocalCluster`` that :func:`run_sweep` starts by default
+(:func:`eha_design.sweep.local_cluster`, dask's background work made rare by
+:data:`eha_design.sweep.CLUSTER_CONFIG`; ``--plain-cluster``: a ``LocalCluster`` with dask's
+defaults instead) of 1 and of 2 single-threaded worker processes, alternately ``--repeat``
+times (the machine may be shared: ratios come from the same run, paired, and the spread is
+printed, with the process CPU time and the cores the machine gave each configuration, CPU /
+wall, and the CPU the idle cluster takes); the two tables must be bit-identical. The last
+line::
 
     runs=N wall_s=X runs_per_s=X workers=N speedup_2_workers=X
 
@@ -24,6 +28,7 @@ Run::
     python benchmarks/bench_sweep.py              # 10,000 runs, 3 repeats
     python benchmarks/bench_sweep.py --runs 2000 --repeat 2
     python benchmarks/bench_sweep.py --blocks     # CPU per run of one task against its block size
+    python benchmarks/bench_sweep.py --plain-cluster  # LocalCluster with dask's default config
 """
 
 from __future__ import annotations
@@ -69,6 +74,17 @@ def parallel_capacity(n: int = 3 * 10**7) -> float:
     return 2 * one / two
 
 
+def idle_cores(client, seconds: float = 2.0) -> float:
+    """CPU of the idle cluster per wall second: this process (client, scheduler, nannies)
+    and every worker, over ``seconds``: the background work a sweep competes with."""
+    def cpu():
+        return sum(client.run(time.process_time).values()) + time.process_time()
+
+    c0, t0 = cpu(), time.perf_counter()
+    time.sleep(seconds)
+    return (cpu() - c0) / (time.perf_counter() - t0)
+
+
 def blocks(repeat: int) -> None:
     """CPU time per run of one task of 1000 runs (``run_chunk`` in this process) against the
     number of runs per compiled call; the minimum over ``repeat`` tries of each."""
@@ -92,13 +108,15 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--blocks", action="store_true",
                     help="only: CPU per run of one 1000-run task against its block size")
+    ap.add_argument("--plain-cluster", action="store_true",
+                    help="a LocalCluster with dask's default config, not sweep.local_cluster")
     args = ap.parse_args(argv)
     if args.blocks:
         return blocks(args.repeat)
 
     from distributed import Client, LocalCluster
 
-    from eha_design.sweep import run_sweep
+    from eha_design.sweep import local_cluster, run_sweep
 
     spec = sweep_spec(args.runs)
     print(f"machine: {os.cpu_count()} CPUs (os.cpu_count), load average "
@@ -114,13 +132,15 @@ def main(argv=None) -> None:
     clusters = {}
     for nw in (1, 2):
         t0 = time.perf_counter()
-        cluster = LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
-                               dashboard_address=":0")
+        cluster = (LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
+                                dashboard_address=":0") if args.plain_cluster
+                   else local_cluster(nw))
         client = Client(cluster)
         run_sweep(sweep_spec(2 * nw * 8), client=client)  # warm: imports, library load
         clusters[nw] = (cluster, client)
-        print(f"LocalCluster with {nw} worker(s) started and warmed in "
-              f"{time.perf_counter() - t0:.2f} s")
+        print(f"{'LocalCluster (dask defaults)' if args.plain_cluster else 'local_cluster'} "
+              f"with {nw} worker(s) started and warmed in {time.perf_counter() - t0:.2f} s; "
+              f"idle, it takes {idle_cores(client):.3f} of a core (all its processes)")
     times: dict[int, list[float]] = {1: [], 2: []}
     cpus: dict[int, list[float]] = {1: [], 2: []}
     tables = {}

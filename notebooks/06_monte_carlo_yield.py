@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -38,7 +38,7 @@ import os
 
 import matplotlib.pyplot as plt
 import numpy as np
-from distributed import Client, LocalCluster
+from distributed import Client
 from IPython.display import Markdown, display
 
 from eha_design.model.params import load_model
@@ -46,6 +46,7 @@ from eha_design.study.report import markdown_table
 from eha_design.sweep import (
     SweepSpec,
     binomial_interval,
+    local_cluster,
     parse_distribution,
     parse_grid_axis,
     parse_scenario,
@@ -91,8 +92,7 @@ show_table(["parameter", "nominal", "distribution"],
 # ## The sweep on a local Dask cluster
 
 # %%
-cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                       dashboard_address=":0")
+cluster = local_cluster(2)  # the LocalCluster run_sweep starts by default, of 2 workers
 client = Client(cluster)
 res = run_sweep(spec, client=client)
 print(f"{len(res)} plant samples x {len(spec.scenarios)} steps on {res.workers} workers "

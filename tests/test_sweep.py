@@ -24,8 +24,10 @@ from scipy import stats
 from eha_design.errors import ParameterError
 from eha_design.sim.run import EndStopWarning, simulate
 from eha_design.sweep import (
+    CLUSTER_CONFIG,
     SweepSpec,
     binomial_interval,
+    local_cluster,
     parse_distribution,
     parse_grid_axis,
     parse_scenario,
@@ -64,10 +66,10 @@ def inline_result(model):
 
 @pytest.fixture(scope="module")
 def local_client():
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=":0") as cluster, Client(cluster) as client:
+    # the cluster run_sweep starts by default: a real LocalCluster, dask's background work rare
+    with local_cluster(2) as cluster, Client(cluster) as client:
         yield client
 
 
@@ -210,6 +212,20 @@ def test_monte_carlo_on_a_local_cluster(model, inline_result, local_client, tmp_
     path = res.to_csv(tmp_path / "runs.csv")
     rows = path.read_text().splitlines()
     assert len(rows) == len(res) + 1 and rows[0].startswith("run,design,sample,load.mass")
+
+
+def test_the_default_cluster_carries_its_config_to_the_worker_processes(local_client):
+    import dask
+
+    def config():
+        return {k: dask.config.get(k) for k in CLUSTER_CONFIG}
+
+    assert config() != CLUSTER_CONFIG  # this process keeps dask's defaults (no leak)
+    seen = local_client.run(config)
+    assert len(seen) == 2 and all(v == CLUSTER_CONFIG for v in seen.values())
+    # and the workers act on it: no statistical profiler among their periodic callbacks
+    callbacks = local_client.run(lambda dask_worker: sorted(dask_worker.periodic_callbacks))
+    assert all("profile" not in names for names in callbacks.values()), callbacks
 
 
 def _free_port():

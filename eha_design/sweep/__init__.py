@@ -24,7 +24,15 @@ Examples
 >>> run_sweep(spec).yield_()  # doctest: +SKIP
 """
 
-from .run import METRICS, SweepResult, default_duration, run_chunk, run_sweep
+from .run import (
+    CLUSTER_CONFIG,
+    METRICS,
+    SweepResult,
+    default_duration,
+    local_cluster,
+    run_chunk,
+    run_sweep,
+)
 from .spec import (
     Distribution,
     GridAxis,
@@ -43,8 +51,8 @@ from .spec import (
 )
 from .stats import Driver, YieldEstimate, binomial_interval, rank_drivers
 
-__all__ = ["METRICS", "Distribution", "Driver", "GridAxis", "Scenario", "Spec", "SweepResult",
-           "SweepSpec", "YieldEstimate", "apply_grid_point", "binomial_interval",
-           "default_duration", "load_sweep", "parse_distribution", "parse_grid_axis",
-           "parse_scenario", "parse_spec", "rank_drivers", "run_chunk", "run_sweep",
-           "sample_index_rng", "sample_models", "sample_values"]
+__all__ = ["CLUSTER_CONFIG", "METRICS", "Distribution", "Driver", "GridAxis", "Scenario", "Spec",
+           "SweepResult", "SweepSpec", "YieldEstimate", "apply_grid_point", "binomial_interval",
+           "default_duration", "load_sweep", "local_cluster", "parse_distribution",
+           "parse_grid_axis", "parse_scenario", "parse_spec", "rank_drivers", "run_chunk",
+           "run_sweep", "sample_index_rng", "sample_models", "sample_values"]

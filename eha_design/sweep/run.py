@@ -14,7 +14,9 @@ rebuilds the CasADi graph.
 
 Execution: a ``dask.distributed`` ``Client`` (given), or one connected to ``scheduler``
 (an address such as ``tcp://10.0.0.5:8786``), or by default a ``LocalCluster`` with one
-single-threaded worker process per CPU this process may use. ``inline=True`` runs the same
+single-threaded worker process per CPU this process may use (:func:`local_cluster`: dask's
+background work that a batch sweep does not need made rare, :data:`CLUSTER_CONFIG`).
+``inline=True`` runs the same
 chunks in this process, one after the other (no Dask; for debugging and small robust sets).
 
 Determinism: a run's plant values and noise come from its sample index alone
@@ -47,7 +49,8 @@ from . import metrics as bm
 from .spec import METRICS, Scenario, SweepSpec, apply_grid_point, sample_values, vary_model
 from .stats import YieldEstimate, binomial_interval, rank_drivers
 
-__all__ = ["METRICS", "SweepResult", "default_duration", "run_chunk", "run_sweep"]
+__all__ = ["CLUSTER_CONFIG", "METRICS", "SweepResult", "default_duration", "local_cluster",
+           "run_chunk", "run_sweep"]
 
 #: Settling band of the step metrics, as a fraction of the step (the paper's ±1 %).
 BAND = 0.01
@@ -306,6 +309,38 @@ def _default_workers() -> int:
     return default_threads()
 
 
+#: ``dask`` settings of the sweep's own ``LocalCluster`` (:func:`local_cluster`): the periodic
+#: background work of the scheduler, the nannies and the workers made rare. With dask's
+#: defaults an idle 2-worker cluster takes 0.12 of a core (each worker's statistical
+#: profiler sampling its task thread at 100 Hz, the nannies' memory monitor at 10 Hz, every
+#: event loop's tick at 50 Hz, the system monitor at 2 Hz), with these 0.02
+#: (benchmarks/README.md): on a machine with one core per worker that share is taken from
+#: the workers, while one worker has it for free on an idle core. Work stealing stays on.
+CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.tick.interval": "500ms",
+}
+
+
+def local_cluster(n_workers: int | None = None, **kwargs):
+    """The ``distributed.LocalCluster`` that :func:`run_sweep` starts when given neither a
+    client nor a scheduler: ``n_workers`` single-threaded worker processes (default: the CPUs
+    this process may use), a dashboard on any free port, :data:`CLUSTER_CONFIG` (``kwargs``
+    go to ``LocalCluster``). The caller closes it (it is a context manager)."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    nw = _default_workers() if n_workers is None else n_workers
+    if isinstance(nw, bool) or not isinstance(nw, int) or nw < 1:
+        raise ParameterError(f"n_workers must be >= 1 (a whole number); received {n_workers!r}")
+    opts = {"threads_per_worker": 1, "processes": True,
+            "dashboard_address": ":0", **kwargs}  # any free port: shared hosts
+    with dask.config.set(CLUSTER_CONFIG):  # the nannies hand it to their worker processes
+        return LocalCluster(n_workers=nw, **opts)
+
+
 def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
               n_workers: int | None = None, chunk_size: int | None = None,
               progress: bool = False, inline: bool = False,
@@ -337,7 +372,7 @@ def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
     if inline:
         workers = 1
     elif client is None:
-        from dask.distributed import Client, LocalCluster
+        from dask.distributed import Client
 
         if scheduler:
             try:
@@ -347,12 +382,7 @@ def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
                                      f"to a Dask scheduler there ({one_line(exc, 200)})"
                                      ) from None
         else:
-            nw = _default_workers() if n_workers is None else int(n_workers)
-            if nw < 1:
-                raise ParameterError(f"n_workers must be >= 1; received {n_workers!r}")
-            cluster = LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0")  # any free port: shared hosts
-            own = Client(cluster)
+            own = Client(local_cluster(None if n_workers is None else int(n_workers)))
         client = own
     try:
         if not inline:
