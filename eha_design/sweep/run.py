@@ -324,21 +324,20 @@ CLUSTER_CONFIG = {
 }
 
 
-def local_cluster(n_workers: int | None = None, **kwargs):
+def local_cluster(n_workers: int | None = None):
     """The ``distributed.LocalCluster`` that :func:`run_sweep` starts when given neither a
     client nor a scheduler: ``n_workers`` single-threaded worker processes (default: the CPUs
-    this process may use), a dashboard on any free port, :data:`CLUSTER_CONFIG` (``kwargs``
-    go to ``LocalCluster``). The caller closes it (it is a context manager)."""
+    this process may use), a dashboard on any free port, :data:`CLUSTER_CONFIG`. The caller
+    closes it (it is a context manager)."""
     import dask
     from dask.distributed import LocalCluster
 
     nw = _default_workers() if n_workers is None else n_workers
     if isinstance(nw, bool) or not isinstance(nw, int) or nw < 1:
         raise ParameterError(f"n_workers must be >= 1 (a whole number); received {n_workers!r}")
-    opts = {"threads_per_worker": 1, "processes": True,
-            "dashboard_address": ":0", **kwargs}  # any free port: shared hosts
     with dask.config.set(CLUSTER_CONFIG):  # the nannies hand it to their worker processes
-        return LocalCluster(n_workers=nw, **opts)
+        return LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
+                            dashboard_address=":0")  # any free port: shared hosts
 
 
 def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
