@@ -30,6 +30,7 @@ Run::
 
     /work/venv/bin/python benchmarks/bench_simulate.py           # full
     /work/venv/bin/python benchmarks/bench_simulate.py --quick   # 0.2 s baselines, 100 runs
+    /work/venv/bin/python benchmarks/bench_simulate.py --cli     # only the command line
 """
 
 from __future__ import annotations
@@ -255,10 +256,31 @@ def cli_time(args, repeat) -> tuple[list[float], list[float]]:
     return wall, cpu
 
 
+def command_line(repeat: int) -> str:
+    """Time ``eha-design info`` and a 1 s ``eha-design simulate`` in fresh processes (warm
+    disk cache), print them and whether such a process imports SymPy; return the README
+    figure."""
+    info, info_cpu = cli_time(["info", "wang2021"], repeat)
+    sim, sim_cpu = cli_time(["simulate", "wang2021", "--duration", "1"], repeat)
+    probe = ("import sys; from eha_design.cli import main; main(['simulate', 'wang2021', "
+             "'--duration', '1']); print('sympy' in sys.modules, file=sys.stderr)")
+    sympy = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                           check=True).stderr.split()[-1]
+    print(f"command line (fresh processes, warm disk cache): eha-design info "
+          f"{spread(info, 1, '{:.2f}')} s wall, {spread(info_cpu, 1, '{:.2f}')} s CPU; "
+          f"eha-design simulate (1 s) {spread(sim, 1, '{:.2f}')} s wall, "
+          f"{spread(sim_cpu, 1, '{:.2f}')} s CPU; SymPy imported by simulate: {sympy}")
+    return (f"`eha-design info` {statistics.median(info):.2f} s, `eha-design "
+            f"simulate` (1 s run) {statistics.median(sim):.2f} s (warm cache; CPU "
+            f"{statistics.median(info_cpu):.2f} s and {statistics.median(sim_cpu):.2f} s)")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short baselines, 100-run batch")
     ap.add_argument("--study", action="store_true", help="only the SMC / DV-SMC law study")
+    ap.add_argument("--cli", action="store_true",
+                    help="only the command line's start-up (fresh processes, warm cache)")
     ap.add_argument("--repeat", type=int, default=5, help="repeats of every timing")
     args = ap.parse_args(argv)
     model, design = load_model("wang2021"), bench_design()
@@ -266,6 +288,10 @@ def main(argv=None) -> None:
         study_laws(model, design)
         return
     R = max(1, args.repeat)
+    if args.cli:
+        print(f"machine: {machine()}")
+        print(f"README figure: {command_line(R)}")
+        return
     Ts = design.sample_time
     K = int(round(DURATION / Ts))
     figures = {}
@@ -436,17 +462,7 @@ def main(argv=None) -> None:
                         f"simulate_batch() end to end "
                         f"{t_sb:.2f} s")
 
-    # ---------------------------------------------------------------- command line
-    info, info_cpu = cli_time(["info", "wang2021"], R)
-    sim, sim_cpu = cli_time(["simulate", "wang2021", "--duration", "1"], R)
-    print(f"command line (fresh processes, warm disk cache): eha-design info "
-          f"{spread(info, 1, '{:.2f}')} s wall, {spread(info_cpu, 1, '{:.2f}')} s CPU; "
-          f"eha-design simulate (1 s) {spread(sim, 1, '{:.2f}')} s wall, "
-          f"{spread(sim_cpu, 1, '{:.2f}')} s CPU")
-    figures["cli"] = (f"`eha-design info` {statistics.median(info):.2f} s, `eha-design "
-                      f"simulate` (1 s run) {statistics.median(sim):.2f} s (warm cache; CPU "
-                      f"{statistics.median(info_cpu):.2f} s and "
-                      f"{statistics.median(sim_cpu):.2f} s)")
+    figures["cli"] = command_line(R)
     if not args.quick:
         with tempfile.TemporaryDirectory() as out:
             t0 = time.perf_counter()

@@ -29,6 +29,7 @@ Run::
     python benchmarks/bench_sweep.py --runs 2000 --repeat 2
     python benchmarks/bench_sweep.py --blocks     # CPU per run of one task against its block size
     python benchmarks/bench_sweep.py --plain-cluster  # LocalCluster with dask's default config
+    python benchmarks/bench_sweep.py --idle       # CPU of an idle cluster per CLUSTER_CONFIG entry
 """
 
 from __future__ import annotations
@@ -85,6 +86,31 @@ def idle_cores(client, seconds: float = 2.0) -> float:
     return (cpu() - c0) / (time.perf_counter() - t0)
 
 
+def idle(repeat: int, seconds: float = 4.0) -> None:
+    """CPU of an idle ``LocalCluster`` of 2 workers (:func:`idle_cores`, median of ``repeat``
+    clusters) with dask's defaults, with each entry of ``sweep.CLUSTER_CONFIG`` alone and
+    with all of them (what :func:`eha_design.sweep.local_cluster` starts)."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    from eha_design.sweep import CLUSTER_CONFIG
+
+    print(f"load average {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    cases = {"dask defaults": {}, **{f"only {k}={v}": {k: v} for k, v in CLUSTER_CONFIG.items()},
+             "CLUSTER_CONFIG (local_cluster)": CLUSTER_CONFIG}
+    for label, cfg in cases.items():
+        got = []
+        for _ in range(max(1, repeat)):
+            with dask.config.set(cfg):
+                cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0")
+            with cluster, Client(cluster) as client:
+                time.sleep(1.0)  # past the start-up
+                got.append(idle_cores(client, seconds))
+        print(f"idle 2-worker cluster, {label}: {statistics.median(got):.3f} cores "
+              f"({', '.join(f'{g:.3f}' for g in got)})")
+
+
 def blocks(repeat: int) -> None:
     """CPU time per run of one task of 1000 runs (``run_chunk`` in this process) against the
     number of runs per compiled call; the minimum over ``repeat`` tries of each."""
@@ -108,11 +134,16 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--blocks", action="store_true",
                     help="only: CPU per run of one 1000-run task against its block size")
+    ap.add_argument("--idle", action="store_true",
+                    help="only: CPU of an idle 2-worker cluster, dask's defaults against each "
+                         "entry of sweep.CLUSTER_CONFIG alone and all of them")
     ap.add_argument("--plain-cluster", action="store_true",
                     help="a LocalCluster with dask's default config, not sweep.local_cluster")
     args = ap.parse_args(argv)
     if args.blocks:
         return blocks(args.repeat)
+    if args.idle:
+        return idle(args.repeat)
 
     from distributed import Client, LocalCluster
 
