@@ -424,7 +424,7 @@ def test_residualised_mode_is_not_predicted(rig):
     resid = _predictions(controller_data(cmod, kal, N, design.cascade.residual_damping), N)
     dX = np.real(v) / np.max(np.abs(v))  # a real displacement along the mode
     dX[NK] = 0.0
-    for j in range(1, N + 1):
+    for j in range(N + 1):  # the estimates now (j = 0) and every predicted sample
         a_full = full[j][0] @ dX
         a_res = resid[j][0] @ dX
         scale = np.max(np.abs(a_full))

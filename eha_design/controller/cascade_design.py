@@ -403,13 +403,15 @@ def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZO
     """The data vector of the graph's cascade controller (layout :func:`data_layout`).
 
     With ``residual_damping > 0`` the modes of :func:`residual_modes` are *residualised* in the
-    prediction ``P_j [X; 1] + H_j u`` (j >= 1): their free oscillation is left out of ``P_j``
-    (the projection ``I - sum v w`` on ``[X; 1]``) and their forced response to the held ``u``
-    is replaced by its steady value (``H_j`` gains ``T v z^j (w G)/(1 - z)``). An equilibrium
-    is then predicted exactly as before (the law stays offset-free), but the law no longer
-    fights an oscillation it cannot follow with one held command per sample: the mode keeps
-    the plant's own damping instead of a loop gain peak at its frequency (the lightly damped
-    rig: docs/controllers.md). ``P_0`` (the estimates now, the limits) is left whole.
+    prediction ``P_j [X; 1] + H_j u``: their free oscillation is left out of ``P_j`` (the
+    projection ``I - sum v w`` on ``[X; 1]``) and their forced response to the held ``u`` is
+    replaced by its steady value (``H_j`` gains ``T v z^j (w G)/(1 - z)``). At ``j = 0`` (the
+    estimates now, which the surface and the limits use) the command is the one applied over
+    the last sample: the graph reads ``P_0 [X; 1] + H_0 u_prev`` (``H_0 = 0`` without
+    residualised modes). An equilibrium is then predicted exactly as before (the law stays
+    offset-free), but the law no longer fights an oscillation it cannot follow with one held
+    command per sample: the mode keeps the plant's own damping instead of a loop gain peak at
+    its frequency (the lightly damped rig: docs/controllers.md).
     """
     layout = data_layout(horizon)
     out = np.zeros(data_size(horizon))
@@ -427,8 +429,7 @@ def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZO
     if modes:
         T, G = pred[0][0], np.append(cmod.Gamma, 0.0)
         proj = np.eye(NK + 1) - sum(np.real(np.outer(v, w)) for _, v, w in modes)
-        pred = [(P, H) if j == 0 else
-                (P @ proj, H + sum(np.real(T @ v * z**j * (w @ G) / (1 - z))
+        pred = [(P @ proj, H + sum(np.real(T @ v * z**j * (w @ G) / (1 - z))
                                    for z, v, w in modes))
                 for j, (P, H) in enumerate(pred)]
     for j, (P, H) in enumerate(pred):

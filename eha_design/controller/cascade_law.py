@@ -310,7 +310,9 @@ def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
     xh = xbar + ca.mtimes(_block(data, layout, "M"), innov)
     xe = ca.vertcat(xh, 1)
     # 2. prediction and the unconstrained least-squares command
-    z0 = ca.mtimes(_block(data, layout, "P0"), xe)
+    # the estimates now; H0 is 0 unless modes are residualised (then it holds their steady
+    # response to the command applied over the last sample)
+    z0 = ca.mtimes(_block(data, layout, "P0"), xe) + _block(data, layout, "H0") * up
     f_sym, h_sym = prediction_symbols(horizon)
     values = {x0: z0[0], v0: z0[1], a0: z0[2], TS: float(sample_time), U_PREV: up,
               MOVE_WEIGHT: lam}
