@@ -430,3 +430,17 @@ def test_residualised_mode_is_not_predicted(rig):
         scale = np.max(np.abs(a_full))
         assert scale > 0
         assert np.max(np.abs(a_res)) <= 1e-9 * scale
+
+
+def test_check_names_the_residualised_modes(rig, model, design):
+    """`check` lists the modes the law leaves to the plant (advisory): the rig's hydraulic
+    pair, at the frequency and damping residual_modes gives; no row without residualisation."""
+    from eha_design.verify.checks import check_all
+
+    m, d = rig
+    rows, _ = check_all(m, d, closed_loop=False)
+    (row,) = [r for r in rows if r.name.startswith("cascade law: modes damped below")]
+    assert row.value == 1 and row.passed and not row.required
+    assert "rad/s, damping 0.0" in row.detail
+    rows0, _ = check_all(model, design, closed_loop=False)  # wang2021: nothing residualised
+    assert not [r for r in rows0 if r.name.startswith("cascade law: modes damped below")]

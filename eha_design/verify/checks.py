@@ -36,7 +36,7 @@ import numpy as np
 import sympy as sp
 
 from ..controller import laws as L
-from ..controller.cascade_design import cascade_model, kalman_design
+from ..controller.cascade_design import cascade_model, kalman_design, residual_modes
 from ..controller.observer import (
     LG,
     bandwidth_L,
@@ -261,7 +261,18 @@ def _kalman_checks(model, design) -> list[CheckResult]:
     wn = design.dvsmc.omega_n
     limit = KALMAN_MIN_RATE_FRACTION * wn
     listed = ", ".join(f"{r:.4g}" for r in rates)
-    return [
+    rows = []
+    if kb.residual_damping > 0:
+        # which modes the law's prediction leaves to the plant's own damping (information)
+        cmod = cascade_model(model, design)
+        modes = residual_modes(cmod, kb.residual_damping)
+        s = [np.log(z) / cmod.Ts for z, _, _ in modes if z.imag > 0]
+        text = "; ".join(f"{abs(x):.4g} rad/s, damping {-x.real / abs(x):.3g}" for x in s)
+        rows.append(CheckResult(
+            f"cascade law: modes damped below {kb.residual_damping:g} residualised", len(s), True,
+            (text or "none in this model") + " (left out of the law's prediction: they keep "
+            "the plant's own damping)", required=False))
+    return rows + [
         CheckResult("Kalman filter: error poles inside the unit circle", zmax, zmax < 1,
                     f"max |z| of (I - M C) Phi = {zmax:.6g}"),
         CheckResult(f"Kalman filter: slowest error mode >= {KALMAN_MIN_RATE_FRACTION:g} omega_n",
