@@ -311,11 +311,12 @@ def _default_workers() -> int:
 
 #: ``dask`` settings of the sweep's own ``LocalCluster`` (:func:`local_cluster`): the periodic
 #: background work of the scheduler, the nannies and the workers made rare. With dask's
-#: defaults an idle 2-worker cluster takes 0.12 of a core (each worker's statistical
-#: profiler sampling its task thread at 100 Hz, the nannies' memory monitor at 10 Hz, every
-#: event loop's tick at 50 Hz, the system monitor at 2 Hz), with these 0.02
-#: (benchmarks/README.md): on a machine with one core per worker that share is taken from
-#: the workers, while one worker has it for free on an idle core. Work stealing stays on.
+#: defaults a warmed, idle 2-worker cluster took 0.15-0.16 of a core (each worker's
+#: statistical profiler sampling its task thread at 100 Hz, the nannies' memory monitor at
+#: 10 Hz, every event loop's tick at 50 Hz, the system monitor at 2 Hz), with these
+#: 0.026-0.034 (``benchmarks/bench_sweep.py``, benchmarks/README.md): on a machine with one
+#: core per worker that share is taken from the workers, while one worker has it for free on
+#: an idle core. Work stealing stays on.
 CLUSTER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.worker.memory.monitor-interval": "1s",
