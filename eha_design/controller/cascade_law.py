@@ -51,7 +51,7 @@ Examples
 --------
 >>> law = cascade_law("smc", "sat", horizon=2)
 >>> sorted(str(s) for s in law.u.free_symbols)[:4]
-['T_s', 'a0', 'fa1', 'fa2']
+['T_s', 'fa1', 'fa2', 'fv1']
 """
 
 from __future__ import annotations

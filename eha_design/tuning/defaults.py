@@ -8,7 +8,7 @@ plant time-scaled so that its fastest mode is at most pi/(3 Ts), :func:`controll
 Examples
 --------
 >>> from eha_design.params import load_model
->>> d = default_design(load_model("wang2021"))
+>>> d = paper_design(load_model("wang2021"))
 >>> d.observer.omega0, d.dvsmc.omega_n
 (80.0, 20.0)
 """
@@ -32,7 +32,8 @@ if TYPE_CHECKING:
     from .cascade import CascadeTargets, CascadeTuning
 
 __all__ = ["CASCADE_DELAY_MARGIN_TARGET", "CASCADE_DELAY_PRODUCT", "CASCADE_HORIZONS",
-           "CASCADE_HYDRAULIC_FRACTION", "CASCADE_MS_TARGET", "CONTROLLER_MODE_FRACTION",
+           "CASCADE_HYDRAULIC_FRACTION", "CASCADE_LOAD_TOLERANCE", "CASCADE_MS_TARGET",
+           "CASCADE_RESIDUAL_DAMPING", "CONTROLLER_MODE_FRACTION",
            "controller_time_scale", "default_cascade_gains", "default_controller_model",
            "default_design", "default_outer_gains", "default_targets", "design_from_tuning",
            "fastest_model_mode", "loop_delay", "paper_design", "POSITION_MIN_PM",
@@ -153,7 +154,7 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     * DV-SMC ``xi_min = 0.7, xi_max = 0.3`` (damping 0.7 far from the target, 1 at e = 0),
       ``delta = 1/(0.1 stroke)^2``; SMC ``xi = 1``.
     * Kalman measurement noise of the sensor classes of
-      :func:`eha_design.controller.cascade_design.noise_levels`; horizon 3 samples.
+      :func:`eha_design.controller.cascade_design.noise_levels`.
     * The horizon ``N``, the move penalty ``lambda`` and the disturbance rate (``kd *
       omega_n``) are chosen, with ``base`` given (a design carrying the tuned inner loops), from
       the grid :data:`CASCADE_HORIZONS` x :data:`CASCADE_MOVE_WEIGHTS` x
@@ -169,8 +170,10 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       load rejection (the smallest peak deviation after a force step), within
       :data:`CASCADE_LOAD_TOLERANCE` of it the smallest Ms. When none is robust it takes the
       most robust (largest ``min(DM / DM_target, Ms_target / Ms)`` among the stable, not
-      overshooting ones): the
-      closed-loop check then fails it and names the margin. docs/controllers.md has the
+      overshooting ones): the closed-loop check then fails it and names the margin. Where the
+      cascade model has a fast oscillatory mode damped below :data:`CASCADE_RESIDUAL_DAMPING`
+      (:func:`eha_design.controller.cascade_design.residual_modes`), every cell is also tried
+      with that mode residualised in the law's prediction. docs/controllers.md has the
       measured tables. No pole of the observer is slower than ``min(kd) * omega_n``.
     """
     from ..controller.cascade_design import loop_analysis, noise_levels
@@ -442,7 +445,7 @@ def default_targets(model: Model, sample_time: float = 0.005, filter_hz: float =
     >>> from eha_design.params import load_model
     >>> t = default_targets(load_model("wang2021"))
     >>> round(t.current.crossover_rad_s), round(t.speed.crossover_rad_s)
-    (2496, 312)
+    (2503, 313)
     """
     from .cascade import CascadeTargets, LoopTarget  # python-control, as _tuning
 
