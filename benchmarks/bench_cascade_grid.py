@@ -37,10 +37,8 @@ def trial_design(design, horizon: int, lam: float, kd: float):
 
 
 def robust(la) -> bool:
-    """The default design's robustness class (:func:`defaults.default_cascade_gains`)."""
-    return (la.spectral_radius < 1 and la.step_overshoot <= defaults.CASCADE_LINEAR_OVERSHOOT
-            and la.ms <= defaults.CASCADE_MS_TARGET
-            and la.delay_margin_samples >= defaults.CASCADE_DELAY_MARGIN_TARGET)
+    """The default design's robustness class (:func:`defaults.robustness`)."""
+    return defaults.robustness(la)["robust"]
 
 
 def main(argv=None) -> int:

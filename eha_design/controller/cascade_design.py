@@ -94,6 +94,13 @@ class CascadeModel:
     Ts: float
     filtered: bool
 
+    def augmented(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(F, G)``: ``[X; 1]`` over one sample is ``F [X; 1] + G u``,
+        ``F = [[Phi, gamma0], [0, 1]]``, ``G = [Gamma; 0]``."""
+        F = np.zeros((NK + 1, NK + 1))
+        F[:NK, :NK], F[:NK, NK], F[NK, NK] = self.Phi, self.gamma0, 1.0
+        return F, np.append(self.Gamma, 0.0)
+
     def prediction(self, horizon: int = HORIZON) -> list[tuple[np.ndarray, np.ndarray]]:
         """``[(P_j, H_j)]`` for j = 0..horizon: :data:`PREDICTED` at k+j = ``P_j [X; 1] + H_j u``
         with u held over the horizon."""
@@ -102,10 +109,7 @@ class CascadeModel:
         for row, name in enumerate(PREDICTED):
             if name != "a":
                 T[row, KALMAN_IDX[name]] = 1.0
-        # [X; 1] evolves as F [X; 1] + G u
-        F = np.zeros((NK + 1, NK + 1))
-        F[:NK, :NK], F[:NK, NK], F[NK, NK] = self.Phi, self.gamma0, 1.0
-        G = np.append(self.Gamma, 0.0)
+        F, G = self.augmented()
         out, Fj, Sj = [], np.eye(NK + 1), np.zeros(NK + 1)
         for _ in range(horizon + 1):
             out.append((T @ Fj, T @ Sj))
@@ -378,8 +382,7 @@ def residual_modes(cmod: CascadeModel, damping: float) -> list[tuple[complex, np
     """
     if not damping > 0:
         return []
-    F = np.zeros((NK + 1, NK + 1))
-    F[:NK, :NK], F[:NK, NK], F[NK, NK] = cmod.Phi, cmod.gamma0, 1.0
+    F, _ = cmod.augmented()
     ev, V = np.linalg.eig(F)
     evl, Wl = np.linalg.eig(F.T)
     out = []
@@ -427,7 +430,7 @@ def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZO
     pred = cmod.prediction(horizon)
     modes = residual_modes(cmod, residual_damping)
     if modes:
-        T, G = pred[0][0], np.append(cmod.Gamma, 0.0)
+        T, G = pred[0][0], cmod.augmented()[1]
         proj = np.eye(NK + 1) - sum(np.real(np.outer(v, w)) for _, v, w in modes)
         pred = [(P @ proj, H + sum(np.real(T @ v * z**j * (w @ G) / (1 - z))
                                    for z, v, w in modes))

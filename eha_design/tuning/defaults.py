@@ -36,7 +36,7 @@ __all__ = ["CASCADE_DELAY_MARGIN_TARGET", "CASCADE_DELAY_PRODUCT", "CASCADE_HORI
            "CASCADE_RESIDUAL_DAMPING", "CONTROLLER_MODE_FRACTION",
            "controller_time_scale", "default_cascade_gains", "default_controller_model",
            "default_design", "default_outer_gains", "default_targets", "design_from_tuning",
-           "fastest_model_mode", "loop_delay", "paper_design", "POSITION_MIN_PM",
+           "fastest_model_mode", "loop_delay", "paper_design", "robustness", "POSITION_MIN_PM",
            "POSITION_INTEGRAL_RATIO", "POSITION_STRUCTURES"]
 
 #: Fastest mode of the controller's model, as a fraction of the Nyquist frequency pi/Ts.
@@ -212,17 +212,10 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
             la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
         except DesignError:
             continue
-        ms = la.ms if math.isfinite(la.ms) else math.inf
-        dm = la.delay_margin_samples if math.isfinite(la.delay_margin_samples) else (
-            math.inf if la.spectral_radius < 1 else 0.0)
-        sound = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
-        robust = sound and ms <= CASCADE_MS_TARGET and dm >= CASCADE_DELAY_MARGIN_TARGET
-        found.append({"trial": {**trial, "ms": la.ms, "delay_margin": dm,
-                                "load_deviation": la.load_deviation},
-                      "sound": sound, "robust": robust, "ms": ms, "dm": dm,
-                      "load": la.load_deviation,
-                      "margin": min(dm / CASCADE_DELAY_MARGIN_TARGET,
-                                    CASCADE_MS_TARGET / ms)})
+        cell = robustness(la)
+        found.append({**cell, "trial": {**trial, "ms": la.ms, "delay_margin": cell["dm"],
+                                        "load_deviation": la.load_deviation},
+                      "load": la.load_deviation})
     robust = [f for f in found if f["robust"]]
     if robust:
         # the shortest robust horizon: the law holds u over the horizon, so a longer one lags
@@ -236,6 +229,23 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     if not pool:
         return out
     return max(pool, key=lambda f: f["margin"])["trial"]
+
+
+def robustness(la) -> dict[str, Any]:
+    """The default design's classes of one linear loop (a
+    :class:`~eha_design.controller.cascade_design.LoopAnalysis`): ``sound`` (stable, linear
+    overshoot at most :data:`CASCADE_LINEAR_OVERSHOOT`), ``robust`` (sound, Ms at most
+    :data:`CASCADE_MS_TARGET`, delay margin at least :data:`CASCADE_DELAY_MARGIN_TARGET`), the
+    ``ms`` and ``dm`` [samples] they were judged by (a stable loop with no gain crossover has an
+    infinite delay margin) and ``margin``, ``min(DM / DM_target, Ms_target / Ms)``."""
+    ms = la.ms if math.isfinite(la.ms) else math.inf
+    dm = la.delay_margin_samples if math.isfinite(la.delay_margin_samples) else (
+        math.inf if la.spectral_radius < 1 else 0.0)
+    sound = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
+    return {"sound": sound,
+            "robust": sound and ms <= CASCADE_MS_TARGET and dm >= CASCADE_DELAY_MARGIN_TARGET,
+            "ms": ms, "dm": dm,
+            "margin": min(dm / CASCADE_DELAY_MARGIN_TARGET, CASCADE_MS_TARGET / ms)}
 
 
 def _with_cascade(design: Design, g: dict[str, Any]) -> Design:

@@ -254,7 +254,8 @@ def _kalman_checks(model, design) -> list[CheckResult]:
     if design.law != "cascade":
         return []
     kb = design.cascade
-    kal = kalman_design(model, cascade_model(model, design), kb.disturbance_rate,
+    cmod = cascade_model(model, design)
+    kal = kalman_design(model, cmod, kb.disturbance_rate,
                         (kb.position_noise, kb.speed_noise, kb.current_noise))
     zmax = float(np.max(np.abs(kal.error_poles)))
     rates = np.sort(kal.rates)
@@ -264,7 +265,6 @@ def _kalman_checks(model, design) -> list[CheckResult]:
     rows = []
     if kb.residual_damping > 0:
         # which modes the law's prediction leaves to the plant's own damping (information)
-        cmod = cascade_model(model, design)
         modes = residual_modes(cmod, kb.residual_damping)
         s = [np.log(z) / cmod.Ts for z, _, _ in modes if z.imag > 0]
         text = "; ".join(f"{abs(x):.4g} rad/s, damping {-x.real / abs(x):.3g}" for x in s)
