@@ -5,9 +5,10 @@ For each prediction horizon N of ``tuning.defaults.CASCADE_HORIZONS``, each move
 ``CASCADE_DISTURBANCE_FACTORS``), the linear sampled loop of
 ``controller.cascade_design.loop_analysis`` on the model (exact ZOH plant, inner loops, filter,
 Kalman, DV-SMC law): ``Ms / delay margin [samples] / linear step overshoot [%] / peak deviation
-after a force step of 10 % of the rated force [um]``; ``U`` marks an unstable loop, ``R`` a
-robust cell (stable, overshoot <= ``CASCADE_LINEAR_OVERSHOOT``, Ms <= ``CASCADE_MS_TARGET``,
-delay margin >= ``CASCADE_DELAY_MARGIN_TARGET``), ``*`` the cell the default design took. With
+after a force step of 10 % of the rated force [um] / linear step settling (1 % band) [ms]``;
+``U`` marks an unstable loop, ``R`` a robust cell (stable, overshoot <=
+``CASCADE_LINEAR_OVERSHOOT``, Ms <= ``CASCADE_MS_TARGET``, delay margin >=
+``CASCADE_DELAY_MARGIN_TARGET``), ``*`` the cell the default design took. With
 ``--graph``, the whole-graph linearisation of ``eha-design check`` adds its Ms and delay margin
 (the second route; slower).
 
@@ -53,10 +54,12 @@ def main(argv=None) -> int:
     wn = design.dvsmc.omega_n
     kds = [float(k) for k in a.kd.split(",")]
     kb = design.cascade
-    picked = (kb.horizon, kb.move_weight, round(kb.disturbance_rate / wn, 6))
+    # kd to 3 digits: the design stores the rate rounded (tuning.defaults._round)
+    picked = (kb.horizon, kb.move_weight, round(kb.disturbance_rate / wn, 3))
     force = 0.1 * model.ratings.force
     print(f"# {model.name}: omega_n = {wn:g} rad/s; cells: Ms / delay margin [samples] / "
-          f"linear step overshoot [%] / peak deviation after a {force:g} N force step [um]"
+          f"linear step overshoot [%] / peak deviation after a {force:g} N force step [um] / "
+          f"linear step settling [ms]"
           + (" | graph Ms, delay margin [samples]" if a.graph else ""))
     print("| N | lambda | " + " | ".join(f"kd = {k:g}" for k in kds) + " |")
     print("|---|---|" + "---|" * len(kds))
@@ -67,11 +70,12 @@ def main(argv=None) -> int:
             for kd in kds:
                 d = trial_design(design, horizon, lam, kd)
                 la = loop_analysis(model, model, d, "dvsmc")
-                mark = "*" if (horizon, lam, round(kd, 6)) == picked else ""
+                mark = "*" if (horizon, lam, round(kd, 3)) == picked else ""
                 ok = robust(la)
                 n_robust += ok
                 cell = (f"{mark}{la.ms:.3f} / {la.delay_margin_samples:.2f} / "
-                        f"{100 * la.step_overshoot:.2g} / {1e6 * force * la.load_deviation:.3g}"
+                        f"{100 * la.step_overshoot:.2g} / {1e6 * force * la.load_deviation:.3g} / "
+                        f"{1e3 * la.step_settling_s:.0f}"
                         + (" U" if la.spectral_radius >= 1 else "") + (" R" if ok else ""))
                 if a.graph:
                     from eha_design.verify import closed_loop as cl

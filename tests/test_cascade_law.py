@@ -178,7 +178,7 @@ def test_kalman_gain_against_python_control(model, design):
 def test_noise_levels_follow_the_model(model):
     pos, speed, cur = noise_levels(model, None)
     assert pos == pytest.approx(model.cylinder.stroke / 2**16 / math.sqrt(12))
-    assert cur == pytest.approx(0.005 * model.motor.current_limit)  # 0.5 % of the limit
+    assert cur == pytest.approx(0.05 * model.motor.current_limit)  # 5 % of the limit
     assert speed == pytest.approx(model.motor.bus_voltage / model.motor.back_emf_constant
                                   / 2**12 / math.sqrt(12))
 

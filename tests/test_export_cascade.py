@@ -24,10 +24,10 @@ GCC_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
 NAMES = ("eha_dvsmc_cascade_step", "eha_smc_cascade_step")
 
 
-@pytest.fixture(scope="module", params=["wang2021", "industrial_press_100kn"])
+@pytest.fixture(scope="module", params=["wang2021", "valve_actuator_spring"])
 def model(request):
-    """The shipped default model (horizon 3) and the press, whose default design predicts over
-    5 samples: the exported step is the same code for any horizon."""
+    """The shipped default model (horizon 3) and the valve actuator, whose default design
+    predicts over 5 samples: the exported step is the same code for any horizon."""
     from eha_design.model.params import load_model
 
     return load_model(request.param)
@@ -43,7 +43,7 @@ def design(model):
 def test_the_exported_designs_span_horizons(model, design):
     """Coverage guard: the two models keep exporting different horizons (if the default
     design's grid changes its choice, pick another model here)."""
-    expected = {"wang2021": 3, "industrial_press_100kn": 5}
+    expected = {"wang2021": 3, "valve_actuator_spring": 5}
     assert design.cascade.horizon == expected[model.path.stem]
 
 

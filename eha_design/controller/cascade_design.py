@@ -56,14 +56,19 @@ from .cascade_law import (
 from .margins import margins_from_loop
 from .zoh import zoh
 
-#: Default standard deviation of the measured current, as a fraction of the current limit [-].
-#: Measured: a filter that trusts the current to a 10-bit quantisation (0.056 % of the limit)
-#: reacts to a load step later: on the +50 % load step of benchmarks/bench_controllers.py
-#: aerospace_fcs_20kn deviated 0.39 mm against 0.124 mm with this class, and wang2021's
-#: 5 -> 8 kN step (benchmarks/bench_robustness.py) 2.00 against 1.845 mm; under a plant-input
-#: gain of 1.5 the aerospace 5 % step dipped 0.9 mm below its start, with this class not at
-#: all (`eha-design check aerospace_fcs_20kn`). Ms falls slightly on every shipped model.
-CURRENT_NOISE_FRACTION = 0.005
+#: Default standard deviation of the measured current, as a fraction of the current limit [-]:
+#: a PWM drive's sampled phase current carries switching ripple and commutation noise of a few
+#: per cent of its rating. A filter that trusts the current more reacts to a load step later and
+#: the wrong way first: the current rises with the load before the force estimate does, so the
+#: model predicts an acceleration and the law lowers the command (aerospace_fcs_20kn, 0.5 %
+#: class: 65.4 -> 54.0 rad/s one sample after the step, where the PID raised it to 70.5).
+#: Measured on the +50 % load step of ``benchmarks/bench_controllers.py`` with the default design
+#: re-chosen for each class, aerospace_fcs_20kn / wang2021 deviated 0.109 / 1.46 mm (0.5 %),
+#: 0.0962 / 1.31 mm (2 %), 0.0863 / 1.24 mm (5 %), 0.0813 / 1.20 mm (10 %), 0.0795 / 1.17 mm
+#: (20 %); the PID 0.0939 / 1.95 mm. A 10-bit quantisation class (0.056 %) gave the aerospace
+#: model 0.39 mm and, under a plant-input gain of 1.5, a 5 % step that dipped 0.9 mm below its
+#: start (``eha-design check``, earlier design rules).
+CURRENT_NOISE_FRACTION = 0.05
 
 #: The Kalman states held constant by the model (random walks of the process noise).
 DISTURBANCES = ("force", "flow", "command_offset")
@@ -493,6 +498,11 @@ def _kalman_cached(model, cmod, kb) -> KalmanDesign:
     return _KAL[key]
 
 
+#: Settling band of :attr:`LoopAnalysis.step_settling_s`, a fraction of the step [-] (the
+#: band of the step metrics, ``sim.metrics``).
+SETTLING_BAND = 0.01
+
+
 @dataclass(frozen=True)
 class LoopAnalysis:
     """The linear sampled loop of the cascade law on a plant (inside the boundary layer, limits
@@ -513,6 +523,9 @@ class LoopAnalysis:
     #: Peak position deviation of the linear loop after a step of the force opposing extension,
     #: per newton [m/N] (the load-step rejection the default design ranks by).
     load_deviation: float = math.nan
+    #: Settling time of the linear loop's step response: the first sample from which it stays
+    #: within :data:`SETTLING_BAND` of the step [s] (the reference steps at sample 0).
+    step_settling_s: float = math.nan
 
 
 @lru_cache(maxsize=32)
@@ -584,12 +597,16 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     z, peak = np.zeros(n), 0.0
     zf, load = np.zeros(n), 0.0
     zf[KALMAN_IDX["force"]] = 1.0
-    for _ in range(int(10.0 / (block.omega_n * Ts)) + 1):
+    settle, n_peak = 0, int(10.0 / (block.omega_n * Ts)) + 1
+    for j in range(2 * n_peak):  # settling over twice as long (20 time constants)
         z = A @ z + Br
-        zf = A @ zf
-        peak = max(peak, z[KALMAN_IDX["x"]])
-        load = max(load, abs(zf[KALMAN_IDX["x"]]))
+        if j < n_peak:
+            zf = A @ zf
+            peak = max(peak, z[KALMAN_IDX["x"]])
+            load = max(load, abs(zf[KALMAN_IDX["x"]]))
+        if abs(z[KALMAN_IDX["x"]] - 1.0) > SETTLING_BAND:
+            settle = j + 1
     mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins)
     return LoopAnalysis(float(np.max(np.abs(ev))), float(np.abs(S[k])), float(w[k] / Ts),
                         kal.slowest_rate, max(peak - 1.0, 0.0), float(mg.gain_margin),
-                        float(mg.delay_margin_samples), float(load))
+                        float(mg.delay_margin_samples), float(load), settle * Ts)

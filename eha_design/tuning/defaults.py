@@ -151,8 +151,8 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     * Boundary layer ``phi = omega_n^2 * 0.25 * stroke`` and ``epsilon = 3 omega_n phi`` as for
       the paper's laws (:func:`default_outer_gains`): steps up to a quarter of the stroke start
       inside the layer, where the surface decays at ``3 omega_n``.
-    * DV-SMC ``xi_min = 0.7, xi_max = 0.3`` (damping 0.7 far from the target, 1 at e = 0),
-      ``delta = 1/(0.1 stroke)^2``; SMC ``xi = 1``.
+    * DV-SMC ``xi_min = CASCADE_FAR_DAMPING = 0.8, xi_max = 0.2`` (damping 0.8 far from the
+      target, 1 at e = 0), ``delta = 1/(0.1 stroke)^2``; SMC ``xi = 1``.
     * Kalman measurement noise of the sensor classes of
       :func:`eha_design.controller.cascade_design.noise_levels`.
     * The horizon ``N``, the move penalty ``lambda`` and the disturbance rate (``kd *
@@ -166,9 +166,11 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       :data:`CASCADE_DELAY_MARGIN_TARGET` samples (targets inside the closed-loop check's limits
       Ms <= 2 and 1 sample, so that a design chosen on the exact linear model passes the check's
       RK4 graph too). Among the robust ones the default takes the shortest horizon (the law
-      holds ``u`` over its horizon, so a longer one lags a moving reference), then the best
-      load rejection (the smallest peak deviation after a force step), within
-      :data:`CASCADE_LOAD_TOLERANCE` of it the smallest Ms. When none is robust it takes the
+      holds ``u`` over its horizon, so a longer one lags a moving reference), then among those
+      whose load rejection (the peak deviation after a force step) is within
+      :data:`CASCADE_LOAD_TOLERANCE` of the best the one whose linear step settles first
+      (``LoopAnalysis.step_settling_s``), then the smaller deviation, then the smaller Ms.
+      When none is robust it takes the
       most robust (largest ``min(DM / DM_target, Ms_target / Ms)`` among the stable, not
       overshooting ones): the closed-loop check then fails it and names the margin. Where the
       cascade model has a fast oscillatory mode damped below :data:`CASCADE_RESIDUAL_DAMPING`
@@ -189,7 +191,8 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     phi = _round(omega_n**2 * 0.25 * stroke)
     nz = noise_levels(model, None)
     out = {"omega_n": omega_n, "phi": phi, "epsilon": _round(3.0 * omega_n * phi),
-           "delta": _round(1.0 / (0.1 * stroke) ** 2), "xi_min": 0.7, "xi_max": 0.3, "xi": 1.0,
+           "delta": _round(1.0 / (0.1 * stroke) ** 2), "xi_min": CASCADE_FAR_DAMPING,
+           "xi_max": _round(1.0 - CASCADE_FAR_DAMPING), "xi": 1.0,
            "disturbance_rate": _round(CASCADE_DISTURBANCE_FACTORS[0] * omega_n),
            "move_weight": CASCADE_MOVE_WEIGHTS[0], "horizon": CASCADE_HORIZONS[0],
            "position_noise": nz[0],
@@ -214,17 +217,20 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
             continue
         cell = robustness(la)
         found.append({**cell, "trial": {**trial, "ms": la.ms, "delay_margin": cell["dm"],
-                                        "load_deviation": la.load_deviation},
-                      "load": la.load_deviation})
+                                        "load_deviation": la.load_deviation,
+                                        "step_settling": la.step_settling_s},
+                      "load": la.load_deviation, "settle": la.step_settling_s})
     robust = [f for f in found if f["robust"]]
     if robust:
         # the shortest robust horizon: the law holds u over the horizon, so a longer one lags
         # a moving reference (wang2021's sine of bench_controllers.py: 2.3 mm with N = 8)
         shortest = min(f["trial"]["horizon"] for f in robust)
         robust = [f for f in robust if f["trial"]["horizon"] == shortest]
+        # then the fastest tracking among those whose load rejection is near the best: the
+        # linear step's settling, ties (it counts samples) by load deviation, then by Ms
         best = min(f["load"] for f in robust)
         near = [f for f in robust if f["load"] <= (1 + CASCADE_LOAD_TOLERANCE) * best]
-        return min(near, key=lambda f: f["ms"])["trial"]
+        return min(near, key=lambda f: (f["settle"], f["load"], f["ms"]))["trial"]
     pool = [f for f in found if f["sound"]] or found
     if not pool:
         return out
@@ -291,12 +297,27 @@ CASCADE_DELAY_MARGIN_TARGET = 1.2
 #: cascade) is one; the shipped models' other modes are damped above 0.1 or slower.
 CASCADE_RESIDUAL_DAMPING = 0.1
 #: Robust designs whose load-step deviation is within this fraction of the smallest count as
-#: equal; among them the smallest Ms is taken.
-CASCADE_LOAD_TOLERANCE = 0.02
-#: Largest overshoot of the linear loop's step response the default design accepts [-].
-CASCADE_LINEAR_OVERSHOOT = 1e-3
-#: omega_n times the loop delay of :func:`loop_delay` for the cascade law's default.
-CASCADE_DELAY_PRODUCT = 0.5
+#: rejecting load equally well; among them the one whose linear step settles first is taken
+#: (then the smaller load deviation, then the smaller Ms). The move penalty trades the two: on
+#: aerospace_fcs_20kn (N = 3) lambda = 0 / 0.8 settle the linear step in 0.175 / 0.135 s with
+#: 0.0342 / 0.0346 um/N; on compact_eha lambda = 0 / 0.3 in 0.165 / 0.145 s with 0.0900 / 0.1015
+#: um/N (``python benchmarks/bench_cascade_grid.py MODEL``). With a 2 % tolerance the
+#: smallest-Ms rule took lambda = 0 on both, and their 5 % steps settled 5 % slower than the
+#: PID's (``benchmarks/bench_controllers.py``).
+CASCADE_LOAD_TOLERANCE = 0.15
+#: Largest overshoot of the linear loop's step response the default design accepts [-]. The
+#: linear overshoot predicts the nonlinear one: wang2021's lambda = 0.8 cell (0.043 % linear)
+#: overshot its 50 mm step by 0.048 %, where the paper study asks for none.
+CASCADE_LINEAR_OVERSHOOT = 1e-4
+#: omega_n times the loop delay of :func:`loop_delay` for the cascade law's default. At 0.5 the
+#: 5 % steps of aerospace_fcs_20kn and compact_eha settled 3-5 % slower than the PID's; 0.6
+#: (omega_n x 1.2) keeps every shipped model's grid robust (``bench_cascade_grid.py``).
+CASCADE_DELAY_PRODUCT = 0.6
+#: DV-SMC damping far from the target (``xi_min``; ``xi_max = 1 - xi_min``: damping 1 at
+#: e = 0). With 0.7 and omega_n x 1.2 compact_eha's 50 % step, whose braking is limited by the
+#: current loop (its reference at the limit for 45 ms, the current lagging it), overshot by
+#: 0.75 %; with 0.8 by none, settling in 0.174 s against the PID's 0.254 s.
+CASCADE_FAR_DAMPING = 0.8
 #: Largest default omega_n as a fraction of the hydraulic natural frequency.
 CASCADE_HYDRAULIC_FRACTION = 0.25
 
