@@ -124,3 +124,41 @@ def test_a_compile_error_is_reported_and_leaves_no_library(cache):
     with pytest.raises(SimulationError, match="compiling the probe failed: .*error"):
         cc.libraries("t", [bad], what="the probe")
     assert not list((cache / "t").glob("*.so"))
+
+
+def test_the_inlined_fmin_fmax_of_the_simulation_library_are_libms_bit_for_bit(cache):
+    """The C backend replaces CasADi's calls of libm's fmin / fmax by comparisons
+    (engine.inline_minmax) and compiles with its own flags; the truth is libm itself, on every
+    pair of special doubles (signed zeros, NaNs of both signs, infinities, subnormals)."""
+    import ctypes.util
+    import itertools
+    import math
+    import struct
+
+    import casadi as ca
+
+    from eha_design.sim import engine
+
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = ca.Function("eha_mm", [x, y], [ca.vertcat(ca.fmin(x, y), ca.fmax(x, y))])
+    cg = ca.CodeGenerator("eha_mm.c", {"with_header": False})
+    cg.add(f)
+    plain = cg.dump()
+    source = engine.inline_minmax(plain)
+    assert source != plain and "return fmin(" not in source and "return fmax(" not in source
+    (path,) = cc.libraries("t", [cc.Job("eha_mm", source, engine.CFLAGS)])
+    lib = ctypes.CDLL(str(path))
+    libm = ctypes.CDLL(ctypes.util.find_library("m"))
+    for fn in (libm.fmin, libm.fmax):
+        fn.restype, fn.argtypes = ctypes.c_double, [ctypes.c_double, ctypes.c_double]
+    dbl = ctypes.c_double
+    values = [0.0, -0.0, 1.0, -1.0, 5e-324, -5e-324, math.inf, -math.inf, math.nan,
+              -math.nan, 1e308]
+    bits = struct.Struct("<d").pack
+    for a, b in itertools.product(values, repeat=2):
+        xa, xb, out = dbl(a), dbl(b), (dbl * 2)()
+        arg = (ctypes.c_void_p * 2)(ctypes.addressof(xa), ctypes.addressof(xb))
+        res = (ctypes.c_void_p * 1)(ctypes.addressof(out))
+        assert lib.eha_mm(arg, res, None, None, 0) == 0
+        assert bits(out[0]) == bits(libm.fmin(a, b)), (a, b)
+        assert bits(out[1]) == bits(libm.fmax(a, b)), (a, b)

@@ -40,9 +40,29 @@ from ..errors import SimulationError
 from .graph import N_CONT, N_STATE, OUT_NAMES
 
 N_OUT = len(OUT_NAMES)
-#: Compiler flags of the C backend (-O2: within 6 % of -O3 -march=native on the benchmark loop,
-#: 2142 vs 2271 sim s per wall s, and portable across machines sharing a cache).
-CFLAGS = ("-O2", "-fPIC", "-shared")
+#: Compiler flags of the C backend. -O2: as fast as -O3 on the benchmark loop and portable
+#: across machines sharing a cache (no -march=native). -fvisibility=hidden with CasADi's
+#: GCC_HASCLASSVISIBILITY (which marks the entry points default-visible): CasADi's scalar
+#: helpers (casadi_fmin, casadi_sq, ...) are then local to the library and inlined instead of
+#: called through the PLT, about 200 calls per sample; same arithmetic, same bits.
+CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+
+#: CasADi's C99 bodies of casadi_fmin / casadi_fmax call libm's fmin / fmax (not inlined at
+#: -O2 without -ffinite-math-only) and their replacements: the same function as glibc's,
+#: bit for bit on every pair of doubles (the ordered case is ``x < y ? x : y`` like MINSD, a
+#: NaN argument gives the other one), checked against libm by tests/test_engine_codegen.py.
+MINMAX_INLINE = {"  return fmin(x, y);": "  return (x < y || y != y) ? x : y;",
+                 "  return fmax(x, y);": "  return (x > y || y != y) ? x : y;"}
+
+
+def inline_minmax(source: str) -> str:
+    """``source`` with CasADi's fmin / fmax helpers made inline comparisons
+    (:data:`MINMAX_INLINE`); unchanged where CasADi's template differs (each body must occur
+    exactly once), so another CasADi version costs speed, never correctness."""
+    for old, new in MINMAX_INLINE.items():
+        if source.count(old) == 1:
+            source = source.replace(old, new)
+    return source
 
 _LOOP = r"""
 #define EHA_NX %(nx)d
