@@ -315,7 +315,8 @@ def main(argv=None) -> None:
         t_full.append(a)
         t_roll.append(b)
         ratio.append(a / b)
-    def cold():  # the per-plant memo of prepare() emptied: a plant seen for the first time
+    def cold():  # the memos of simulate() and prepare() emptied: a plant seen for the first time
+        sim_run._RUN_MEMO.clear()
         sim_run._PLANT_MEMO.clear()
         return simulate(model, "dvsmc", STEP, DURATION, design)
 
@@ -328,7 +329,7 @@ def main(argv=None) -> None:
     print(f"engine compiled rollout:  {spread(t_roll, 1e3, '{:.3f}')} ms -> "
           f"{spread([DURATION / t for t in t_roll])} simulated s per wall s (C call only); "
           f"simulate() / C call = {spread(ratio, 1, '{:.2f}')}")
-    print(f"engine simulate(), new plant each call (per-plant memo of prepare() emptied): "
+    print(f"engine simulate(), new plant each call (memos of simulate() and prepare() emptied): "
           f"{spread(t_cold, 1e3, '{:.3f}')} ms -> "
           f"{spread([DURATION / t for t in t_cold])} simulated s per wall s")
     print(f"engine CasADi VM backend: {spread(t_vm, 1e3, '{:.1f}')} ms -> "

@@ -24,7 +24,8 @@ from eha_design.design import Design, DVSMCGains, ObserverGains, PIDGains, SMCGa
 from eha_design.errors import DesignError, ParameterError, SimulationError
 from eha_design.plant import equilibrium, linearize
 from eha_design.sim import engine, graph
-from eha_design.sim.references import Step
+from eha_design.sim import run as sim_run
+from eha_design.sim.references import Samples, Step
 from eha_design.simulate import (
     EndStopWarning,
     gain_vector,
@@ -381,20 +382,129 @@ def test_prepare_memo_follows_the_model_object(model, design):
 
 
 def test_simulate_from_threads_gives_the_sequential_results(model, design):
-    # the per-plant memo is shared by threads; truth: the same runs one after the other
+    # the memos of simulate() and prepare() are shared by threads; truth: the same runs one
+    # after the other
     from concurrent.futures import ThreadPoolExecutor
-
-    from eha_design.sim import run as sim_run
 
     models = [model.with_values({"load.force": 3000.0 + 500.0 * k}) for k in range(6)]
     want = [simulate(m, "dvsmc", 0.01, 0.05, design).states for m in models]
-    old = sim_run.PLANT_MEMO_SIZE
-    sim_run.PLANT_MEMO_SIZE = 2  # entries evicted while other threads look them up
+    old = sim_run.PLANT_MEMO_SIZE, sim_run.RUN_MEMO_SIZE
+    # entries evicted while other threads look them up
+    sim_run.PLANT_MEMO_SIZE = sim_run.RUN_MEMO_SIZE = 2
     try:
         with ThreadPoolExecutor(4) as pool:
             got = list(pool.map(lambda m: simulate(m, "dvsmc", 0.01, 0.05, design).states,
                                 models * 5))
     finally:
-        sim_run.PLANT_MEMO_SIZE = old
+        sim_run.PLANT_MEMO_SIZE, sim_run.RUN_MEMO_SIZE = old
     for k, states in enumerate(got):
         assert np.array_equal(states, want[k % len(models)])
+
+
+# --------------------------------------------------------------------------- the run memo
+# simulate()'s memo of prepared runs (run._RUN_MEMO): a repeated call reuses its inputs and
+# gives what an unmemoised run gives, bit for bit; inputs that differ, or have no content key,
+# are never served another call's inputs. The truth of every run is the path that does not use
+# the memo: prepare (fresh arrays), CompiledRollout.run and assemble.
+
+
+def _unmemoised(model, controller, reference, duration, design, **options):
+    """The run without the memo: fresh inputs, the batch rollout, the public assemble."""
+    prep = prepare(model, controller, reference, duration, design, **options)
+    X, O, _ = prep.runner().run(prep.xc0, prep.ref, prep.F_L, prep.noise, prep.p, prep.gains,
+                                prep.cm, prep.aux)
+    return sim_run.assemble(model, design, prep, X[0], O[0], reference=reference,
+                            on_divergence="return")
+
+
+def _bitwise_same(a, b) -> bool:
+    """Bit for bit: time, states, reference, every output and flag, events."""
+    arrays = [(a.time, b.time), (a.states, b.states), (a.reference, b.reference)]
+    arrays += [(a.outputs[k], b.outputs[k]) for k in a.outputs]
+    arrays += [(a.flags[k], b.flags[k]) for k in a.flags]
+    return (a.outputs.keys() == b.outputs.keys() and a.flags.keys() == b.flags.keys()
+            and a.events == b.events
+            and all(x.dtype == y.dtype and x.tobytes() == y.tobytes() for x, y in arrays))
+
+
+def test_a_repeated_call_is_served_from_the_memo_and_equals_the_unmemoised_run(model, design):
+    sim_run._RUN_MEMO.clear()
+    first = simulate(model, "dvsmc", 0.05, 0.5, design)
+    assert len(sim_run._RUN_MEMO) == 1
+    second = simulate(model, "dvsmc", 0.05, 0.5, design)
+    assert len(sim_run._RUN_MEMO) == 1
+    truth = _unmemoised(model, "dvsmc", 0.05, 0.5, design)
+    assert _bitwise_same(first, truth) and _bitwise_same(second, truth)
+    meta = {k: v for k, v in first.meta.items() if k != "wall_time_s"}
+    assert meta == {k: v for k, v in truth.meta.items() if k != "wall_time_s"}
+    # each result is its own record: read-only arrays, its own meta lists
+    for arr in (second.time, second.states, second.reference, *second.outputs.values(),
+                *second.flags.values()):
+        assert not arr.flags.writeable
+    second.meta["gains"].append(1.0)
+    assert simulate(model, "dvsmc", 0.05, 0.5, design).meta["gains"] == truth.meta["gains"]
+    assert not first.states.flags.writeable and first.states is not second.states
+
+
+@pytest.mark.parametrize("change", [
+    {"reference": 0.04}, {"reference": "smooth:0.05:0.1"}, {"duration": 0.4},
+    {"controller": "smc"}, {"load": 3000.0}, {"x0": 0.01}, {"noise_std": 1e-5},
+    {"noise_std": 1e-5, "seed": 4}, {"friction": {"coulomb": 100.0}}, {"n_sub": 12},
+    {"plant_state": [0.0, 0.0, 2.0e6, 0.0, 0.0]}])
+def test_another_argument_is_another_run(model, design, change):
+    """Each changed argument (the memo already holding the base run) gives its own run."""
+    base = {"controller": "dvsmc", "reference": 0.05, "duration": 0.5}
+    simulate(model, base["controller"], base["reference"], base["duration"], design)
+    args = {**base, **change}
+    c, r, d = args.pop("controller"), args.pop("reference"), args.pop("duration")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sim_run.EndStopWarning)
+        got = simulate(model, c, r, d, design, **args)
+        assert _bitwise_same(got, _unmemoised(model, c, r, d, design, **args))
+        assert _bitwise_same(simulate(model, c, r, d, design, **args), got)  # its own entry
+
+
+def test_a_signed_zero_and_a_new_model_object_are_keyed_apart(model, design):
+    sim_run._RUN_MEMO.clear()
+    a = simulate(model, "pid", 0.05, 0.3, design, x0=0.0)
+    b = simulate(model, "pid", 0.05, 0.3, design, x0=-0.0)
+    assert len(sim_run._RUN_MEMO) == 2
+    assert _bitwise_same(b, _unmemoised(model, "pid", 0.05, 0.3, design, x0=-0.0))
+    assert _bitwise_same(a, _unmemoised(model, "pid", 0.05, 0.3, design, x0=0.0))
+    heavier = model.with_values({"load.force": 7000.0})
+    got = simulate(heavier, "pid", 0.05, 0.3, design, x0=0.0)
+    assert _bitwise_same(got, _unmemoised(heavier, "pid", 0.05, 0.3, design, x0=0.0))
+    assert not np.array_equal(got.states, a.states)
+
+
+def test_inputs_without_a_content_key_are_not_kept(model, design):
+    sim_run._RUN_MEMO.clear()
+    t = np.linspace(0.0, 0.3, 7)
+    ref = Samples(t, 0.01 * t)
+    got = simulate(model, "dvsmc", ref, 0.3, design)
+    assert _bitwise_same(got, _unmemoised(model, "dvsmc", ref, 0.3, design))
+    noise = np.random.default_rng(1).normal(0.0, 1e-5, 61)
+    got = simulate(model, "dvsmc", 0.05, 0.3, design, noise=noise)
+    assert _bitwise_same(got, _unmemoised(model, "dvsmc", 0.05, 0.3, design, noise=noise))
+    # unseeded noise: fresh noise on every call, as without the memo
+    a = simulate(model, "dvsmc", 0.05, 0.3, design, noise_std=1e-5, seed=None)
+    b = simulate(model, "dvsmc", 0.05, 0.3, design, noise_std=1e-5, seed=None)
+    assert not np.array_equal(a.outputs["x_meas"], b.outputs["x_meas"])
+    assert len(sim_run._RUN_MEMO) == 0
+    # a profile object of numbers is keyed by content: an equal one is the same run
+    simulate(model, "dvsmc", Step(0.05), 0.3, design)
+    simulate(model, "dvsmc", Step(0.05), 0.3, design)
+    assert len(sim_run._RUN_MEMO) == 1
+
+
+def test_the_memo_is_bounded(model, design, monkeypatch):
+    monkeypatch.setattr(sim_run, "RUN_MEMO_SIZE", 3)
+    sim_run._RUN_MEMO.clear()
+    for k in range(5):
+        simulate(model, "pid", 0.01 * (k + 1), 0.2, design)
+    assert len(sim_run._RUN_MEMO) == 3
+    one = next(iter(sim_run._RUN_MEMO.values())).nbytes
+    monkeypatch.setattr(sim_run, "RUN_MEMO_BYTES", 2 * one)
+    simulate(model, "pid", 0.07, 0.2, design)
+    assert len(sim_run._RUN_MEMO) == 2
+    sim_run._RUN_MEMO.clear()

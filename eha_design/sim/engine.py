@@ -231,6 +231,42 @@ class CompiledRollout:
             raise SimulationError("the compiled rollout could not allocate its work memory")
         return X, OUT, done
 
+    def bind(self, xc0, ref, fl, noise, p, g, cm, aux):
+        """One run's inputs, checked and converted once, for repeated calls (what
+        :func:`eha_design.sim.run.simulate` keeps per prepared run).
+
+        Returns ``roll(X, OUT) -> samples completed``: the run of :meth:`run` (the same C
+        function on the same numbers) written into ``X (K, N_STATE)`` and ``OUT (K, N_OUT)``,
+        C-contiguous float64 arrays or views (e.g. rows 1.. of a buffer whose row 0 holds the
+        initial state). The inputs are held by reference: they must not change afterwards
+        (``simulate`` binds read-only arrays).
+        """
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (xc0, ref, fl, noise, p, g, cm,
+                                                                  aux)]
+        K = arrays[1].shape[0]
+        if arrays[1].shape != (K, 4) or arrays[0].shape != (N_STATE,) or any(
+                a.ndim != 1 for a in arrays[2:]) or arrays[2].size != K or arrays[3].size != K:
+            raise SimulationError(f"bind takes one run: xc0 ({N_STATE},), ref (K, 4), fl and "
+                                  f"noise (K,), p, g, cm, aux 1-D; received shapes "
+                                  f"{[a.shape for a in arrays]}")
+        head = []
+        for a in arrays:
+            head += [a.ctypes.data, 0]
+        fn, shapes = self._fn, ((K, N_STATE), (K, N_OUT))
+
+        def roll(X: np.ndarray, OUT: np.ndarray) -> int:
+            for a, shape in zip((X, OUT), shapes, strict=True):
+                if a.shape != shape or a.dtype != np.float64 or not a.flags.c_contiguous:
+                    raise SimulationError(f"roll needs C-contiguous float64 arrays of shapes "
+                                          f"{shapes}; received {a.dtype} {a.shape}")
+            done = np.zeros(1, dtype=np.int64)
+            if fn(1, K, *head, X.ctypes.data, OUT.ctypes.data, done.ctypes.data) != 0:
+                raise SimulationError("the compiled rollout could not allocate its work memory")
+            return int(done[0])
+
+        roll.inputs = arrays  # alive as long as roll is
+        return roll
+
 
 def _view(buf: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """The first ``prod(shape)`` elements of ``buf`` as an array of ``shape`` (a view)."""
@@ -366,12 +402,19 @@ def reference_rollout(sample: ca.Function, rhs: ca.Function, Ts: float, xc0, ref
     return X
 
 
-def first_bad(X: np.ndarray, limits: dict[int, float]) -> tuple[int, int] | None:
-    """``(sample, state index)`` of the first non-finite state or one beyond its limit."""
+def first_bad(X: np.ndarray, limits: dict[int, float], *, finite: bool = False
+              ) -> tuple[int, int] | None:
+    """``(sample, state index)`` of the first non-finite state or one beyond its limit.
+
+    ``finite=True``: the caller knows every state of ``X`` is finite (the compiled rollout
+    ran every sample), so only the limits are tested.
+    """
     idx = list(limits)
     lim = np.array(list(limits.values()))
+    n = len(idx)
+    cols = slice(0, n) if idx == list(range(n)) else idx  # a slice is a view, not a copy
     # fast path: every state finite and within its limit (NaN fails both tests)
-    if np.isfinite(X).all() and (np.abs(X[:, idx]) <= lim).all():
+    if (finite or np.isfinite(X).all()) and (np.abs(X[:, cols]) <= lim).all():
         return None
     bad = ~np.isfinite(X)
     with np.errstate(invalid="ignore"):

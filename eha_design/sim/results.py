@@ -258,8 +258,11 @@ class SimResult:
                      units) -> SimResult:
         """A record of arrays the simulation engine has just built (right shapes and dtypes
         by construction): stored as read-only views, without the checks and copies of
-        ``__init__``, which would cost as much as a short compiled run."""
+        ``__init__``, which would cost as much as a short compiled run. An array that is
+        read-only already (the engine's own buffers, shared inputs) is stored as it is."""
         def ro(a: np.ndarray) -> np.ndarray:
+            if not a.flags.writeable:
+                return a
             v = a.view()
             v.setflags(write=False)
             return v

@@ -82,7 +82,7 @@ from . import engine, graph
 from .backend import resolve as resolve_backend
 from .backend import rollout_runner
 from .graph import IDX, KF, N_CONT, N_PLANT_LOOP, N_STATE, OUT, gain_names
-from .references import Constant, as_profile
+from .references import Constant, Sine, SmoothStep, Step, Trapezoid, as_profile
 from .results import BatchResult, SimResult
 
 __all__ = ["BACKENDS", "MAX_SUBSTEPS", "RK4_STABILITY_RADIUS", "RK4_STEP_BOUND",
@@ -806,6 +806,114 @@ def check_options(function: str, options) -> None:
                         f"(run options: {', '.join(RUN_OPTIONS)})")
 
 
+#: The flags read from the step's outputs, in their order in the result.
+FLAG_NAMES = ("voltage_saturated", "current_limited", "speed_limited", "rate_limited")
+_FLAG_COLUMNS = ([OUT[n] for n in FLAG_NAMES]
+                 if [OUT[n] for n in FLAG_NAMES] != list(range(OUT[FLAG_NAMES[0]],
+                                                                OUT[FLAG_NAMES[0]] + 4))
+                 else slice(OUT[FLAG_NAMES[0]], OUT[FLAG_NAMES[0]] + 4))  # adjacent: a view
+
+#: :func:`simulate`'s prepared runs (:class:`_Run`), least recently used first: a repeated
+#: call with the same model, design and controller-model objects and the same reference,
+#: duration and options reuses its inputs, bound to the compiled rollout, instead of
+#: preparing them again. Keyed by those objects' identity (immutable; weak references check
+#: that each is still the one keyed) and by the other arguments' content; calls whose
+#: arguments have no content key (arrays, a ``Samples`` reference, unseeded noise) are
+#: prepared as before and not kept.
+_RUN_MEMO: OrderedDict[tuple, _Run] = OrderedDict()
+#: Bounds of :data:`_RUN_MEMO`: entries, and bytes of their arrays.
+RUN_MEMO_SIZE = 32
+RUN_MEMO_BYTES = 64 * 2**20
+_RUN_LOCK = threading.Lock()
+#: Reference and load profiles keyed by content (frozen dataclasses of numbers).
+_CONTENT_PROFILES = (Constant, Step, SmoothStep, Trapezoid, Sine)
+
+
+def _content_key(value):
+    """A hashable key equal for equal content, of numbers, strings, None, and tuples, lists,
+    dicts and the built-in frozen profiles of them; TypeError for anything else (an array, an
+    object whose content could change under its hash)."""
+    kind = type(value)
+    if kind is float:  # -0.0 == 0.0, but not the same run
+        return (kind, value, math.copysign(1.0, value))
+    if value is None or kind in (bool, int, str):
+        return (kind, value)
+    if kind in (tuple, list):
+        return (kind, tuple(_content_key(v) for v in value))
+    if kind is dict:
+        return (kind, tuple(sorted((k, _content_key(v)) for k, v in value.items())))
+    if kind in _CONTENT_PROFILES:
+        return (kind, tuple(_content_key(getattr(value, f.name))
+                            for f in dataclasses.fields(value)))
+    raise TypeError(f"no content key for {kind.__name__}")
+
+
+class _Run:
+    """One prepared run of :func:`simulate`: its :class:`Prepared` (arrays read-only), the
+    result's meta, and (on first use) its inputs bound to the compiled rollout."""
+
+    __slots__ = ("prep", "meta", "refs", "nbytes", "_roll", "_xc0_finite")
+
+    def __init__(self, prep: Prepared, meta: dict, refs: tuple):
+        arrays = ("time", "xc0", "ref", "F_L", "noise", "p", "gains", "cm", "aux")
+        for name in arrays:
+            getattr(prep, name).setflags(write=False)
+        self.prep, self.meta, self.refs = prep, meta, refs
+        self.nbytes = sum(getattr(prep, name).nbytes for name in arrays)
+        self._roll = None
+        self._xc0_finite = bool(np.isfinite(prep.xc0).all())
+
+    def roll(self):
+        """``(states at t_0 .. t_K, outputs, finite)`` of the C backend, read-only; ``finite``:
+        every sample ran (the C loop stops at a non-finite state) from a finite start."""
+        p = self.prep
+        if self._roll is None:
+            self._roll = p.runner().bind(p.xc0, p.ref, p.F_L, p.noise, p.p, p.gains, p.cm,
+                                         p.aux)
+        K1 = len(p.time)
+        S = np.empty((K1 + 1, N_STATE))  # row 0 the initial state, rows 1.. the C loop's
+        S[0] = p.xc0
+        O = np.empty((K1, engine.N_OUT))
+        done = self._roll(S[1:], O)
+        S.setflags(write=False)
+        O.setflags(write=False)
+        return S[:K1], O, done == K1 and self._xc0_finite
+
+
+def _prepared_run(model, controller, reference, duration, design, options) -> _Run:
+    """The :class:`_Run` of a :func:`simulate` call: from :data:`_RUN_MEMO`, or prepared."""
+    cmodel = options.get("controller_model")
+    try:
+        if options.get("noise_std", 0.0) and options.get("seed", 0) is None:
+            raise TypeError("fresh noise on every call")
+        key = (id(model), id(design), id(cmodel), controller, _content_key(reference),
+               _content_key(duration),
+               tuple(sorted((k, _content_key(v)) for k, v in options.items()
+                            if k != "controller_model")),
+               engine.compiler_name())
+    except (TypeError, ValueError):  # no content key (or an input prepare() will refuse)
+        key = None
+    if key is not None:
+        with _RUN_LOCK:
+            hit = _RUN_MEMO.get(key)
+            if hit is not None and hit.refs[0]() is model and hit.refs[1]() is design and (
+                    cmodel is None or hit.refs[2]() is cmodel):
+                _RUN_MEMO.move_to_end(key)
+                return hit
+    prep = prepare(model, controller, duration=duration, design=design, reference=reference,
+                   **options)
+    run = _Run(prep, _meta(model, design, prep, reference),
+               (weakref.ref(model), weakref.ref(design),
+                None if cmodel is None else weakref.ref(cmodel)))
+    if key is not None and run.nbytes <= RUN_MEMO_BYTES:
+        with _RUN_LOCK:
+            _RUN_MEMO[key] = run
+            total = sum(r.nbytes for r in _RUN_MEMO.values())
+            while len(_RUN_MEMO) > RUN_MEMO_SIZE or total > RUN_MEMO_BYTES:
+                total -= _RUN_MEMO.popitem(last=False)[1].nbytes
+    return run
+
+
 def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: float = 1.0,
              design: Design | None = None, *, backend: str | None = None,
              on_divergence: str = "raise", end_stops: str = "warn",
@@ -878,28 +986,53 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
         from ..tuning.resolve import design_for
 
         design = design_for(model)
-    prep = prepare(model, controller, duration=duration, design=design, reference=reference,
-                   **options)
+    run = _prepared_run(model, controller, reference, duration, design, options)
+    prep = run.prep
     t0 = _time.perf_counter()
-    X, O = _rollout(prep, backend)
+    finite = False
+    if backend == "c":
+        states, O, finite = run.roll()
+    else:
+        X, O = _rollout(prep, backend)
+        states = np.vstack([prep.xc0, X[:-1]])    # state at t_0 .. t_K
     wall = _time.perf_counter() - t0
-    return assemble(model, design, prep, X, O, backend=backend, wall=wall,
-                    on_divergence=on_divergence, end_stops=end_stops,
-                    stroke_tolerance=stroke_tolerance, reference=reference)
+    return _result(model, design, prep, states, O, run.meta, backend=backend, wall=wall,
+                   on_divergence=on_divergence, end_stops=end_stops,
+                   stroke_tolerance=stroke_tolerance, reference=reference, finite=finite)
 
 
 def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
              on_divergence="raise", end_stops="warn", stroke_tolerance=1e-6,
              reference=None) -> SimResult:
-    """Build the SimResult of a rollout, checking divergence and end stops."""
-    K1 = len(prep.time)
+    """Build the SimResult of a rollout (``X``: the state after each sample), checking
+    divergence and end stops."""
     states = np.vstack([prep.xc0, X[:-1]])        # state at t_0 .. t_K
-    t = prep.time
+    return _result(model, design, prep, states, O, _meta(model, design, prep, reference),
+                   backend=backend, wall=wall, on_divergence=on_divergence,
+                   end_stops=end_stops, stroke_tolerance=stroke_tolerance, reference=reference)
+
+
+def _meta(model, design, prep: Prepared, reference) -> dict:
+    """The result's meta of a run, ``backend`` and ``wall_time_s`` left for :func:`_result`."""
     meta = {"controller": prep.controller, "model": model.name, "sample_time": prep.sample_time,
-            "backend": backend, "wall_time_s": wall, "design": design,
+            "backend": None, "wall_time_s": None, "design": design,
             "reference": str(reference), **prep.structure,
             "gain_names": list(gain_names(prep.controller)), "gains": prep.gains.tolist()}
-    bad = engine.first_bad(states, divergence_limits(model))
+    if prep.controller == "open-loop":
+        meta["reference"] = f"open loop, voltage profile {reference!s}"
+    return meta
+
+
+def _result(model, design, prep: Prepared, states, O, meta, *, backend, wall, on_divergence,
+            end_stops, stroke_tolerance, reference, finite=False) -> SimResult:
+    """The SimResult of the states at t_0 .. t_K and the outputs; ``meta`` from
+    :func:`_meta` (copied, not changed); ``finite``: every state is known to be finite."""
+    K1 = len(prep.time)
+    t = prep.time
+    meta = dict(meta)
+    meta["backend"], meta["wall_time_s"] = backend, wall
+    meta["gain_names"], meta["gains"] = list(meta["gain_names"]), list(meta["gains"])
+    bad = engine.first_bad(states, divergence_limits(model), finite=finite)
     events = []
     if bad is not None:
         k, j = bad
@@ -937,13 +1070,14 @@ def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
         outputs["sigma"] = O[:, OUT["sigma"]]
         outputs["z_hat"] = states[:, IDX["zh1"]:IDX["zh4"] + 1]
     outputs["F_L"] = prep.F_L[:K1]
-    flags = {name: O[:, OUT[name]] > 0.5 for name in
-             ("voltage_saturated", "current_limited", "speed_limited", "rate_limited")}
+    # the four flags in one comparison (their outputs are adjacent), read-only once
+    on = O[:, _FLAG_COLUMNS] > 0.5
+    on.setflags(write=False)
+    flags = {name: on[:, j] for j, name in enumerate(FLAG_NAMES)}
     flags["outside_stroke"] = outside
     ref = prep.ref[:K1, 0]
     if prep.controller == "open-loop":
         ref = np.full(K1, prep.xc0[0])
-        meta["reference"] = f"open loop, voltage profile {reference!s}"
     return SimResult._from_engine(
         time=t, states=states[:, :5], reference=ref, outputs=outputs, flags=flags,
         events=events, meta=meta, state_names=STATE_NAMES,
