@@ -13,6 +13,7 @@
 import json
 import math
 import os
+import re
 import warnings
 
 import casadi as ca
@@ -408,13 +409,16 @@ def test_simulate_from_threads_gives_the_sequential_results(model, design):
 # the memo: prepare (fresh arrays), CompiledRollout.run and assemble.
 
 
-def _unmemoised(model, controller, reference, duration, design, **options):
-    """The run without the memo: fresh inputs, the batch rollout, the public assemble."""
+def _unmemoised(model, controller, reference, duration, design, *, on_divergence="return",
+                end_stops="warn", stroke_tolerance=1e-6, **options):
+    """The run without the memo: fresh inputs, the batch rollout, the public assemble (whose
+    divergence, stroke and flag tests are NumPy's)."""
     prep = prepare(model, controller, reference, duration, design, **options)
     X, O, _ = prep.runner().run(prep.xc0, prep.ref, prep.F_L, prep.noise, prep.p, prep.gains,
                                 prep.cm, prep.aux)
     return sim_run.assemble(model, design, prep, X[0], O[0], reference=reference,
-                            on_divergence="return")
+                            on_divergence=on_divergence, end_stops=end_stops,
+                            stroke_tolerance=stroke_tolerance)
 
 
 def _bitwise_same(a, b) -> bool:
@@ -508,3 +512,41 @@ def test_the_memo_is_bounded(model, design, monkeypatch):
     simulate(model, "pid", 0.07, 0.2, design)
     assert len(sim_run._RUN_MEMO) == 2
     sim_run._RUN_MEMO.clear()
+
+
+@pytest.mark.parametrize("case", ["diverges", "end stop", "end stop, tolerance 0",
+                                  "end stop, tolerance 1 mm", "end stop, integer tolerance",
+                                  "within the stroke"])
+def test_the_compiled_runs_checks_are_numpys(model, design, case):
+    """simulate() on the C backend tests divergence, the stroke and the flags in C
+    (engine.CompiledRollout.bind); truth: the NumPy tests of assemble on the same run."""
+    U = equilibrium(model, 0.0).U - 5.0  # below the holding voltage: the load pushes it in
+    args, kw = {"diverges": (("dvsmc", 0.05, 4.0), {"law": "printed"}),
+                "within the stroke": (("pid", 0.05, 0.5), {})}.get(
+        case, (("open-loop", f"voltage:{U}", 0.2), {}))
+    kw["stroke_tolerance"] = {"end stop, tolerance 0": 0.0, "end stop, tolerance 1 mm": 1e-3,
+                              "end stop, integer tolerance": 0}.get(case, 1e-6)
+    with warnings.catch_warnings(record=True) as got_w:
+        warnings.simplefilter("always")
+        got = simulate(model, *args, design=design, on_divergence="return", **kw)
+    with warnings.catch_warnings(record=True) as want_w:
+        warnings.simplefilter("always")
+        want = _unmemoised(model, *args, design, **kw)
+    assert _bitwise_same(got, want)
+    def stops(caught):
+        return [str(w.message) for w in caught if issubclass(w.category, EndStopWarning)]
+
+    assert stops(got_w) == stops(want_w)
+    assert (case == "within the stroke") == (not got.flags["outside_stroke"].any())
+    assert (case == "diverges") == ("diverged" in got.meta)
+    for raising in ({"on_divergence": "raise", "end_stops": "warn"},
+                    {"on_divergence": "return", "end_stops": "raise"}):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", EndStopWarning)
+                _unmemoised(model, *args, design, **{**kw, **raising})
+        except SimulationError as exc:
+            with pytest.raises(SimulationError, match=f"^{re.escape(str(exc))}$"), \
+                    warnings.catch_warnings():
+                warnings.simplefilter("ignore", EndStopWarning)
+                simulate(model, *args, design=design, **{**kw, **raising})

@@ -40,6 +40,14 @@ from ..errors import SimulationError
 from .graph import N_CONT, N_STATE, OUT_NAMES
 
 N_OUT = len(OUT_NAMES)
+#: The step's flag outputs (adjacent in OUT_NAMES, in this order): a sample's flag is set
+#: where its output is > 0.5.
+FLAG_NAMES = ("voltage_saturated", "current_limited", "speed_limited", "rate_limited")
+_FLAG0 = OUT_NAMES.index(FLAG_NAMES[0])
+if tuple(OUT_NAMES[_FLAG0:_FLAG0 + len(FLAG_NAMES)]) != FLAG_NAMES:  # pragma: no cover
+    raise ImportError(f"the step's flag outputs must be adjacent, in the order {FLAG_NAMES}")
+#: Their columns of OUT (a slice: indexing with it is a view).
+FLAG_COLUMNS = slice(_FLAG0, _FLAG0 + len(FLAG_NAMES))
 #: Compiler flags of the C backend. -O2: as fast as -O3 on the benchmark loop and portable
 #: across machines sharing a cache (no -march=native). -fvisibility=hidden with CasADi's
 #: GCC_HASCLASSVISIBILITY (which marks the entry points default-visible): CasADi's scalar
@@ -67,6 +75,8 @@ def inline_minmax(source: str) -> str:
 _LOOP = r"""
 #define EHA_NX %(nx)d
 #define EHA_NO %(no)d
+#define EHA_F0 %(f0)d
+#define EHA_NF %(nf)d
 #include <stdlib.h>
 
 /* Roll B runs of K samples. Every input has a per-run stride (0: shared by all runs); ref is
@@ -119,6 +129,33 @@ CASADI_SYMBOL_EXPORT int eha_rollout(long long B, long long K,
   }
   free(arg); free(res); free(iw); free(w);
   return 0;
+}
+
+/* One run for simulate(): the initial state into row 0 of S and the K states after each
+   sample into rows 1..K (eha_rollout with B = 1), then the checks of the states at samples
+   0..K-1 (rows 0..K-1): F (K x (NF + 1)) holds each sample's NF flag outputs > 0.5 and,
+   last, whether the position S[k][0] lies outside [lo, hi]. Returns -1 if memory could not
+   be allocated, else bit 0: every sample ran (no non-finite state), bit 1: every state
+   finite and |S[k][j]| <= lim[j] for j < nlim, bit 2: a position outside [lo, hi]. */
+CASADI_SYMBOL_EXPORT int eha_run1(long long K, const double* xc0, const double* ref,
+    const double* fl, const double* noise, const double* p, const double* g,
+    const double* cm, const double* aux, const double* lim, long long nlim, double lo,
+    double hi, double* S, double* OUT, unsigned char* F) {
+  long long done = 0;
+  for (int j = 0; j < EHA_NX; ++j) S[j] = xc0[j];
+  if (eha_rollout(1, K, xc0, 0, ref, 0, fl, 0, noise, 0, p, 0, g, 0, cm, 0, aux, 0,
+                  S + EHA_NX, OUT, &done) != 0) return -1;
+  int ok = 1, outside = 0;
+  for (long long k = 0; k < K; ++k) {
+    const double* s = S + EHA_NX * k;
+    unsigned char* f = F + (EHA_NF + 1) * k;
+    for (int j = 0; j < EHA_NX; ++j) ok &= isfinite(s[j]) != 0;
+    for (long long j = 0; j < nlim; ++j) ok &= fabs(s[j]) <= lim[j];
+    for (int j = 0; j < EHA_NF; ++j) f[j] = OUT[EHA_NO * k + EHA_F0 + j] > 0.5;
+    f[EHA_NF] = s[0] < lo || s[0] > hi;
+    outside |= f[EHA_NF];
+  }
+  return (done == K) | (ok << 1) | (outside << 2);
 }
 """
 
@@ -231,41 +268,50 @@ class CompiledRollout:
             raise SimulationError("the compiled rollout could not allocate its work memory")
         return X, OUT, done
 
-    def bind(self, xc0, ref, fl, noise, p, g, cm, aux):
+    def bind(self, xc0, ref, fl, noise, p, g, cm, aux, limits):
         """One run's inputs, checked and converted once, for repeated calls (what
         :func:`eha_design.sim.run.simulate` keeps per prepared run).
 
-        Returns ``roll(X, OUT) -> samples completed``: the run of :meth:`run` (the same C
-        function on the same numbers) written into ``X (K, N_STATE)`` and ``OUT (K, N_OUT)``,
-        C-contiguous float64 arrays or views (e.g. rows 1.. of a buffer whose row 0 holds the
-        initial state). The inputs are held by reference: they must not change afterwards
-        (``simulate`` binds read-only arrays).
+        ``limits``: bounds of ``|state j|`` for ``j < len(limits)`` (the divergence limits).
+        Returns ``run1(lo, hi) -> (code, S, OUT, F)``: the run of :meth:`run` (the same C loop
+        on the same numbers) with ``S (K + 1, N_STATE)`` the initial state and the state after
+        each sample, ``OUT (K, N_OUT)``, and ``F (K, len(FLAG_NAMES) + 1)`` (bool) each
+        sample's flags and whether the position of ``S[k]`` lies outside ``[lo, hi]``; all
+        three new and read-only. ``code`` bit 0: every sample ran (no non-finite state), bit 1:
+        the states of samples ``0..K-1`` are finite and within ``limits``, bit 2: a position
+        outside ``[lo, hi]``. The inputs are held by reference: they must not change
+        afterwards (``simulate`` binds read-only arrays).
         """
         arrays = [np.ascontiguousarray(a, dtype=float) for a in (xc0, ref, fl, noise, p, g, cm,
-                                                                  aux)]
+                                                                  aux, limits)]
         K = arrays[1].shape[0]
         if arrays[1].shape != (K, 4) or arrays[0].shape != (N_STATE,) or any(
-                a.ndim != 1 for a in arrays[2:]) or arrays[2].size != K or arrays[3].size != K:
+                a.ndim != 1 for a in arrays[2:]) or arrays[2].size != K or arrays[3].size != K \
+                or arrays[8].size > N_STATE:
             raise SimulationError(f"bind takes one run: xc0 ({N_STATE},), ref (K, 4), fl and "
-                                  f"noise (K,), p, g, cm, aux 1-D; received shapes "
+                                  f"noise (K,), p, g, cm, aux, limits 1-D; received shapes "
                                   f"{[a.shape for a in arrays]}")
-        head = []
-        for a in arrays:
-            head += [a.ctypes.data, 0]
-        fn, shapes = self._fn, ((K, N_STATE), (K, N_OUT))
+        fn = self._lib.eha_run1
+        vp, ll, dbl = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
+        fn.argtypes = [ll] + [vp] * 9 + [ll, dbl, dbl, vp, vp, vp]
+        fn.restype = ctypes.c_int
+        head = [K, *(a.ctypes.data for a in arrays), arrays[8].size]
+        nf = len(FLAG_NAMES) + 1
 
-        def roll(X: np.ndarray, OUT: np.ndarray) -> int:
-            for a, shape in zip((X, OUT), shapes, strict=True):
-                if a.shape != shape or a.dtype != np.float64 or not a.flags.c_contiguous:
-                    raise SimulationError(f"roll needs C-contiguous float64 arrays of shapes "
-                                          f"{shapes}; received {a.dtype} {a.shape}")
-            done = np.zeros(1, dtype=np.int64)
-            if fn(1, K, *head, X.ctypes.data, OUT.ctypes.data, done.ctypes.data) != 0:
+        def run1(lo: float, hi: float):
+            S = np.empty((K + 1, N_STATE))
+            O = np.empty((K, N_OUT))
+            F = np.empty((K, nf), dtype=bool)
+            code = fn(*head, lo, hi, S.ctypes.data, O.ctypes.data, F.ctypes.data)
+            if code < 0:
                 raise SimulationError("the compiled rollout could not allocate its work memory")
-            return int(done[0])
+            S.setflags(write=False)
+            O.setflags(write=False)
+            F.setflags(write=False)
+            return code, S, O, F
 
-        roll.inputs = arrays  # alive as long as roll is
-        return roll
+        run1.inputs = arrays  # alive as long as run1 is
+        return run1
 
 
 def _view(buf: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -292,8 +338,9 @@ def compiled(step: ca.Function, eso_zoh: ca.Function, flags: tuple[str, ...] = C
     cg = ca.CodeGenerator(f"{step.name()}.c", {"with_header": False})
     cg.add(step)
     cg.add(eso_zoh)
-    source = cg.dump() + _LOOP % {"nx": N_STATE, "no": N_OUT, "name": step.name(),
-                                  "zoh": eso_zoh.name()}
+    source = inline_minmax(cg.dump()) + _LOOP % {
+        "nx": N_STATE, "no": N_OUT, "f0": _FLAG0, "nf": len(FLAG_NAMES), "name": step.name(),
+        "zoh": eso_zoh.name()}
     job = cc.Job(step.name(), source, tuple(flags))
     key = cc.library_key(job)
     with _LOCK:
@@ -402,19 +449,14 @@ def reference_rollout(sample: ca.Function, rhs: ca.Function, Ts: float, xc0, ref
     return X
 
 
-def first_bad(X: np.ndarray, limits: dict[int, float], *, finite: bool = False
-              ) -> tuple[int, int] | None:
-    """``(sample, state index)`` of the first non-finite state or one beyond its limit.
-
-    ``finite=True``: the caller knows every state of ``X`` is finite (the compiled rollout
-    ran every sample), so only the limits are tested.
-    """
+def first_bad(X: np.ndarray, limits: dict[int, float]) -> tuple[int, int] | None:
+    """``(sample, state index)`` of the first non-finite state or one beyond its limit."""
     idx = list(limits)
     lim = np.array(list(limits.values()))
     n = len(idx)
     cols = slice(0, n) if idx == list(range(n)) else idx  # a slice is a view, not a copy
     # fast path: every state finite and within its limit (NaN fails both tests)
-    if (finite or np.isfinite(X).all()) and (np.abs(X[:, cols]) <= lim).all():
+    if np.isfinite(X).all() and (np.abs(X[:, cols]) <= lim).all():
         return None
     bad = ~np.isfinite(X)
     with np.errstate(invalid="ignore"):

@@ -806,13 +806,6 @@ def check_options(function: str, options) -> None:
                         f"(run options: {', '.join(RUN_OPTIONS)})")
 
 
-#: The flags read from the step's outputs, in their order in the result.
-FLAG_NAMES = ("voltage_saturated", "current_limited", "speed_limited", "rate_limited")
-_FLAG_COLUMNS = ([OUT[n] for n in FLAG_NAMES]
-                 if [OUT[n] for n in FLAG_NAMES] != list(range(OUT[FLAG_NAMES[0]],
-                                                                OUT[FLAG_NAMES[0]] + 4))
-                 else slice(OUT[FLAG_NAMES[0]], OUT[FLAG_NAMES[0]] + 4))  # adjacent: a view
-
 #: :func:`simulate`'s prepared runs (:class:`_Run`), least recently used first: a repeated
 #: call with the same model, design and controller-model objects and the same reference,
 #: duration and options reuses its inputs, bound to the compiled rollout, instead of
@@ -850,34 +843,30 @@ def _content_key(value):
 
 class _Run:
     """One prepared run of :func:`simulate`: its :class:`Prepared` (arrays read-only), the
-    result's meta, and (on first use) its inputs bound to the compiled rollout."""
+    result's meta, its divergence limits, and (on first use) its inputs bound to the compiled
+    rollout."""
 
-    __slots__ = ("prep", "meta", "refs", "nbytes", "_roll", "_xc0_finite")
+    __slots__ = ("prep", "meta", "refs", "limits", "nbytes", "_run1")
 
-    def __init__(self, prep: Prepared, meta: dict, refs: tuple):
+    def __init__(self, prep: Prepared, meta: dict, refs: tuple, limits: dict[int, float]):
         arrays = ("time", "xc0", "ref", "F_L", "noise", "p", "gains", "cm", "aux")
         for name in arrays:
             getattr(prep, name).setflags(write=False)
-        self.prep, self.meta, self.refs = prep, meta, refs
+        self.prep, self.meta, self.refs, self.limits = prep, meta, refs, limits
         self.nbytes = sum(getattr(prep, name).nbytes for name in arrays)
-        self._roll = None
-        self._xc0_finite = bool(np.isfinite(prep.xc0).all())
+        self._run1 = None
 
-    def roll(self):
-        """``(states at t_0 .. t_K, outputs, finite)`` of the C backend, read-only; ``finite``:
-        every sample ran (the C loop stops at a non-finite state) from a finite start."""
+    def roll(self, lo: float, hi: float):
+        """The C backend's run: ``(states at t_0 .. t_K, outputs, checks)``, read-only, with
+        ``checks`` what :func:`_result` needs of them (``(code, F)`` of
+        :meth:`~eha_design.sim.engine.CompiledRollout.bind`; ``[lo, hi]`` the stroke with its
+        tolerance)."""
         p = self.prep
-        if self._roll is None:
-            self._roll = p.runner().bind(p.xc0, p.ref, p.F_L, p.noise, p.p, p.gains, p.cm,
-                                         p.aux)
-        K1 = len(p.time)
-        S = np.empty((K1 + 1, N_STATE))  # row 0 the initial state, rows 1.. the C loop's
-        S[0] = p.xc0
-        O = np.empty((K1, engine.N_OUT))
-        done = self._roll(S[1:], O)
-        S.setflags(write=False)
-        O.setflags(write=False)
-        return S[:K1], O, done == K1 and self._xc0_finite
+        if self._run1 is None:  # divergence_limits bounds states 0..4
+            self._run1 = p.runner().bind(p.xc0, p.ref, p.F_L, p.noise, p.p, p.gains, p.cm,
+                                         p.aux, [self.limits[j] for j in range(len(self.limits))])
+        code, S, O, F = self._run1(lo, hi)
+        return S[:len(p.time)], O, (code, F)
 
 
 def _prepared_run(model, controller, reference, duration, design, options) -> _Run:
@@ -904,7 +893,7 @@ def _prepared_run(model, controller, reference, duration, design, options) -> _R
                    **options)
     run = _Run(prep, _meta(model, design, prep, reference),
                (weakref.ref(model), weakref.ref(design),
-                None if cmodel is None else weakref.ref(cmodel)))
+                None if cmodel is None else weakref.ref(cmodel)), divergence_limits(model))
     if key is not None and run.nbytes <= RUN_MEMO_BYTES:
         with _RUN_LOCK:
             _RUN_MEMO[key] = run
@@ -989,16 +978,17 @@ def simulate(model: Model, controller: str = "dvsmc", reference=0.05, duration: 
     run = _prepared_run(model, controller, reference, duration, design, options)
     prep = run.prep
     t0 = _time.perf_counter()
-    finite = False
-    if backend == "c":
-        states, O, finite = run.roll()
+    checks = None
+    if backend == "c" and type(stroke_tolerance) in (float, int):  # the checks in C
+        states, O, checks = run.roll(-float(stroke_tolerance),
+                                     model.cylinder.stroke + stroke_tolerance)
     else:
         X, O = _rollout(prep, backend)
         states = np.vstack([prep.xc0, X[:-1]])    # state at t_0 .. t_K
     wall = _time.perf_counter() - t0
     return _result(model, design, prep, states, O, run.meta, backend=backend, wall=wall,
                    on_divergence=on_divergence, end_stops=end_stops,
-                   stroke_tolerance=stroke_tolerance, reference=reference, finite=finite)
+                   stroke_tolerance=stroke_tolerance, reference=reference, checks=checks)
 
 
 def assemble(model, design, prep: Prepared, X, O, *, backend="c", wall=0.0,
@@ -1024,15 +1014,17 @@ def _meta(model, design, prep: Prepared, reference) -> dict:
 
 
 def _result(model, design, prep: Prepared, states, O, meta, *, backend, wall, on_divergence,
-            end_stops, stroke_tolerance, reference, finite=False) -> SimResult:
+            end_stops, stroke_tolerance, reference, checks=None) -> SimResult:
     """The SimResult of the states at t_0 .. t_K and the outputs; ``meta`` from
-    :func:`_meta` (copied, not changed); ``finite``: every state is known to be finite."""
+    :func:`_meta` (copied, not changed); ``checks``: the divergence, stroke and flag tests
+    done by the compiled run (:meth:`_Run.roll`), else done here (the same tests)."""
     K1 = len(prep.time)
     t = prep.time
     meta = dict(meta)
     meta["backend"], meta["wall_time_s"] = backend, wall
     meta["gain_names"], meta["gains"] = list(meta["gain_names"]), list(meta["gains"])
-    bad = engine.first_bad(states, divergence_limits(model), finite=finite)
+    bad = (None if checks is not None and checks[0] & 2 else  # all finite, within the limits
+           engine.first_bad(states, divergence_limits(model)))
     events = []
     if bad is not None:
         k, j = bad
@@ -1049,8 +1041,17 @@ def _result(model, design, prep: Prepared, states, O, meta, *, backend, wall, on
         K1 = keep
     x = states[:, 0]
     stroke = model.cylinder.stroke
-    outside = (x < -stroke_tolerance) | (x > stroke + stroke_tolerance)
-    if outside.any():
+    if checks is None:
+        outside = (x < -stroke_tolerance) | (x > stroke + stroke_tolerance)
+        # the four flags in one comparison (their outputs are adjacent), read-only once
+        on = O[:, engine.FLAG_COLUMNS] > 0.5
+        on.setflags(write=False)
+        left = outside.any()
+    else:  # the compiled run's: each sample's flags, then whether x is outside
+        on = checks[1][:K1]
+        outside = on[:, -1]
+        left = bool(checks[0] & 4) if bad is None else outside.any()
+    if left:
         enter = np.flatnonzero(outside & ~np.concatenate([[False], outside[:-1]]))
         for k in enter:
             which = "retracted (0 m)" if x[k] < 0 else f"extended ({stroke} m)"
@@ -1070,10 +1071,7 @@ def _result(model, design, prep: Prepared, states, O, meta, *, backend, wall, on
         outputs["sigma"] = O[:, OUT["sigma"]]
         outputs["z_hat"] = states[:, IDX["zh1"]:IDX["zh4"] + 1]
     outputs["F_L"] = prep.F_L[:K1]
-    # the four flags in one comparison (their outputs are adjacent), read-only once
-    on = O[:, _FLAG_COLUMNS] > 0.5
-    on.setflags(write=False)
-    flags = {name: on[:, j] for j, name in enumerate(FLAG_NAMES)}
+    flags = {name: on[:, j] for j, name in enumerate(engine.FLAG_NAMES)}
     flags["outside_stroke"] = outside
     ref = prep.ref[:K1, 0]
     if prep.controller == "open-loop":
