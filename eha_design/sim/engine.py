@@ -40,13 +40,43 @@ from ..errors import SimulationError
 from .graph import N_CONT, N_STATE, OUT_NAMES
 
 N_OUT = len(OUT_NAMES)
-#: Compiler flags of the C backend (-O2: within 6 % of -O3 -march=native on the benchmark loop,
-#: 2142 vs 2271 sim s per wall s, and portable across machines sharing a cache).
-CFLAGS = ("-O2", "-fPIC", "-shared")
+#: The step's flag outputs (adjacent in OUT_NAMES, in this order): a sample's flag is set
+#: where its output is > 0.5.
+FLAG_NAMES = ("voltage_saturated", "current_limited", "speed_limited", "rate_limited")
+_FLAG0 = OUT_NAMES.index(FLAG_NAMES[0])
+if tuple(OUT_NAMES[_FLAG0:_FLAG0 + len(FLAG_NAMES)]) != FLAG_NAMES:  # pragma: no cover
+    raise ImportError(f"the step's flag outputs must be adjacent, in the order {FLAG_NAMES}")
+#: Their columns of OUT (a slice: indexing with it is a view).
+FLAG_COLUMNS = slice(_FLAG0, _FLAG0 + len(FLAG_NAMES))
+#: Compiler flags of the C backend. -O2: as fast as -O3 on the benchmark loop and portable
+#: across machines sharing a cache (no -march=native). -fvisibility=hidden with CasADi's
+#: GCC_HASCLASSVISIBILITY (which marks the entry points default-visible): CasADi's scalar
+#: helpers (casadi_fmin, casadi_sq, ...) are then local to the library and inlined instead of
+#: called through the PLT, about 200 calls per sample; same arithmetic, same bits.
+CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+
+#: CasADi's C99 bodies of casadi_fmin / casadi_fmax call libm's fmin / fmax (not inlined at
+#: -O2 without -ffinite-math-only) and their replacements: the same function as glibc's,
+#: bit for bit on every pair of doubles (the ordered case is ``x < y ? x : y`` like MINSD, a
+#: NaN argument gives the other one), checked against libm by tests/test_engine_codegen.py.
+MINMAX_INLINE = {"  return fmin(x, y);": "  return (x < y || y != y) ? x : y;",
+                 "  return fmax(x, y);": "  return (x > y || y != y) ? x : y;"}
+
+
+def inline_minmax(source: str) -> str:
+    """``source`` with CasADi's fmin / fmax helpers made inline comparisons
+    (:data:`MINMAX_INLINE`); unchanged where CasADi's template differs (each body must occur
+    exactly once), so another CasADi version costs speed, never correctness."""
+    for old, new in MINMAX_INLINE.items():
+        if source.count(old) == 1:
+            source = source.replace(old, new)
+    return source
 
 _LOOP = r"""
 #define EHA_NX %(nx)d
 #define EHA_NO %(no)d
+#define EHA_F0 %(f0)d
+#define EHA_NF %(nf)d
 #include <stdlib.h>
 
 /* Roll B runs of K samples. Every input has a per-run stride (0: shared by all runs); ref is
@@ -99,6 +129,33 @@ CASADI_SYMBOL_EXPORT int eha_rollout(long long B, long long K,
   }
   free(arg); free(res); free(iw); free(w);
   return 0;
+}
+
+/* One run for simulate(): the initial state into row 0 of S and the K states after each
+   sample into rows 1..K (eha_rollout with B = 1), then the checks of the states at samples
+   0..K-1 (rows 0..K-1): F (K x (NF + 1)) holds each sample's NF flag outputs > 0.5 and,
+   last, whether the position S[k][0] lies outside [lo, hi]. Returns -1 if memory could not
+   be allocated, else bit 0: every sample ran (no non-finite state), bit 1: every state
+   finite and |S[k][j]| <= lim[j] for j < nlim, bit 2: a position outside [lo, hi]. */
+CASADI_SYMBOL_EXPORT int eha_run1(long long K, const double* xc0, const double* ref,
+    const double* fl, const double* noise, const double* p, const double* g,
+    const double* cm, const double* aux, const double* lim, long long nlim, double lo,
+    double hi, double* S, double* OUT, unsigned char* F) {
+  long long done = 0;
+  for (int j = 0; j < EHA_NX; ++j) S[j] = xc0[j];
+  if (eha_rollout(1, K, xc0, 0, ref, 0, fl, 0, noise, 0, p, 0, g, 0, cm, 0, aux, 0,
+                  S + EHA_NX, OUT, &done) != 0) return -1;
+  int ok = 1, outside = 0;
+  for (long long k = 0; k < K; ++k) {
+    const double* s = S + EHA_NX * k;
+    unsigned char* f = F + (EHA_NF + 1) * k;
+    for (int j = 0; j < EHA_NX; ++j) ok &= isfinite(s[j]) != 0;
+    for (long long j = 0; j < nlim; ++j) ok &= fabs(s[j]) <= lim[j];
+    for (int j = 0; j < EHA_NF; ++j) f[j] = OUT[EHA_NO * k + EHA_F0 + j] > 0.5;
+    f[EHA_NF] = s[0] < lo || s[0] > hi;
+    outside |= f[EHA_NF];
+  }
+  return (done == K) | (ok << 1) | (outside << 2);
 }
 """
 
@@ -211,6 +268,51 @@ class CompiledRollout:
             raise SimulationError("the compiled rollout could not allocate its work memory")
         return X, OUT, done
 
+    def bind(self, xc0, ref, fl, noise, p, g, cm, aux, limits):
+        """One run's inputs, checked and converted once, for repeated calls (what
+        :func:`eha_design.sim.run.simulate` keeps per prepared run).
+
+        ``limits``: bounds of ``|state j|`` for ``j < len(limits)`` (the divergence limits).
+        Returns ``run1(lo, hi) -> (code, S, OUT, F)``: the run of :meth:`run` (the same C loop
+        on the same numbers) with ``S (K + 1, N_STATE)`` the initial state and the state after
+        each sample, ``OUT (K, N_OUT)``, and ``F (K, len(FLAG_NAMES) + 1)`` (bool) each
+        sample's flags and whether the position of ``S[k]`` lies outside ``[lo, hi]``; all
+        three new and read-only. ``code`` bit 0: every sample ran (no non-finite state), bit 1:
+        the states of samples ``0..K-1`` are finite and within ``limits``, bit 2: a position
+        outside ``[lo, hi]``. The inputs are held by reference: they must not change
+        afterwards (``simulate`` binds read-only arrays).
+        """
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (xc0, ref, fl, noise, p, g, cm,
+                                                                  aux, limits)]
+        K = arrays[1].shape[0]
+        if arrays[1].shape != (K, 4) or arrays[0].shape != (N_STATE,) or any(
+                a.ndim != 1 for a in arrays[2:]) or arrays[2].size != K or arrays[3].size != K \
+                or arrays[8].size > N_STATE:
+            raise SimulationError(f"bind takes one run: xc0 ({N_STATE},), ref (K, 4), fl and "
+                                  f"noise (K,), p, g, cm, aux, limits 1-D; received shapes "
+                                  f"{[a.shape for a in arrays]}")
+        fn = self._lib.eha_run1
+        vp, ll, dbl = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
+        fn.argtypes = [ll] + [vp] * 9 + [ll, dbl, dbl, vp, vp, vp]
+        fn.restype = ctypes.c_int
+        head = [K, *(a.ctypes.data for a in arrays), arrays[8].size]
+        nf = len(FLAG_NAMES) + 1
+
+        def run1(lo: float, hi: float):
+            S = np.empty((K + 1, N_STATE))
+            O = np.empty((K, N_OUT))
+            F = np.empty((K, nf), dtype=bool)
+            code = fn(*head, lo, hi, S.ctypes.data, O.ctypes.data, F.ctypes.data)
+            if code < 0:
+                raise SimulationError("the compiled rollout could not allocate its work memory")
+            S.setflags(write=False)
+            O.setflags(write=False)
+            F.setflags(write=False)
+            return code, S, O, F
+
+        run1.inputs = arrays  # alive as long as run1 is
+        return run1
+
 
 def _view(buf: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """The first ``prod(shape)`` elements of ``buf`` as an array of ``shape`` (a view)."""
@@ -236,8 +338,9 @@ def compiled(step: ca.Function, eso_zoh: ca.Function, flags: tuple[str, ...] = C
     cg = ca.CodeGenerator(f"{step.name()}.c", {"with_header": False})
     cg.add(step)
     cg.add(eso_zoh)
-    source = cg.dump() + _LOOP % {"nx": N_STATE, "no": N_OUT, "name": step.name(),
-                                  "zoh": eso_zoh.name()}
+    source = inline_minmax(cg.dump()) + _LOOP % {
+        "nx": N_STATE, "no": N_OUT, "f0": _FLAG0, "nf": len(FLAG_NAMES), "name": step.name(),
+        "zoh": eso_zoh.name()}
     job = cc.Job(step.name(), source, tuple(flags))
     key = cc.library_key(job)
     with _LOCK:
@@ -350,8 +453,10 @@ def first_bad(X: np.ndarray, limits: dict[int, float]) -> tuple[int, int] | None
     """``(sample, state index)`` of the first non-finite state or one beyond its limit."""
     idx = list(limits)
     lim = np.array(list(limits.values()))
+    n = len(idx)
+    cols = slice(0, n) if idx == list(range(n)) else idx  # a slice is a view, not a copy
     # fast path: every state finite and within its limit (NaN fails both tests)
-    if np.isfinite(X).all() and (np.abs(X[:, idx]) <= lim).all():
+    if np.isfinite(X).all() and (np.abs(X[:, cols]) <= lim).all():
         return None
     bad = ~np.isfinite(X)
     with np.errstate(invalid="ignore"):
