@@ -423,7 +423,10 @@ class CascadeProblem(GainScaling):
         slowest0 = self._slowest_rate(self.rate)
         ratio0 = KALMAN_MIN_RATE_FRACTION * float(block_gain(self.design, self.controller,
                                                              "omega_n")) / slowest0
-        self._kalman_relief = max(1.0, ratio0 * (1 + 2 * ROW_SLACK))
+        # (only there: a start that meets the limit by less than the slack must not lend the
+        # optimum a relief the check does not give; measured on industrial_press_100kn, whose
+        # default has the rate exactly omega_n: the optimum missed the check by 0.1 %)
+        self._kalman_relief = ratio0 * (1 + 2 * ROW_SLACK) if ratio0 > 1.0 else 1.0
         self._h_kal = pack.add([slowest0 * self._kalman_relief])
         peaks, ks0 = self._loop_at(self.base_gains, L)
         self.loop_start = peaks
