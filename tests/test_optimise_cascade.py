@@ -181,3 +181,20 @@ def test_unbeatable_start_is_reported_failed_and_not_written(tmp_path, capsys):
     assert len(err) == 1 and "FAILED" in err[0] and "was not written" in err[0]
     slow = d0.replace(dvsmc=d0.dvsmc.__class__(**{**d0.dvsmc.to_dict(), "omega_n": wn / 3.9}))
     assert _cost(m, slow, 0.015, 0.75)[0] > _cost(m, d0, 0.015, 0.75)[0]
+
+
+def test_kalman_row_allows_no_more_than_the_check_when_the_start_passes(model, design, problem):
+    """The NLP bounds omega_n by the slowest Kalman error rate (the design check's rule
+    ``slowest >= KALMAN_MIN_RATE_FRACTION omega_n``). Where the start meets that rule, the
+    NLP's bound must not exceed the check's, whatever the margin: the default designs put the
+    rate at omega_n itself (kd = 1), and a relief of the rows' slack let the press's optimum miss
+    the check by 0.1 %."""
+    from eha_design.optimise.cascade import ROW_SLACK
+    from eha_design.verify.checks import KALMAN_MIN_RATE_FRACTION
+
+    slowest = problem._slowest_rate(problem.rate)
+    omega_n = design.dvsmc.omega_n
+    assert KALMAN_MIN_RATE_FRACTION * omega_n <= slowest  # the start passes the check
+    # the NLP's largest admissible omega_n (row <= 1 - ROW_SLACK) against the check's
+    nlp_max = slowest * problem._kalman_relief * (1 - ROW_SLACK) / KALMAN_MIN_RATE_FRACTION
+    assert nlp_max <= slowest / KALMAN_MIN_RATE_FRACTION
