@@ -122,30 +122,95 @@ def test_sign_flow_stops_at_zero():
 # --------------------------------------------------------------------------- cascade model
 
 
-def test_cascade_model_is_the_graph_rhs(model, design):
-    """The continuous model A X + B u + c0 equals the graph's own right-hand side at random
-    states (the unsaturated cascade is linear: agreement to rounding); the command-offset state
-    d is what the drive receives on top of u, so the graph is fed u + d."""
+def _hand_drive_matrices(model, design):
+    """The unsaturated drive in matrix form, derived by hand (an independent route to the
+    model :func:`eha_design.model.drive.drive_rhs_function` linearises): with e_w = u - omega,
+    i_ref = kps e_w + I_w, I_w' = kis e_w; e_i = i_ref - i, U = kpc e_i + I_i, I_i' = kic e_i;
+    the filter y_f'' = wc^2 (x - y_f) - sqrt(2) wc y_f'. The plant's own Jacobians come from
+    its CasADi function. Returns ``A9, Bu, BF, BQ, c0``."""
+    from eha_design.model.plant import plant_function
+
+    kps, kis = design.speed_loop.kp, design.speed_loop.ki
+    kpc, kic = design.current_loop.kp, design.current_loop.ki
+    wc = 2 * math.pi * design.feedback_filter_hz
+    p = np.array([model.value(k) for k in graph.DYNAMIC_KEYS])
+    x, U, F, Q = ca.SX.sym("x", 5), ca.SX.sym("U"), ca.SX.sym("F"), ca.SX.sym("Q")
+    dx = plant_function()(x, U, p, F, 0.0, Q)[0]
+    jac = ca.Function("plant_jacobians", [x, U, F, Q], [ca.jacobian(dx, x), ca.jacobian(dx, U),
+                                           ca.jacobian(dx, F), ca.jacobian(dx, Q), dx])
+    Jx, JU, JF, JQ, f0 = (np.asarray(m, dtype=float) for m in jac(np.zeros(5), 0, 0, 0))
+    n9, iw, ii = 9, 5, 6
+    r_iref = np.zeros(n9 + 1)  # i_ref as a row over [c (9), u]
+    r_iref[3], r_iref[iw], r_iref[n9] = -kps, 1.0, kps
+    r_U = kpc * r_iref  # U = kpc (i_ref - i) + I_i
+    r_U[4] -= kpc
+    r_U[ii] += 1.0
+    A9 = np.zeros((n9, n9))
+    Bu, BF, BQ, c0 = (np.zeros(n9) for _ in range(4))
+    A9[:5, :5] = Jx + np.outer(JU.ravel(), r_U[:5])
+    A9[:5, 5:] = np.outer(JU.ravel(), r_U[5:n9])
+    Bu[:5] = JU.ravel() * r_U[n9]
+    BF[:5], BQ[:5], c0[:5] = JF.ravel(), JQ.ravel(), f0.ravel()
+    A9[iw, 3], Bu[iw] = -kis, kis
+    A9[ii] = kic * r_iref[:n9]
+    A9[ii, 4] -= kic
+    Bu[ii] = kic * r_iref[n9]
+    A9[7, 8] = 1.0
+    A9[8, 0], A9[8, 7], A9[8, 8] = wc**2, -wc**2, -math.sqrt(2.0) * wc
+    return A9, Bu, BF, BQ, c0
+
+
+def test_cascade_model_matches_the_hand_derivation(model, design):
+    """The CasADi Jacobians the cascade model is built from equal the drive closed around the
+    plant by hand (the unsaturated cascade is linear: agreement to rounding, 1e-12 of each
+    block's largest entry)."""
     cm = cascade_model(model, design)
-    f = graph.drive_rhs_function(True)
+    A9, Bu, BF, BQ, c0 = _hand_drive_matrices(model, design)
+    for got, want in ((cm.A[:9, :9], A9), (cm.B[:9], Bu), (cm.A[:9, KALMAN_IDX["force"]], BF),
+                      (cm.A[:9, KALMAN_IDX["flow"]], BQ),
+                      (cm.A[:9, KALMAN_IDX["command_offset"]], Bu), (cm.c0[:9], c0)):
+        np.testing.assert_allclose(got, want, rtol=1e-12,
+                                   atol=1e-12 * max(np.abs(want).max(), 1e-300))
+
+
+def test_cascade_model_is_the_graph_rhs(model, design):
+    """The continuous model A X + B u + c0 equals the simulation graph's own right-hand side
+    (``_Parts.rhs`` of the step the simulator integrates, limits far away) at random states; the
+    command-offset state d is what the drive receives on top of u, so the graph is fed u + d."""
+    cm = cascade_model(model, design)
+    s = graph.Structure("smc", filtered=True)
+    parts = graph._Parts(s)
+    c_sym = ca.SX.sym("c", graph.N_CONT)
+    u_sym, f_sym, q_sym = ca.SX.sym("u"), ca.SX.sym("F"), ca.SX.sym("Q")
+    names = s.gain_names()
+    g = np.zeros(len(names))
+    for k, v in (("speed_kp", design.speed_loop.kp), ("speed_ki", design.speed_loop.ki),
+                 ("current_kp", design.current_loop.kp),
+                 ("current_ki", design.current_loop.ki)):
+        g[names.index(k)] = v
+    aux = [0.0] * len(graph.AUX_NAMES)
+    for k in ("speed_limit", "current_limit", "bus_voltage", "speed_rate_limit"):
+        aux[graph.AUX[k]] = 1e300
+    aux[graph.AUX["filter_omega_c"]] = 2 * math.pi * design.feedback_filter_hz
+    aux = ca.vertcat(*aux[:graph.AUX["Q_un"]], q_sym, *aux[graph.AUX["Q_un"] + 1:])
+    held = ca.vertcat(u_sym, 0, 0, f_sym, 0)
+    p = np.array([model.value(k) for k in graph.DYNAMIC_KEYS])
+    dc, _ = parts.rhs(c_sym, held, p, g, ca.DM.zeros(4), aux, with_eso=False)
+    f = ca.Function("rhs", [c_sym, u_sym, f_sym, q_sym], [dc])
     rng = np.random.default_rng(3)
     scale = np.array([0.05, 0.1, 1e6, 100, 5, 5, 50, 0.05, 0.1])
-    p = np.array([model.value(k) for k in graph.DYNAMIC_KEYS])
-    wc = 2 * math.pi * design.feedback_filter_hz
-    kg = [design.speed_loop.kp, design.speed_loop.ki, design.current_loop.kp,
-          design.current_loop.ki]
     for _ in range(5):
-        c = rng.normal(size=9) * scale
+        c = np.zeros(graph.N_CONT)
+        c[:9] = rng.normal(size=9) * scale
         u, F, Q = rng.normal() * 100, 5000 * rng.uniform(), 1e-6 * rng.normal()
         d = rng.normal() * 30
-        dc = np.asarray(f(c=c, u=u + d, force=F, flow=Q, p=p, loop_gains=kg,
-                          omega_c=wc)["dc"], dtype=float).ravel()
+        dcv = np.asarray(f(c, u + d, F, Q), dtype=float).ravel()
         X = np.zeros(NK)
-        X[:9] = c
+        X[:9] = c[:9]
         X[KALMAN_IDX["force"]], X[KALMAN_IDX["flow"]] = F, Q
         X[KALMAN_IDX["command_offset"]] = d
         lin = (cm.A @ X + cm.B * u + cm.c0)[:9]
-        np.testing.assert_allclose(lin, dc, rtol=1e-9, atol=1e-9 * np.abs(dc).max())
+        np.testing.assert_allclose(lin, dcv, rtol=1e-9, atol=1e-9 * np.abs(dcv).max())
 
 
 def test_zoh_matches_integration(model, design):

@@ -2,14 +2,14 @@
 
 The outer controller of an EHA commands a motor speed ``u*`` through a zero-order hold; what
 answers is the plant together with the inner speed and current PI loops and the feedback filter.
-With the limits inactive all of it is linear: :func:`cascade_model` takes the plant's exact
-Jacobians from its CasADi function (generated from the SymPy plant,
-:func:`eha_design.model.plant.plant_function`) and closes the PI loops and the filter around
-them in matrix form (the same equations the simulation integrates; ``tests/test_cascade_law.py``
-checks the model against the simulation graph's own right-hand side,
-:func:`eha_design.sim.graph.drive_rhs_function`); the ZOH over one sample follows from the
-matrix exponential (:func:`eha_design.controller.zoh.zoh`). Three offset-free
-disturbance states complete it: the force opposing extension (load plus constant friction) [N],
+With the limits inactive all of it is linear: :func:`cascade_model` takes the exact Jacobians
+of :func:`eha_design.model.drive.drive_rhs_function`, the plant's CasADi function (generated
+from the SymPy plant, :func:`eha_design.model.plant.plant_function`) with the PI loops and the
+filter of :mod:`eha_design.model.drive`, the equations the simulation graph integrates
+(``tests/test_cascade_law.py`` checks the model against the graph's own right-hand side and
+against the loops closed around the plant by hand); the ZOH over one sample follows from the
+matrix exponential (:func:`eha_design.controller.zoh.zoh`). Three offset-free disturbance
+states complete it: the force opposing extension (load plus constant friction) [N],
 the unmodelled flow term ``Q_un`` [m^3/s] and an offset of the speed command [rad/s], all held
 constant by the model (one per measurement: see :data:`~.cascade_law.KALMAN_LABELS`).
 
@@ -40,7 +40,8 @@ import casadi as ca
 import numpy as np
 
 from ..errors import DesignError
-from ..model.plant import DYNAMIC_KEYS, plant_function
+from ..model.drive import N_DRIVE_STATES, drive_rhs_function
+from ..model.plant import DYNAMIC_KEYS
 from . import laws
 from .cascade_law import (
     HORIZON,
@@ -165,36 +166,14 @@ def cascade_model(model, design, *, filtered: bool | None = None,
 def _cascade_model(key) -> CascadeModel:
     p, kps, kis, kpc, kic, fhz, filt, Ts, _, _ = key
     wc = 2 * math.pi * max(fhz, 1e-9)
-    n9 = 9
-    # the plant: x' = Jx x + JU U + JF F + JQ Q + f0 (linear in all of them)
-    x, U, F, Q = ca.SX.sym("x", 5), ca.SX.sym("U"), ca.SX.sym("F"), ca.SX.sym("Q")
-    dx = plant_function()(x, U, np.array(p), F, 0.0, Q)[0]
-    jac = ca.Function("plant_jacobians", [x, U, F, Q], [ca.jacobian(dx, x), ca.jacobian(dx, U),
-                                           ca.jacobian(dx, F), ca.jacobian(dx, Q), dx])
-    Jx, JU, JF, JQ, f0 = (np.asarray(m, dtype=float) for m in jac(np.zeros(5), 0, 0, 0))
-    # the drive, unsaturated (eha_design.sim.graph, _Parts.algebra / rhs): with e_w = u - omega,
-    # i_ref = kps e_w + I_w, I_w' = kis e_w; e_i = i_ref - i, U = kpc e_i + I_i, I_i' = kic e_i;
-    # the filter y_f'' = wc^2 (x - y_f) - sqrt(2) wc y_f'
-    iw, ii, ix, iu = 5, 6, 0, 3  # speed/current integral, position, motor speed
-    # rows of i_ref and U as functions of [c (9), u]
-    r_iref = np.zeros(n9 + 1)
-    r_iref[iu], r_iref[iw], r_iref[n9] = -kps, 1.0, kps
-    r_U = kpc * r_iref
-    r_U[4] -= kpc
-    r_U[ii] += 1.0
-    A9 = np.zeros((n9, n9))
-    Bu, BF, BQ, c0 = (np.zeros(n9) for _ in range(4))
-    A9[:5, :5] = Jx
-    A9[:5] += np.outer(JU.ravel(), r_U[:n9])
-    Bu[:5] = JU.ravel() * r_U[n9]
-    BF[:5], BQ[:5], c0[:5] = JF.ravel(), JQ.ravel(), f0.ravel()
-    A9[iw, iu], Bu[iw] = -kis, kis
-    A9[ii] = kic * r_iref[:n9]
-    A9[ii, 4] -= kic
-    Bu[ii] = kic * r_iref[n9]
-    if filt:
-        A9[7, 8] = 1.0
-        A9[8, ix], A9[8, 7], A9[8, 8] = wc**2, -wc**2, -math.sqrt(2.0) * wc
+    n9 = N_DRIVE_STATES
+    # the plant with its unsaturated drive (speed, current loops, filter):
+    # c' = A9 c + Bu u + BF F + BQ Q + c0, linear in all of them
+    lin = drive_rhs_function(bool(filt))(c=np.zeros(n9), u=0, force=0, flow=0, p=np.array(p),
+                                          loop_gains=[kps, kis, kpc, kic], omega_c=wc)
+    A9 = np.asarray(lin["A"], dtype=float)
+    Bu, BF, BQ, c0 = (np.asarray(lin[k], dtype=float).ravel()
+                      for k in ("B_u", "B_force", "B_flow", "c0"))
     A = np.zeros((NK, NK))
     A[:n9, :n9] = A9
     A[:n9, KALMAN_IDX["force"]] = BF

@@ -43,6 +43,15 @@ import casadi as ca
 from ..choices import Controller, Law, ObserverVariant, Reaching
 from ..controller.numeric import HORIZON, KALMAN_LABELS, LAW_GAIN_NAMES, NK, data_layout, data_size
 from ..errors import DesignError
+from ..model.drive import (
+    N_DRIVE_STATES,
+    drive_rhs_function,
+    drive_signals,
+    filter_rates,
+    integral_rates,
+)
+from ..model.drive import antiwindup_rate as _aw
+from ..model.drive import clip as _clip
 from ..model.numeric import DYNAMIC_KEYS
 
 __all__ = ["AUX", "AUX_NAMES", "CONTROLLERS", "ESTIMATE_SOURCES", "GAIN_NAMES", "HELD",
@@ -81,7 +90,7 @@ N_STATE = len(STATE_LABELS)
 N_CONT = 13
 #: The first N_PLANT_LOOP entries are integrated by RK4 in the step function (the ESO, entries
 #: N_PLANT_LOOP..N_CONT-1, is linear with held inputs and is updated exactly).
-N_PLANT_LOOP = 9
+N_PLANT_LOOP = N_DRIVE_STATES
 IDX = {name: k for k, name in enumerate(STATE_LABELS)}
 #: Where the Kalman estimate of the cascade law sits in xc.
 KF = slice(IDX["kf_x"], IDX["kf_x"] + NK)
@@ -245,8 +254,6 @@ def law_function(s: Structure, sample_time: float = 0.005) -> ca.Function:
     return laws.law_casadi(_LAW_KIND[s.controller, s.law], s.reaching, s.variant)
 
 
-def _clip(v, lim):
-    return ca.fmin(ca.fmax(v, -lim), lim)
 
 
 # --------------------------------------------------------------------------- the graph
@@ -287,13 +294,10 @@ class _Parts:
             U = _clip(v_c, aux[AUX["bus_voltage"]])
             return {"U": U, "v_c": v_c, "i_ref": cur, "v_s": cur}
         kg = self.names(g)
-        e_w = u_hold - omega
-        v_s = kg["speed_kp"] * e_w + c[IDX["speed_integral"]]
-        i_ref = _clip(v_s, aux[AUX["current_limit"]]) if i_ref_held is None else i_ref_held
-        e_i = i_ref - cur
-        v_c = kg["current_kp"] * e_i + c[IDX["current_integral"]]
-        U = _clip(v_c, aux[AUX["bus_voltage"]]) if U_held is None else U_held
-        return {"U": U, "v_c": v_c, "i_ref": i_ref, "v_s": v_s, "e_w": e_w, "e_i": e_i}
+        return drive_signals(u_hold, omega, cur, c[IDX["speed_integral"]],
+                             c[IDX["current_integral"]], kg["speed_kp"], kg["current_kp"],
+                             aux[AUX["current_limit"]], aux[AUX["bus_voltage"]],
+                             i_ref_held, U_held)
 
     def rhs(self, c, held, p, g, cm, aux, with_eso=True, i_ref_held=None, U_held=None):
         """d/dt of the continuous state (first N_CONT entries of xc) within a sample.
@@ -322,15 +326,14 @@ class _Parts:
             d.append(ca.DM.zeros(2, 1))
         else:
             kg = self.names(g)
+            dw, di = integral_rates(a, kg["speed_ki"], kg["speed_kp"], kg["current_ki"],
+                                    kg["current_kp"])
             # A discrete loop's integral is updated at its samples (in build_step), not here.
-            d.append(_aw(kg["speed_ki"], kg["speed_kp"], a["e_w"], a["i_ref"], a["v_s"])
-                     if i_ref_held is None else ca.SX(0))
-            d.append(_aw(kg["current_ki"], kg["current_kp"], a["e_i"], a["U"], a["v_c"])
-                     if U_held is None else ca.SX(0))
+            d.append(dw if i_ref_held is None else ca.SX(0))
+            d.append(di if U_held is None else ca.SX(0))
         if s.filtered:
-            wc = aux[AUX["filter_omega_c"]]
-            yf, dyf = c[IDX["filter_y"]], c[IDX["filter_dy"]]
-            d += [dyf, wc**2 * (x[0] + held[HELD["noise"]] - yf) - math.sqrt(2.0) * wc * dyf]
+            d += list(filter_rates(x[0] + held[HELD["noise"]], c[IDX["filter_y"]],
+                                   c[IDX["filter_dy"]], aux[AUX["filter_omega_c"]]))
         else:
             d.append(ca.DM.zeros(2, 1))
         if not with_eso:
@@ -429,12 +432,6 @@ class _Parts:
                 "speed_limited": ca.if_else(u_lim != u_raw, 1, 0),
                 "rate_limited": ca.if_else(u != u_lim, 1, 0)}
         return u, y, u_obs, disc, outs
-
-
-def _aw(ki, kp, e, out_sat, out_raw):
-    """Integral-term rate with back-calculation anti-windup, tracking time Tt = kp / ki."""
-    kaw = ca.if_else(kp > 0, ki / ca.fmax(kp, 1e-300), 0)
-    return ki * e + kaw * (out_sat - out_raw)
 
 
 def _symbols(s: Structure):
@@ -672,36 +669,6 @@ def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sa
 
 
 @cache
-def drive_rhs_function(filtered: bool = True) -> ca.Function:
-    """The continuous part that the outer controller drives, with its exact Jacobians.
-
-    ``f(c[9], u, force, flow, p, loop_gains[4], omega_c) -> (dc, A, B_u, B_force, B_flow, c0)``:
-    ``dc`` the rate of the plant, speed/current-loop integrals and filter (the first
-    N_PLANT_LOOP entries of xc, as :func:`build_step` integrates them) with the motor-speed
-    command ``u`` [rad/s] held, ``force`` [N] opposing extension (load plus constant friction),
-    ``flow`` = Q_un [m^3/s], ``loop_gains`` = [speed kp, ki, current kp, ki] and the filter
-    cut-off ``omega_c`` [rad/s]; the limits are left out (this is the model of the unsaturated
-    cascade). ``A, B_*`` are the Jacobians; ``c0`` is ``dc`` at zero state and inputs (constant
-    terms such as a friction torque). Used by :mod:`eha_design.controller.cascade_design`.
-    """
-    s = Structure("smc", filtered=filtered)
-    parts = _Parts(s)
-    c = ca.SX.sym("c", N_PLANT_LOOP)
-    u, force, flow = ca.SX.sym("u"), ca.SX.sym("force"), ca.SX.sym("flow")
-    p, kg, wc = ca.SX.sym("p", len(DYNAMIC_KEYS)), ca.SX.sym("loop_gains", 4), ca.SX.sym("wc")
-    g = ca.vertcat(ca.SX.zeros(len(s.gain_names()) - 4), kg)
-    big = 1e300
-    aux = ca.vertcat(big, big, big, big, wc, 0, 0, 0, 1, 1, flow)
-    held = ca.vertcat(u, 0, 0, force, 0)
-    dc, _ = parts.rhs(c, held, p, g, ca.SX.zeros(4), aux, with_eso=False)
-    inputs = ca.vertcat(c, u, force, flow)
-    outs = [dc, ca.jacobian(dc, c), ca.jacobian(dc, u), ca.jacobian(dc, force),
-            ca.jacobian(dc, flow), ca.substitute(dc, inputs, ca.DM.zeros(inputs.shape))]
-    return ca.Function("eha_drive_rhs", [c, u, force, flow, p, kg, wc], outs,
-                       ["c", "u", "force", "flow", "p", "loop_gains", "omega_c"],
-                       ["dc", "A", "B_u", "B_force", "B_flow", "c0"])
-
-
 def __getattr__(name: str):
     # model_coefficient_function: the 0.1.0 name of
     # :func:`eha_design.model.plant.coefficient_function`, imported on first use (SymPy)
