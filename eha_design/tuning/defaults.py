@@ -299,19 +299,21 @@ CASCADE_RESIDUAL_DAMPING = 0.1
 #: Robust designs whose load-step deviation is within this fraction of the smallest count as
 #: rejecting load equally well; among them the one whose linear step settles first is taken
 #: (then the smaller load deviation, then the smaller Ms). The move penalty trades the two: on
-#: aerospace_fcs_20kn (N = 3) lambda = 0 / 0.8 settle the linear step in 0.175 / 0.135 s with
-#: 0.0342 / 0.0346 um/N; on compact_eha lambda = 0 / 0.3 in 0.165 / 0.145 s with 0.0900 / 0.1015
-#: um/N (``python benchmarks/bench_cascade_grid.py MODEL``). With a 2 % tolerance the
-#: smallest-Ms rule took lambda = 0 on both, and their 5 % steps settled 5 % slower than the
-#: PID's (``benchmarks/bench_controllers.py``).
+#: aerospace_fcs_20kn (N = 3) the robust lambda = 0.3 / 0.6 / 0.8 settle the linear step in
+#: 165 / 150 / 135 ms and deviate 67.8 / 67.5 / 69.2 um per 2 kN
+#: (``python benchmarks/bench_cascade_grid.py aerospace_fcs_20kn``). The former rule (within
+#: 2 % of the best, then the smallest Ms) took lambda = 0.6: its 5 % step settled in 0.153 s
+#: and the +50 % load step peaked at 0.0843 mm; this one takes 0.8: 0.140 s and 0.0863 mm (the
+#: PID: 0.187 s, 0.0939 mm; ``benchmarks/bench_controllers.py``).
 CASCADE_LOAD_TOLERANCE = 0.15
 #: Largest overshoot of the linear loop's step response the default design accepts [-]. The
 #: linear overshoot predicts the nonlinear one: wang2021's lambda = 0.8 cell (0.043 % linear)
 #: overshot its 50 mm step by 0.048 %, where the paper study asks for none.
 CASCADE_LINEAR_OVERSHOOT = 1e-4
 #: omega_n times the loop delay of :func:`loop_delay` for the cascade law's default. At 0.5 the
-#: 5 % steps of aerospace_fcs_20kn and compact_eha settled 3-5 % slower than the PID's; 0.6
-#: (omega_n x 1.2) keeps every shipped model's grid robust (``bench_cascade_grid.py``).
+#: 5 % steps of aerospace_fcs_20kn and compact_eha settled 3-5 % slower than the PID's (0.196 /
+#: 0.169 s against 0.187 / 0.164 s); 0.6 (omega_n x 1.2) settles them in 0.140 / 0.149 s and
+#: keeps robust cells on every shipped model (``bench_cascade_grid.py``).
 CASCADE_DELAY_PRODUCT = 0.6
 #: DV-SMC damping far from the target (``xi_min``; ``xi_max = 1 - xi_min``: damping 1 at
 #: e = 0). With 0.7 and omega_n x 1.2 compact_eha's 50 % step, whose braking is limited by the
