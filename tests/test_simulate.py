@@ -445,6 +445,8 @@ def test_a_repeated_call_is_served_from_the_memo_and_equals_the_unmemoised_run(m
     for arr in (second.time, second.states, second.reference, *second.outputs.values(),
                 *second.flags.values()):
         assert not arr.flags.writeable
+        with pytest.raises(ValueError, match="WRITEABLE"):  # nor can be made so
+            arr.setflags(write=True)
     second.meta["gains"].append(1.0)
     assert simulate(model, "dvsmc", 0.05, 0.5, design).meta["gains"] == truth.meta["gains"]
     assert not first.states.flags.writeable and first.states is not second.states

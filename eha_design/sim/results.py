@@ -258,10 +258,11 @@ class SimResult:
                      units) -> SimResult:
         """A record of arrays the simulation engine has just built (right shapes and dtypes
         by construction): stored as read-only views, without the checks and copies of
-        ``__init__``, which would cost as much as a short compiled run. An array that is
-        read-only already (the engine's own buffers, shared inputs) is stored as it is."""
+        ``__init__``, which would cost as much as a short compiled run. A read-only view (of
+        the engine's own buffers, of inputs shared by repeated runs) is stored as it is: it
+        cannot be made writeable again, unlike an array that owns its data."""
         def ro(a: np.ndarray) -> np.ndarray:
-            if not a.flags.writeable:
+            if not (a.flags.writeable or a.flags.owndata):
                 return a
             v = a.view()
             v.setflags(write=False)

@@ -850,8 +850,12 @@ class _Run:
 
     def __init__(self, prep: Prepared, meta: dict, refs: tuple, limits: dict[int, float]):
         arrays = ("time", "xc0", "ref", "F_L", "noise", "p", "gains", "cm", "aux")
-        for name in arrays:
-            getattr(prep, name).setflags(write=False)
+        for name in arrays:  # owned and read-only: no view of them can be made writeable
+            a = getattr(prep, name)
+            if a.base is not None:
+                a = a.copy()
+                setattr(prep, name, a)
+            a.setflags(write=False)
         self.prep, self.meta, self.refs, self.limits = prep, meta, refs, limits
         self.nbytes = sum(getattr(prep, name).nbytes for name in arrays)
         self._run1 = None
