@@ -17,6 +17,7 @@ from eha_design.controller.cascade_design import (
     cascade_data,
     cascade_model,
     kalman_design,
+    loop_analysis,
     noise_levels,
 )
 from eha_design.controller.cascade_law import (
@@ -320,7 +321,6 @@ def test_design_margins_agree_with_the_check(name):
     5 % in the delay margin (RK4 against the matrix exponential, the equilibrium's pressure
     and the 1500- against 4000-point frequency grids), and the default meets the robustness
     targets it was chosen by on both routes."""
-    from eha_design.controller.cascade_design import loop_analysis
     from eha_design.model.params import load_model
     from eha_design.tuning import defaults
     from eha_design.verify.closed_loop import linearise_loop, loop_margins
@@ -509,3 +509,25 @@ def test_check_names_the_residualised_modes(rig, model, design):
     assert "rad/s, damping 0.0" in row.detail
     rows0, _ = check_all(model, design, closed_loop=False)  # wang2021: nothing residualised
     assert not [r for r in rows0 if r.name.startswith("cascade law: modes damped below")]
+
+
+@pytest.mark.parametrize("name", ["wang2021", "aerospace_fcs_20kn"])
+def test_linear_settling_predicts_a_small_step(name):
+    """``LoopAnalysis.step_settling_s`` (the exact ZOH loop's last sample outside the 1 % band)
+    against a second route: the simulator's nonlinear closed loop (RK4 plant, the graph's own
+    law and filter) on a step of 0.1 % of the stroke from mid-stroke, inside the boundary layer
+    and far from every limit, timed by ``sim.metrics.settling_time_last_entry``. The last entry
+    lies after the last sample outside and before the next one: within one sample (the two
+    integrations differ by far less than a sample's worth of the response)."""
+    from eha_design.model.params import load_model
+    from eha_design.sim.metrics import settling_time_last_entry
+    from eha_design.sim.run import simulate
+    from eha_design.tuning.resolve import design_for
+
+    m = load_model(name)
+    d = design_for(m)
+    la = loop_analysis(m, m, d)
+    h, x0 = 1e-3 * m.cylinder.stroke, 0.5 * m.cylinder.stroke
+    r = simulate(m, "dvsmc", x0 + h, 1.0, d, x0=x0)
+    ts = settling_time_last_entry(r.time, r.x, x0 + h, 0.01, h)
+    assert ts - d.sample_time <= la.step_settling_s <= ts

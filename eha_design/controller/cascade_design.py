@@ -502,8 +502,10 @@ class LoopAnalysis:
     #: Peak position deviation of the linear loop after a step of the force opposing extension,
     #: per newton [m/N] (the load-step rejection the default design ranks by).
     load_deviation: float = math.nan
-    #: Settling time of the linear loop's step response: the first sample from which it stays
-    #: within :data:`SETTLING_BAND` of the step [s] (the reference steps at sample 0).
+    #: Settling time of the linear loop's step response [s]: the time of its last sample
+    #: outside :data:`SETTLING_BAND` of the step (the reference steps at sample 0; 0 if none is;
+    #: the last sample of the 20 / omega_n record if it has not settled by then). The last entry
+    #: into the band lies within the following sample.
     step_settling_s: float = math.nan
 
 

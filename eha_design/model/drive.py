@@ -16,7 +16,6 @@ speed and current, ``x`` [m] the piston position and ``n`` [m] the measurement n
 
 Examples
 --------
->>> import casadi as ca
 >>> s = drive_signals(100.0, 90.0, 2.0, 0.0, 0.0, 0.5, 3.0, 30.0, 270.0)
 >>> float(s["i_ref"]), float(s["U"])  # 0.5 * 10 A, then 3 * (5 - 2) V
 (5.0, 9.0)

@@ -254,8 +254,6 @@ def law_function(s: Structure, sample_time: float = 0.005) -> ca.Function:
     return laws.law_casadi(_LAW_KIND[s.controller, s.law], s.reaching, s.variant)
 
 
-
-
 # --------------------------------------------------------------------------- the graph
 
 
