@@ -147,7 +147,7 @@ def main(argv=None) -> None:
 
     from distributed import Client, LocalCluster
 
-    from eha_design.sweep import local_cluster, run_sweep
+    from eha_design.sweep import close_cluster, local_cluster, run_sweep
 
     spec = sweep_spec(args.runs)
     print(f"machine: {os.cpu_count()} CPUs (os.cpu_count), load average "
@@ -193,9 +193,8 @@ def main(argv=None) -> None:
                       f"({cpu / len(res) * 1e6:.0f} us per run; cores used CPU / wall "
                       f"{cpu / res.wall_s:.2f} of {nw}), yield {y}")
     finally:
-        for cluster, client in clusters.values():
-            client.close()
-            cluster.close()
+        for _cluster, client in clusters.values():
+            close_cluster(client)
     capacity.append(parallel_capacity())
     print(f"parallel capacity at end: {capacity[1]:.2f} cores")
     same = all(np.array_equal(tables[1].columns[k], tables[2].columns[k], equal_nan=True)

@@ -46,6 +46,7 @@ from eha_design.study.report import markdown_table
 from eha_design.sweep import (
     SweepSpec,
     binomial_interval,
+    close_cluster,
     local_cluster,
     parse_distribution,
     parse_grid_axis,
@@ -175,8 +176,7 @@ show_table(["omega_n [rad/s]", "delta [1/m^2]", "yield [%]", "95 % CI [%]"],
                                                                       strict=True)])
 
 # %%
-client.close()
-cluster.close()
+close_cluster(client)  # heartbeats stopped first: no shutdown noise from the workers
 best = int(np.argmax([y.estimate for y in ys]))
 display(Markdown(
     f"**Findings (computed above).** The default design meets both specs on "

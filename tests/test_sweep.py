@@ -40,6 +40,7 @@ from eha_design.sweep import (
 from eha_design.sweep.spec import apply_grid_point
 
 distributed = pytest.importorskip("distributed")
+_ENV_AT_IMPORT = dict(os.environ)
 
 
 def _spec(model, runs=12, **kw):
@@ -226,6 +227,12 @@ def test_the_default_cluster_carries_its_config_to_the_worker_processes(local_cl
     # and the workers act on it: no statistical profiler among their periodic callbacks
     callbacks = local_client.run(lambda dask_worker: sorted(dask_worker.periodic_callbacks))
     assert all("profile" not in names for names in callbacks.values()), callbacks
+    # the nanny's pre-spawn environment reached the workers, though local_cluster put this
+    # process's own environment back (the autouse global_state_unchanged guard checks that
+    # in test_closing_its_own_cluster_stops_the_heartbeats_first, which starts its own)
+    threads = local_client.run(lambda: os.environ.get("OMP_NUM_THREADS"))
+    assert list(threads.values()) == ["1", "1"]
+    assert os.environ.get("OMP_NUM_THREADS") != "1" or "OMP_NUM_THREADS" in _ENV_AT_IMPORT
 
 
 def _free_port():
@@ -275,11 +282,49 @@ def scheduler_and_worker(tmp_path):
                 p.wait()
 
 
+#: Whether a worker's heartbeat runs (a lambda: cloudpickle sends it by value; the workers
+#: cannot import this test module by name).
+_heartbeat_running = lambda dask_worker: dask_worker.periodic_callbacks["heartbeat"].is_running()  # noqa: E731
+
+
 def test_same_sweep_on_a_separate_scheduler_and_worker(model, inline_result,
                                                        scheduler_and_worker):
+    from distributed import Client
+
     res = run_sweep(_spec(model), scheduler=scheduler_and_worker, chunk_size=4)
     assert res.workers == 1
     _same(res, inline_result)
+    # a cluster that is not ours keeps its heartbeats (without them the scheduler would drop
+    # its workers after distributed.scheduler.worker-ttl)
+    with Client(scheduler_and_worker, timeout=10) as c:
+        assert list(c.run(_heartbeat_running).values()) == [True]
+
+
+def test_closing_its_own_cluster_stops_the_heartbeats_first(model, monkeypatch):
+    """run_sweep stops the workers' heartbeats of the LocalCluster it started, while the
+    scheduler still answers, then closes it: no heartbeat can start while the scheduler
+    terminates, which distributed logs as an ERROR with a traceback (seen once on CI)."""
+    from distributed import Client
+
+    from eha_design.sweep import run as sweep_run
+
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        assert list(client.run(_heartbeat_running).values()) == [True]
+        sweep_run.stop_heartbeats(client)
+        assert list(client.run(_heartbeat_running).values()) == [False]
+        assert cluster.scheduler_info["workers"]  # the worker is still there, only quiet
+    seen = []
+    real = sweep_run.stop_heartbeats
+
+    def recording(client):
+        before = client.run(_heartbeat_running)
+        real(client)
+        seen.append((before, client.run(_heartbeat_running)))
+
+    monkeypatch.setattr(sweep_run, "stop_heartbeats", recording)
+    res = run_sweep(_spec(model, runs=2), n_workers=1)
+    assert len(res) == 2
+    assert [(list(b.values()), list(a.values())) for b, a in seen] == [([True], [False])]
 
 
 def test_design_grid_with_heat_map(model, local_client, tmp_path):

@@ -28,6 +28,7 @@ from .run import (
     CLUSTER_CONFIG,
     METRICS,
     SweepResult,
+    close_cluster,
     default_duration,
     local_cluster,
     run_chunk,
@@ -53,6 +54,6 @@ from .stats import Driver, YieldEstimate, binomial_interval, rank_drivers
 
 __all__ = ["CLUSTER_CONFIG", "METRICS", "Distribution", "Driver", "GridAxis", "Scenario", "Spec",
            "SweepResult", "SweepSpec", "YieldEstimate", "apply_grid_point", "binomial_interval",
-           "default_duration", "load_sweep", "local_cluster", "parse_distribution",
+           "close_cluster", "default_duration", "load_sweep", "local_cluster", "parse_distribution",
            "parse_grid_axis", "parse_scenario", "parse_spec", "rank_drivers", "run_chunk",
            "run_sweep", "sample_index_rng", "sample_models", "sample_values"]

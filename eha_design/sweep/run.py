@@ -27,7 +27,9 @@ any number of workers (``tests/test_sweep.py`` checks it).
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -336,9 +338,66 @@ def local_cluster(n_workers: int | None = None):
     nw = _default_workers() if n_workers is None else n_workers
     if isinstance(nw, bool) or not isinstance(nw, int) or nw < 1:
         raise ParameterError(f"n_workers must be >= 1 (a whole number); received {n_workers!r}")
-    with dask.config.set(CLUSTER_CONFIG):  # the nannies hand it to their worker processes
-        return LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
-                            dashboard_address=":0")  # any free port: shared hosts
+    saved = dict(os.environ)
+    try:
+        with dask.config.set(CLUSTER_CONFIG):  # the nannies hand it to their worker processes
+            return LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
+                                dashboard_address=":0")  # any free port: shared hosts
+    finally:
+        _restore_environment(saved)
+
+
+def _restore_environment(saved: dict[str, str]) -> None:
+    """Put ``os.environ`` back as ``saved``. A ``distributed`` nanny writes its
+    ``pre-spawn-environ`` (``OMP_NUM_THREADS=1``, ``MALLOC_TRIM_THRESHOLD_``,
+    ``PYTHONHASHSEED``, ...) into this process's environment before it spawns its worker, and
+    leaves it there: every process this one starts later would run with one BLAS thread. The
+    worker processes have inherited it by the time ``LocalCluster`` returns; a nanny that
+    restarts its worker applies its own copy again, not ``os.environ``."""
+    for k in set(os.environ) - set(saved):
+        del os.environ[k]
+    for k, v in saved.items():
+        if os.environ.get(k) != v:
+            os.environ[k] = v
+
+
+def _stop_heartbeat(dask_worker) -> bool:
+    """Stop this worker's heartbeat to the scheduler; True if it had one running."""
+    pc = dask_worker.periodic_callbacks.get("heartbeat")
+    running = pc is not None and pc.is_running()
+    if pc is not None:
+        pc.stop()
+    return running
+
+
+def stop_heartbeats(client) -> None:
+    """Stop the heartbeat of every worker of ``client``'s cluster before closing that cluster.
+
+    Only for a cluster this process started and is about to close (the workers of a scheduler
+    given by address must keep theirs). A ``distributed`` worker stops its periodic heartbeat
+    late in its own ``close``. A heartbeat that starts in that window connects to a scheduler
+    that is already terminating, is cancelled when the worker's connection pool closes, and is
+    logged as an ERROR with a 40-line traceback on stderr ("Failed to communicate with
+    scheduler during heartbeat"). Seen once on CI in the sweep of ``test_no_compiler.py``
+    (1 in the runs on record; not reproduced in 18 repeats here). Stopped first, while the
+    scheduler still answers, no heartbeat can start in that window. Best effort: a worker that
+    is already gone is not an error at this point (every result has arrived or the sweep has
+    already raised), so a failure to reach one is ignored and the close goes on."""
+    with contextlib.suppress(Exception):  # closing goes on; the sweep's outcome is decided
+        client.run(_stop_heartbeat)
+
+
+def close_cluster(client) -> None:
+    """Close ``client`` and the cluster it was started on (``Client(local_cluster(...))``),
+    quietly: the workers' heartbeats are stopped first (:func:`stop_heartbeats`), then the
+    client, then the cluster. Use it for a :func:`local_cluster` of your own; a client of a
+    scheduler given by address is closed with ``client.close()`` alone."""
+    cluster = getattr(client, "cluster", None)
+    if cluster is not None:
+        stop_heartbeats(client)
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
@@ -410,10 +469,10 @@ def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
                 fut.release()
     finally:
         if own is not None:
-            cluster = getattr(own, "cluster", None)
-            own.close()
-            if cluster is not None and not scheduler:
-                cluster.close()
+            if scheduler:
+                own.close()  # the cluster is not ours: it keeps running
+            else:
+                close_cluster(own)
     columns = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     return SweepResult(spec, columns, time.perf_counter() - t0, workers,
                        [p for p in spec.grid_points])
