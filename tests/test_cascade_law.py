@@ -254,8 +254,13 @@ def test_noise_levels_follow_the_model(model):
 
 def test_limits_inside_the_law(model, design):
     """Whatever the estimate, the command respects the speed limit, and when the current
-    interval at the sample is feasible the current reference it implies is within the limit."""
+    interval of the first sample is feasible the *mean* current reference it implies over that
+    sample (trapezoid of both ends, each from the cascade model's own one-sample ZOH, not from
+    the law's prediction rows) is within the limit; the start alone may exceed it (the drive
+    clips it for a moment), and does in some of these draws."""
     cm = cascade_model(model, design)
+    assert design.cascade.residual_damping == 0  # X[k+1] = Phi X + gamma0 + Gamma u exactly
+    F, G = cm.augmented()
     data = cascade_data(model, design, "dvsmc")
     kb = design.cascade
     g = design.dvsmc
@@ -263,7 +268,9 @@ def test_limits_inside_the_law(model, design):
     kps = design.speed_loop.kp
     w_lim, i_lim = 800.0, 10.0
     rng = np.random.default_rng(5)
-    for _ in range(50):
+    w, iw, dk = KALMAN_IDX["omega"], KALMAN_IDX["speed_integral"], KALMAN_IDX["command_offset"]
+    checked = start_above = 0
+    for _ in range(200):
         xp = rng.normal(size=NK) * np.array([0.02, 0.1, 2e6, 200, 5, 5, 50, 0.02, 0.1, 3e3,
                                               1e-7, 30])
         ref = [rng.uniform(0, 0.1), 0, 0, 0]
@@ -272,11 +279,42 @@ def test_limits_inside_the_law(model, design):
                      kb.move_weight, [w_lim, i_lim], kps, 1e300, design.current_loop.kp)
         u, xh = float(u), np.asarray(xh).ravel()
         assert abs(u) <= w_lim * (1 + 1e-12)
-        d = xh[KALMAN_IDX["command_offset"]]  # the drive receives u + d
-        i_ref = kps * (u + d - xh[3]) + xh[5]
-        centre = xh[3] - d - xh[5] / kps
-        if abs(centre) <= w_lim + i_lim / kps:  # the interval at j = 0 meets the speed limit
-            assert abs(i_ref) <= i_lim * (1 + 1e-9)
+
+        def mean_i_ref(u, xh=xh):  # the drive receives u + d, held over the sample
+            x1 = (F @ np.append(xh, 1.0) + G * u)[:NK]
+            ends = [kps * (u + x[dk] - x[w]) + x[iw] for x in (xh, x1)]
+            return 0.5 * (ends[0] + ends[1]), ends[0]
+
+        (a, start), b = mean_i_ref(0.0), mean_i_ref(1.0)[0] - mean_i_ref(0.0)[0]
+        lo, hi = sorted(((-i_lim - a) / b, (i_lim - a) / b))
+        if lo <= w_lim and hi >= -w_lim:  # the first sample's interval meets the speed limit
+            mean, start = mean_i_ref(u)
+            assert abs(mean) <= i_lim * (1 + 1e-9), (mean, start)
+            checked += 1
+            start_above += abs(start) > i_lim * (1 + 1e-6)
+    assert checked >= 20 and start_above >= 1, (checked, start_above)
+
+
+def test_the_current_bound_costs_no_load_rejection_the_linear_loop_predicts(model, design):
+    """wang2021 with twice its leakage, holding mid-stroke, +3 kN: the one shipped case where
+    the current bound is active on a load step. Bounding the first sample's *peak* current
+    reference (its start) capped each speed step and held the motor at about half its current
+    while it caught up: 3.18 mm against 2.88 mm on the linear loop (10 % more). With the bound
+    on the sample's mean the nonlinear run is within 3 % of the linear prediction (measured
+    1.6 %: the drive still clips the start of a sample for a moment; on the nominal plant,
+    where no bound is active, the two agree to 0.01 %)."""
+    from eha_design.sim.references import Step
+    from eha_design.sim.run import simulate
+
+    plant = model.with_values({"cylinder.leakage": 2 * model.value("cylinder.leakage")},
+                              name="wang2021 leakage x2")
+    x0, dF, Ts = 0.5 * model.cylinder.stroke, 0.6 * model.load.force, design.sample_time
+    r = simulate(plant, "dvsmc", x0, 1.5, design, x0=x0, controller_model=model,
+                 load=Step(plant.load.force + dF, 0.5, plant.load.force))
+    nonlinear = float(np.abs(r.x - x0)[int(round(0.5 / Ts)):].max())
+    linear = dF * loop_analysis(plant, model, design).load_deviation
+    assert r.i.max() < model.motor.current_limit  # the current itself never reaches it
+    assert linear <= nonlinear <= 1.03 * linear, (nonlinear, linear)
 
 
 def test_data_layout_is_contiguous():

@@ -36,13 +36,21 @@ peak, :func:`eha_design.tuning.defaults.default_cascade_gains`).
 **Limits inside the law.** The drive limits enter as bounds on ``u`` (:mod:`eha_design.sim.graph`
 builds them): ``|u| <= speed limit`` and, because the speed-loop current reference
 ``i_ref = kp_w (u - omega) + I_w`` is affine in ``u`` at every predicted sample,
-``|i_ref[k+j]| <= current limit`` gives an interval for ``u`` at each ``j = 0..N``. With one
+``|i_ref[k+j]| <= current limit`` gives an interval for ``u`` at each ``j = 1..N``; the same
+for the current loop's voltage. Over the first sample the bound is on the *mean* reference,
+the trapezoid ``(i_ref[k] + i_ref[k+1]) / 2``, not on ``i_ref[k]``: a new command enters as a
+step, so ``i_ref`` peaks at the sample's start and falls as the motor follows within the
+sample. Bounding that peak capped the speed step at ``(I_max - I_w) / kp_w`` and left the
+motor at about half its current while it caught up with a load step (wang2021 with twice its
+leakage, 3 kN step while holding: ``i_ref`` at the limit at every sample start for 35 ms,
+the current at 15-17 A; the mean bound keeps the drive at its limit for a moment at the
+sample's start and brings the deviation from 3.18 to 2.93 mm, docs/controllers.md). With one
 decision variable the small QP "least squares subject to these bounds" is solved exactly by
 clipping the unconstrained minimiser to the intersection of the intervals; an interval that
 would make the intersection empty (the limit cannot be met within the horizon, e.g. a load
 beyond the rating) is dropped, later samples first, so the command stays one the drive can
-follow now. This is why the limits do not make the law a relay: it never asks for a current
-the drive would clip.
+follow now. This is why the limits do not make the law a relay: it never asks for a mean
+current the drive would clip.
 
 Units (SI): positions m, velocities m/s, accelerations m/s^2, u rad/s, sigma m/s^2, epsilon
 m/s^3, phi m/s^2, omega_n rad/s, delta 1/m^2, Ts s.
@@ -277,10 +285,11 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
        (current [A], ``i_ref = kp_speed (u + d - omega) + I_w`` with ``d`` the estimated
        command offset) and ``|U[k+j]| <= voltage_limit``
        (the current loop's voltage [V], ``U = kp_current (i_ref - i) + I_i``: the speed the bus
-       can sustain under load, often well below ``U_bus / Ke``) for j = 0..horizon,
-       intersected in order and an interval dropped if it would empty the intersection; the
-       command is the least-squares one clipped to the result (the exact solution of the
-       one-variable QP).
+       can sustain under load, often well below ``U_bus / Ke``) for j = 1..horizon, and for
+       the first sample on the mean of its two ends (``(i_ref[k] + i_ref[k+1]) / 2``, the
+       same for ``U``: the module docstring says why), intersected in order and an interval
+       dropped if it would empty the intersection; the command is the least-squares one
+       clipped to the result (the exact solution of the one-variable QP).
 
     ``ref`` = [xd, xd', xd'', xd'''] [m, m/s, m/s^2, m/s^3] at the sample; ``y`` [m, rad/s, A];
     ``data`` :func:`data_layout`; ``gains`` as :data:`eha_design.laws.GAINS` for the surface.
@@ -339,7 +348,9 @@ def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
     # 3. the drive limits as bounds on u: |a + b u| <= limit at each predicted sample
     lo, hi = -lim[0], lim[0]
     big = 1e300
-    rows = [(z0, ca.SX.zeros(len(PREDICTED), 1))] + list(zip(fj, hj, strict=True))
+    # the first sample's mean (trapezoid of its two ends: the new command enters as a step,
+    # so its start is the peak), then the predicted samples 1..N
+    rows = [((z0 + fj[0]) / 2, hj[0] / 2)] + list(zip(fj, hj, strict=True))
     w, iw = PREDICTED.index("omega"), PREDICTED.index("speed_integral")
     ic, ii = PREDICTED.index("i"), PREDICTED.index("current_integral")
     d = xh[KALMAN_IDX["command_offset"]]  # the drive receives u + d (held over the horizon)
