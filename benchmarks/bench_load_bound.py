@@ -1,0 +1,229 @@
+"""How well could the actuator itself hold position on a load step? A trajectory that shows it.
+
+The question behind a load-step goal: is a peak deviation of X mm beyond the actuator, or only
+beyond the controller? This script answers the first half with a feasible trajectory. It
+optimises the motor *voltage* directly (no speed or current loop, no sampling, no estimation:
+the step is known the instant it happens) on the plant (the 5-state model, SI units) held at
+rest at ``--hold`` of the stroke under its load, which steps by ``--step`` of the model's load
+at t = 0. Constraints: ``|U| <= motor.bus_voltage``, ``|i| <= motor.current_limit`` at every
+node, and at the end the plant holds the same position under the new load (its equilibrium),
+so the trajectory cannot buy a smaller peak by drifting away afterwards. Objective: the peak
+``|x - x_hold|`` over the nodes. Direct multiple shooting, RK4, solved by IPOPT.
+
+What the number means: IPOPT returns a local optimum of a nonconvex problem, so the printed
+``best_mm`` is *achievable* (a feasible trajectory of the plant within its ratings), not a
+proven lower bound. A controller that deviates more than ``best_mm`` is limited by what it
+knows and how it acts (sampling, inner loops, estimation), not by the motor's ratings.
+
+Beside it, the default DV-SMC and PID of ``design_for(model)`` on the same plant and step
+(controller model: the model; the plant may differ, ``--plant``), as in
+``bench_robustness.py``. Their recovery time (to 5 % of their peak) sets the horizon of the
+optimisation, so the trajectory has no more time to recover than the controllers took; the
+node spacing is the smaller of a tenth of the controller sample and the fastest plant time
+constant (hydraulic mode, electrical ``L/R``; RK4 at ``h omega <= 1``). The printed ``best_mm``
+is the optimised voltages replayed by a second integrator (SciPy's Radau at rtol 1e-10, each
+voltage held over its interval), so the RK4 of the optimisation does not flatter it; the
+replay's current must stay within 0.1 % of the limit between the nodes too (the nodes' bound is
+tightened until it does).
+
+    python benchmarks/bench_load_bound.py [MODEL] [--plant cylinder.leakage=2] [--step 0.6]
+        [--hold 0.5] [--nodes-max 4000] [--dt SECONDS]
+
+The last line::
+
+    model=NAME plant=SPEC step_N=X best_mm=X dvsmc_mm=X pid_mm=X dvsmc_vs_best=X
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import casadi as ca
+import numpy as np
+from bench_cascade_grid import scaled_plant
+
+from eha_design.model.derived import derived_quantities
+from eha_design.model.numeric import equilibrium, parameter_vector
+from eha_design.model.params import load_model
+from eha_design.model.plant import plant_function
+from eha_design.sim.references import Step
+from eha_design.sim.run import simulate
+from eha_design.tuning.resolve import design_for
+
+#: How far the replayed current may exceed the limit between the nodes [-]: 0.1 %, the size of
+#: a current sensor's calibration error, small against the 0.4-1 % the held voltages overshoot
+#: by with the bound at the nodes only (measured on the shipped models).
+CURRENT_TOLERANCE = 1e-3
+
+
+def controller_run(plant, model, design, controller: str, x_hold: float, f0: float, f1: float,
+                   duration: float):
+    """Peak deviation [m] and recovery time [s] (last sample above 5 % of the peak) of
+    ``controller`` holding ``x_hold`` when the load steps from ``f0`` to ``f1`` [N] at 0.5 s."""
+    r = simulate(plant, controller, x_hold, 0.5 + duration, design, x0=x_hold,
+                 load=Step(f1, 0.5, f0), controller_model=model, on_divergence="return")
+    k0 = int(round(0.5 / design.sample_time))
+    dev = np.abs(r.x - x_hold)[k0:]
+    above = np.flatnonzero(dev > 0.05 * dev.max())
+    guess = (r.time[k0:] - 0.5, np.asarray(r.states)[k0:], np.asarray(r.outputs["voltage"])[k0:])
+    return (float(dev.max()), float((above[-1] + 1) * design.sample_time if above.size else 0.0),
+            guess)
+
+
+def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, h: float,
+                    guess=None, current_factor: float = 1.0):
+    """The voltage trajectory minimising the peak deviation (module docstring): ``(peak [m],
+    nodes, solver status, time of the peak [s], peak |i| [A])``. ``guess``: ``(t, states,
+    voltage)`` of a closed-loop run to start from (interpolated onto the nodes), or the ``z``
+    of an earlier solve; ``current_factor``: the nodes' current bound as a fraction of the
+    limit (the current overshoots it a little between the nodes)."""
+    n = max(2, int(math.ceil(horizon / h)))
+    h = horizon / n
+    f, p = plant_function(), parameter_vector(plant)
+    start, end = equilibrium(plant, x_hold, f0), equilibrium(plant, x_hold, f1)
+    ff = float(start.F_f)
+    i_max, u_bus = plant.motor.current_limit, plant.motor.bus_voltage
+    xs, us = ca.SX.sym("x", 5), ca.SX.sym("u")
+
+    def rate(x):
+        return f(x, us, p, f1, ff, 0)[0]
+
+    k1 = rate(xs)
+    k2 = rate(xs + h / 2 * k1)
+    k3 = rate(xs + h / 2 * k2)
+    k4 = rate(xs + h * k3)
+    step = ca.Function("rk4", [xs, us], [xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)]).map(n)
+    # scaled unknowns: states by their natural size, voltage by the bus, the peak by the stroke
+    stroke = plant.cylinder.stroke
+    # [m, m/s (a stroke in 0.1 s), Pa, rad/s, A]
+    sx = np.array([stroke, 10.0 * stroke, max(abs(float(end.x[2])), 1e5),
+                   max(abs(float(end.x[3])), 10.0), i_max])
+    Xn, Un, sn = ca.MX.sym("X", 5, n + 1), ca.MX.sym("U", 1, n), ca.MX.sym("s")
+    X = ca.diag(sx) @ Xn
+    gaps = ca.vec((X[:, 1:] - step(X[:, :n], u_bus * Un)) / np.tile(sx, (n, 1)).T)
+    dev = (X[0, :] - x_hold) / stroke
+    g = ca.vertcat(Xn[:, 0] - np.asarray(start.x, float) / sx, gaps,
+                   (Xn[:, n] - np.asarray(end.x, float) / sx),
+                   ca.vec(sn - dev), ca.vec(sn + dev))
+    n_eq = 5 + 5 * n + 5
+    lbg = np.r_[np.zeros(n_eq), np.zeros(2 * (n + 1))]
+    ubg = np.r_[np.zeros(n_eq), np.full(2 * (n + 1), np.inf)]
+    c = current_factor
+    lbx = np.r_[np.tile([-np.inf] * 4 + [-c], n + 1), -np.ones(n), 0.0]
+    ubx = np.r_[np.tile([np.inf] * 4 + [c], n + 1), np.ones(n), np.inf]
+    w = ca.vertcat(ca.vec(Xn), ca.vec(Un), sn)
+    solver = ca.nlpsol("bound", "ipopt", {"x": w, "f": sn, "g": g},
+                       {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                        "ipopt.max_iter": 1000, "ipopt.tol": 1e-9,
+                        "ipopt.mu_strategy": "adaptive"})
+    if isinstance(guess, np.ndarray):  # an earlier solve of this problem
+        x_init, u_init, s_init = guess[:5 * (n + 1)], guess[5 * (n + 1):-1], guess[-1]
+        x_init = x_init.copy()
+        x_init[4::5] = np.clip(x_init[4::5], -c, c)
+    elif guess is None:
+        x_init = np.tile(np.asarray(start.x, float) / sx, n + 1)
+        u_init = np.full(n, float(end.U) / u_bus)
+        s_init = 0.01
+    else:  # the controller's run: feasible in the dynamics up to its sampling, a good start
+        t, states, volts = guess
+        tn = np.arange(n + 1) * h
+        xi = np.stack([np.interp(tn, t, states[:, j]) for j in range(5)], axis=1)
+        xi[:, 4] = np.clip(xi[:, 4], -i_max, i_max)
+        x_init = (xi / sx).ravel()
+        u_init = np.clip(np.interp(tn[:-1], t, volts) / u_bus, -1.0, 1.0)
+        s_init = 1.01 * float(np.max(np.abs(xi[:, 0] - x_hold))) / stroke
+    sol = solver(x0=np.r_[x_init, u_init, s_init], lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    status = solver.stats()["return_status"]
+    z = np.asarray(sol["x"]).ravel()
+    traj = z[:5 * (n + 1)].reshape(n + 1, 5) * sx
+    volts = z[5 * (n + 1):5 * (n + 1) + n] * u_bus
+    k = int(np.argmax(np.abs(traj[:, 0] - x_hold)))
+    return (float(z[-1] * stroke), n, status, k * h, float(np.abs(traj[:, 4]).max()),
+            replay(plant, np.asarray(start.x, float), volts, h, f1, ff, x_hold), z)
+
+
+def replay(plant, x_start, volts, h: float, f1: float, ff: float, x_hold: float):
+    """The optimised voltages, each held over its interval, integrated by SciPy's Radau at
+    rtol 1e-10 (a second integrator, not the optimiser's RK4): ``(peak |x - x_hold| [m], peak
+    |i| [A])`` over 20 points per interval."""
+    from scipy.integrate import solve_ivp
+
+    from eha_design.model.plant import rhs_numeric
+
+    x, peak, i_peak = np.asarray(x_start, float), 0.0, 0.0
+    scale = np.abs(x) + np.array([1e-6, 1e-6, 1.0, 1e-3, 1e-4])
+    for u in volts:
+        sol = solve_ivp(rhs_numeric, (0.0, h), x, method="Radau", rtol=1e-10,
+                        atol=1e-10 * scale, args=(float(u), plant, f1, ff),
+                        t_eval=np.linspace(0.0, h, 21))
+        if not sol.success:
+            raise RuntimeError(f"replay: {sol.message}")
+        peak = max(peak, float(np.max(np.abs(sol.y[0] - x_hold))))
+        i_peak = max(i_peak, float(np.max(np.abs(sol.y[4]))))
+        x = sol.y[:, -1]
+    return peak, i_peak
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("model", nargs="?", default="wang2021")
+    ap.add_argument("--plant", default="", metavar="KEY=FACTOR[,...]",
+                    help="the plant's parameter factors (the controllers keep the model)")
+    ap.add_argument("--step", type=float, default=0.6,
+                    help="load step as a fraction of the model's load [-] (default 0.6)")
+    ap.add_argument("--hold", type=float, default=0.5,
+                    help="held position as a fraction of the stroke [-] (default 0.5)")
+    ap.add_argument("--nodes-max", type=int, default=4000,
+                    help="at most this many shooting intervals (default 4000)")
+    ap.add_argument("--dt", type=float, default=None,
+                    help="node spacing [s] (default: from the sample and the plant's time "
+                         "scales, module docstring); halve it to see the result converge")
+    a = ap.parse_args(argv)
+    model = load_model(a.model)
+    plant = scaled_plant(model, a.plant)
+    design = design_for(model)
+    x_hold = a.hold * model.cylinder.stroke
+    f0 = plant.load.force
+    f1 = f0 + a.step * model.load.force
+    t0 = time.perf_counter()
+    runs = {c: controller_run(plant, model, design, c, x_hold, f0, f1, 1.0)
+            for c in ("dvsmc", "pid")}
+    horizon = max(runs["dvsmc"][1], 10 * design.sample_time)
+    dq = derived_quantities(plant)
+    fast = [1.0 / dq.hydraulic_natural_frequency_rad_s,
+            plant.motor.inductance / plant.motor.resistance]
+    h = a.dt or max(min(design.sample_time / 10.0, min(t for t in fast if t > 0)),
+                    horizon / a.nodes_max)
+    guess, factor, i_lim = runs["dvsmc"][2], 1.0, plant.motor.current_limit
+    for _ in range(4):  # shrink the nodes' current bound until the replay keeps the limit
+        best, n, status, t_peak, i_peak, (rep, rep_i), guess = best_trajectory(
+            plant, x_hold, f0, f1, horizon, h, guess, factor)
+        if rep_i <= i_lim * (1 + CURRENT_TOLERANCE):
+            break
+        factor *= i_lim / rep_i * (1 - CURRENT_TOLERANCE)
+    wall = time.perf_counter() - t0
+    print(f"# {model.name}{'; plant: ' + a.plant if a.plant else ''}: hold {x_hold:g} m, load "
+          f"{f0:g} -> {f1:g} N at t = 0; horizon {horizon:g} s (the DV-SMC's recovery), "
+          f"{n} intervals of {horizon / n * 1e3:.3g} ms, node current bound {factor:.4g} of the "
+          f"limit; IPOPT: {status}; wall {wall:.1f} s")
+    print(f"voltage-driven, step known at once: peak {best * 1e3:.4g} mm at {t_peak * 1e3:.3g} ms,"
+          f" |i| up to {i_peak:.3g} A of {plant.motor.current_limit:g}; the same voltages "
+          f"integrated by Radau: peak {rep * 1e3:.4g} mm, |i| up to {rep_i:.4g} A")
+    for c, (peak, rec, _) in runs.items():
+        print(f"{c:>5}: peak {peak * 1e3:.4g} mm, recovered (5 % of peak) in {rec:.3g} s")
+    # the number reported is the replay's (the second integrator), if the current stayed
+    # within CURRENT_TOLERANCE of the limit between the nodes too
+    ok = (status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+          and rep_i <= i_lim * (1 + CURRENT_TOLERANCE))
+    best = rep
+    print(f"model={model.name} plant={a.plant or 'nominal'} step_N={f1 - f0:g} "
+          f"best_mm={best * 1e3 if ok else math.nan:.4g} dvsmc_mm={runs['dvsmc'][0] * 1e3:.4g} "
+          f"pid_mm={runs['pid'][0] * 1e3:.4g} "
+          f"dvsmc_vs_best={runs['dvsmc'][0] / best if ok else math.nan:.3g}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
