@@ -15,7 +15,17 @@ What the number means: IPOPT returns a local optimum of a nonconvex problem, so 
 proven lower bound. A controller that deviates more than ``best_mm`` is limited by what it
 knows and how it acts (sampling, inner loops, estimation), not by the motor's ratings.
 
-Beside it, the default DV-SMC and PID of ``design_for(model)`` on the same plant and step
+Second, closer to what a controller can do (``--held``, on by default): the best *held speed
+commands* found, one per controller sample ``Ts`` and within the speed limit, fed through the
+design's own speed and current PI loops with their limits (``eha_design.model.drive``, the
+equations the simulator integrates, RK4 at ``substeps_for``), the step known exactly from
+sample ``L`` after it on (``L = 1``: the first sample after the step; before ``L`` the
+commands are the DV-SMC's own, which has not seen the step yet). Found by SciPy's differential
+evolution then Powell over the first commands, the rest the DV-SMC's; again achievable, not a
+bound. The replay of the DV-SMC's own commands through the same equations is printed as a
+check against its closed-loop run.
+
+Beside them, the default DV-SMC and PID of ``design_for(model)`` on the same plant and step
 (controller model: the model; the plant may differ, ``--plant``), as in
 ``bench_robustness.py``. Their recovery time (to 5 % of their peak) sets the horizon of the
 optimisation, so the trajectory has no more time to recover than the controllers took; the
@@ -27,11 +37,12 @@ replay's current must stay within 0.1 % of the limit between the nodes too (the 
 tightened until it does).
 
     python benchmarks/bench_load_bound.py [MODEL] [--plant cylinder.leakage=2] [--step 0.6]
-        [--hold 0.5] [--nodes-max 4000] [--dt SECONDS]
+        [--hold 0.5] [--nodes-max 4000] [--dt SECONDS] [--no-held] [--seed 1]
 
 The last line::
 
-    model=NAME plant=SPEC step_N=X best_mm=X dvsmc_mm=X pid_mm=X dvsmc_vs_best=X
+    model=NAME plant=SPEC step_N=X best_mm=X held_from1_mm=X held_from2_mm=X dvsmc_mm=X
+        pid_mm=X dvsmc_vs_best=X
 """
 
 from __future__ import annotations
@@ -67,7 +78,8 @@ def controller_run(plant, model, design, controller: str, x_hold: float, f0: flo
     k0 = int(round(0.5 / design.sample_time))
     dev = np.abs(r.x - x_hold)[k0:]
     above = np.flatnonzero(dev > 0.05 * dev.max())
-    guess = (r.time[k0:] - 0.5, np.asarray(r.states)[k0:], np.asarray(r.outputs["voltage"])[k0:])
+    guess = (r.time[k0:] - 0.5, np.asarray(r.states)[k0:], np.asarray(r.outputs["voltage"])[k0:],
+             np.asarray(r.outputs["u_star"])[k0:])
     return (float(dev.max()), float((above[-1] + 1) * design.sample_time if above.size else 0.0),
             guess)
 
@@ -127,7 +139,7 @@ def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, 
         u_init = np.full(n, float(end.U) / u_bus)
         s_init = 0.01
     else:  # the controller's run: feasible in the dynamics up to its sampling, a good start
-        t, states, volts = guess
+        t, states, volts = guess[:3]
         tn = np.arange(n + 1) * h
         xi = np.stack([np.interp(tn, t, states[:, j]) for j in range(5)], axis=1)
         xi[:, 4] = np.clip(xi[:, 4], -i_max, i_max)
@@ -166,6 +178,62 @@ def replay(plant, x_start, volts, h: float, f1: float, ff: float, x_hold: float)
     return peak, i_peak
 
 
+def held_commands(plant, design, x_hold: float, f0: float, f1: float, u_law: np.ndarray,
+                  first: int, n_free: int, seed: int):
+    """Best held speed commands found (module docstring) with the step known from sample
+    ``first`` on: ``(peak [m], peak of the DV-SMC's own commands replayed [m])``. ``u_law``:
+    the DV-SMC's commands [rad/s] from the step's sample on; commands ``first ..
+    first + n_free - 1`` are free within the speed limit ``U_bus / Ke``, the others are
+    ``u_law``'s."""
+    from scipy.optimize import differential_evolution, minimize
+
+    from eha_design.model.drive import drive_signals, integral_rates
+    from eha_design.sim.run import substeps_for
+
+    ts, m = design.sample_time, substeps_for(plant, design)
+    h = ts / m
+    f, p = plant_function(), parameter_vector(plant)
+    start = equilibrium(plant, x_hold, f0)
+    ff = float(start.F_f)
+    mo, sl, cl = plant.motor, design.speed_loop, design.current_loop
+    c, u = ca.SX.sym("c", 7), ca.SX.sym("u")
+    sig = drive_signals(u, c[3], c[4], c[5], c[6], sl.kp, cl.kp, mo.current_limit,
+                        mo.bus_voltage)
+    rate = ca.Function("rate", [c, u], [ca.vertcat(
+        f(c[:5], sig["U"], p, f1, ff, 0)[0], *integral_rates(sig, sl.ki, sl.kp, cl.ki, cl.kp))])
+    cc, xs = c, []
+    for _ in range(m):
+        k1 = rate(cc, u)
+        k2 = rate(cc + h / 2 * k1, u)
+        k3 = rate(cc + h / 2 * k2, u)
+        k4 = rate(cc + h * k3, u)
+        cc = cc + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xs.append(cc[0])
+    # the whole run of len(u_law) samples as one CasADi function: its peak |x - x_hold| [m]
+    us = ca.SX.sym("us", len(u_law))
+    ck, peak = ca.DM(np.r_[np.asarray(start.x, float), float(start.x[4]), float(start.U)]), 0
+    one = ca.Function("one", [c, u], [cc, ca.mmax(ca.fabs(ca.vertcat(*xs) - x_hold))])
+    ck = ca.SX(ck)
+    for k in range(len(u_law)):
+        ck, pk = one(ck, us[k])
+        peak = ca.fmax(peak, pk)
+    run = ca.Function("run", [us], [peak])
+    w_lim = mo.bus_voltage / mo.back_emf_constant
+    lo, hi = first, min(first + n_free, len(u_law))
+
+    def peak_of(v):
+        full = u_law.copy()
+        full[lo:hi] = np.clip(v, -w_lim, w_lim)
+        return float(run(full))
+
+    x0 = np.clip(u_law[lo:hi], -0.999 * w_lim, 0.999 * w_lim)
+    de = differential_evolution(peak_of, [(-w_lim, w_lim)] * (hi - lo), seed=seed, maxiter=150,
+                                popsize=15, tol=1e-7, polish=False, x0=x0)
+    best = minimize(peak_of, de.x, method="Powell",
+                    options={"maxfev": 5000, "xtol": 1e-3 * w_lim, "ftol": 1e-7})
+    return min(best.fun, de.fun), float(run(u_law))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("model", nargs="?", default="wang2021")
@@ -180,6 +248,9 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=None,
                     help="node spacing [s] (default: from the sample and the plant's time "
                          "scales, module docstring); halve it to see the result converge")
+    ap.add_argument("--no-held", action="store_true",
+                    help="skip the held-command search (the slower half)")
+    ap.add_argument("--seed", type=int, default=1, help="differential evolution's seed")
     a = ap.parse_args(argv)
     model = load_model(a.model)
     plant = scaled_plant(model, a.plant)
@@ -203,6 +274,15 @@ def main(argv=None) -> int:
         if rep_i <= i_lim * (1 + CURRENT_TOLERANCE):
             break
         factor *= i_lim / rep_i * (1 - CURRENT_TOLERANCE)
+    held = {}
+    if not a.no_held:
+        u_law = np.asarray(runs["dvsmc"][2][3], float)
+        n = int(round(horizon / design.sample_time))
+        t_peak_law = int(np.argmax(np.abs(runs["dvsmc"][2][1][:, 0] - x_hold)))
+        n_free = max(4, min(12, t_peak_law + 2))  # the commands up to just past the peak
+        for first in (1, 2):
+            held[first] = held_commands(plant, design, x_hold, f0, f1, u_law[:n + 1], first,
+                                        n_free, a.seed)
     wall = time.perf_counter() - t0
     print(f"# {model.name}{'; plant: ' + a.plant if a.plant else ''}: hold {x_hold:g} m, load "
           f"{f0:g} -> {f1:g} N at t = 0; horizon {horizon:g} s (the DV-SMC's recovery), "
@@ -211,6 +291,10 @@ def main(argv=None) -> int:
     print(f"voltage-driven, step known at once: peak {best * 1e3:.4g} mm at {t_peak * 1e3:.3g} ms,"
           f" |i| up to {i_peak:.3g} A of {plant.motor.current_limit:g}; the same voltages "
           f"integrated by Radau: peak {rep * 1e3:.4g} mm, |i| up to {rep_i:.4g} A")
+    for first, (peak, law) in held.items():
+        print(f"held speed commands through the design's inner loops, step known from sample "
+              f"{first}: peak {peak * 1e3:.4g} mm (the DV-SMC's own commands replayed: "
+              f"{law * 1e3:.4g} mm)")
     for c, (peak, rec, _) in runs.items():
         print(f"{c:>5}: peak {peak * 1e3:.4g} mm, recovered (5 % of peak) in {rec:.3g} s")
     # the number reported is the replay's (the second integrator), if the current stayed
@@ -219,7 +303,9 @@ def main(argv=None) -> int:
           and rep_i <= i_lim * (1 + CURRENT_TOLERANCE))
     best = rep
     print(f"model={model.name} plant={a.plant or 'nominal'} step_N={f1 - f0:g} "
-          f"best_mm={best * 1e3 if ok else math.nan:.4g} dvsmc_mm={runs['dvsmc'][0] * 1e3:.4g} "
+          f"best_mm={best * 1e3 if ok else math.nan:.4g} "
+          + "".join(f"held_from{k}_mm={held[k][0] * 1e3:.4g} " for k in held)
+          + f"dvsmc_mm={runs['dvsmc'][0] * 1e3:.4g} "
           f"pid_mm={runs['pid'][0] * 1e3:.4g} "
           f"dvsmc_vs_best={runs['dvsmc'][0] / best if ok else math.nan:.3g}")
     return 0 if ok else 1
