@@ -295,7 +295,8 @@ def plot_step_comparison(
             box = tuple(float(v) for v in zoom)
             if len(box) != 4:
                 raise ParameterError(f"zoom must be True or (t0, t1, y0, y1); received {zoom!r}")
-        inset = ax.inset_axes([0.33, 0.45 if down else 0.08, 0.42, 0.47])
+        # between the rise (left) and the legend (right corner): [x0, y0, width, height]
+        inset = ax.inset_axes([0.27, 0.45 if down else 0.08, 0.42, 0.47])
         _draw_steps(inset, runs, info, band)
         inset.set_xlim(box[0], box[1])
         inset.set_ylim(box[2], box[3])
