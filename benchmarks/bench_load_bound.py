@@ -69,6 +69,15 @@ from eha_design.tuning.resolve import design_for
 CURRENT_TOLERANCE = 1e-3
 
 
+def rk4_step(rate, x, h: float):
+    """One classical RK4 step of ``x' = rate(x)`` over ``h`` [s]."""
+    k1 = rate(x)
+    k2 = rate(x + h / 2 * k1)
+    k3 = rate(x + h / 2 * k2)
+    k4 = rate(x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 def controller_run(plant, model, design, controller: str, x_hold: float, f0: float, f1: float,
                    duration: float):
     """Peak deviation [m] and recovery time [s] (last sample above 5 % of the peak) of
@@ -102,11 +111,7 @@ def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, 
     def rate(x):
         return f(x, us, p, f1, ff, 0)[0]
 
-    k1 = rate(xs)
-    k2 = rate(xs + h / 2 * k1)
-    k3 = rate(xs + h / 2 * k2)
-    k4 = rate(xs + h * k3)
-    step = ca.Function("rk4", [xs, us], [xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)]).map(n)
+    step = ca.Function("rk4", [xs, us], [rk4_step(rate, xs, h)]).map(n)
     # scaled unknowns: states by their natural size, voltage by the bus, the peak by the stroke
     stroke = plant.cylinder.stroke
     # [m, m/s (a stroke in 0.1 s), Pa, rad/s, A]
@@ -203,17 +208,14 @@ def held_commands(plant, design, x_hold: float, f0: float, f1: float, u_law: np.
         f(c[:5], sig["U"], p, f1, ff, 0)[0], *integral_rates(sig, sl.ki, sl.kp, cl.ki, cl.kp))])
     cc, xs = c, []
     for _ in range(m):
-        k1 = rate(cc, u)
-        k2 = rate(cc + h / 2 * k1, u)
-        k3 = rate(cc + h / 2 * k2, u)
-        k4 = rate(cc + h * k3, u)
-        cc = cc + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        cc = rk4_step(lambda z: rate(z, u), cc, h)
         xs.append(cc[0])
     # the whole run of len(u_law) samples as one CasADi function: its peak |x - x_hold| [m]
     us = ca.SX.sym("us", len(u_law))
-    ck, peak = ca.DM(np.r_[np.asarray(start.x, float), float(start.x[4]), float(start.U)]), 0
+    # at rest: the speed integral holds the current, the current integral the voltage
+    ck = ca.SX(np.r_[np.asarray(start.x, float), float(start.x[4]), float(start.U)])
+    peak = 0
     one = ca.Function("one", [c, u], [cc, ca.mmax(ca.fabs(ca.vertcat(*xs) - x_hold))])
-    ck = ca.SX(ck)
     for k in range(len(u_law)):
         ck, pk = one(ck, us[k])
         peak = ca.fmax(peak, pk)

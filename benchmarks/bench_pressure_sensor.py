@@ -67,17 +67,12 @@ def law_map(model, design):
 def closed_loop(cm_ctrl, cm_plant, Lx, Lu, M, C, Cp, n_freq: int = 400):
     """Peak |x| after a unit force step [m/N], Ms and the spectral radius of the loop of
     ``loop_analysis`` with the Kalman gain ``M`` on measurements ``C`` (plant side ``Cp``)."""
-    n = 2 * NK + 1
     kxp = (np.eye(NK) - M @ C) @ cm_ctrl.Phi
     kup = (np.eye(NK) - M @ C) @ cm_ctrl.Gamma
-    xX = M @ Cp
-    uX, uxp, uup = Lx @ xX, Lx @ kxp, Lx @ kup + Lu
-    A = np.zeros((n, n))
-    A[:NK, :NK] = cm_plant.Phi + np.outer(cm_plant.Gamma, uX)
-    A[:NK, NK:2 * NK] = np.outer(cm_plant.Gamma, uxp)
-    A[:NK, -1] = cm_plant.Gamma * uup
-    A[NK:2 * NK, :NK], A[NK:2 * NK, NK:2 * NK], A[NK:2 * NK, -1] = xX, kxp, kup
-    A[-1, :NK], A[-1, NK:2 * NK], A[-1, -1] = uX, uxp, uup
+    # the controller as loop_analysis linearises it: u = L_x x_hat + L_u u_prev with
+    # x_hat = M y + kxp x_hat_prev + kup u_prev
+    A, B, Cu = cd.loop_matrices(cm_plant, Cp, Lx @ M, Lx @ kxp, Lx @ kup + Lu, M, kxp, kup)
+    n = A.shape[0]
     z = np.zeros(n)
     z[KALMAN_IDX["force"]] = 1.0
     load = 0.0
@@ -86,9 +81,6 @@ def closed_loop(cm_ctrl, cm_plant, Lx, Lu, M, C, Cp, n_freq: int = 400):
         load = max(load, abs(z[KALMAN_IDX["x"]]))
     ev = np.linalg.eigvals(A)
     ev = ev[np.abs(ev - 1.0) > 1e-9]  # the plant's constant disturbances
-    B = np.zeros(n)
-    B[:NK] = cm_plant.Gamma
-    Cu = np.concatenate([uX, uxp, [uup]])
     ms = max(abs(1.0 + Cu @ np.linalg.solve(np.exp(1j * w) * np.eye(n) - A, B))
              for w in np.linspace(1e-3, math.pi, n_freq))
     return load, float(ms), float(np.max(np.abs(ev)))

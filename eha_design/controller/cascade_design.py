@@ -75,7 +75,8 @@ CURRENT_NOISE_FRACTION = 0.05
 DISTURBANCES = ("force", "flow", "command_offset")
 
 __all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "RESIDUAL_MIN_FREQUENCY",
-           "cascade_data", "cascade_model", "controller_data", "loop_analysis", "residual_modes",
+           "cascade_data", "cascade_model", "controller_data", "loop_analysis", "loop_matrices",
+           "residual_modes",
            "kalman_design", "noise_levels"]
 
 
@@ -526,6 +527,26 @@ def _loop_jacobian(controller, reaching, horizon, sample_time, filtered) -> ca.F
                        [ca.jacobian(u, v), ca.jacobian(xh, v), ca.jacobian(u, r)])
 
 
+def loop_matrices(cm_plant: CascadeModel, Cp: np.ndarray, uy, ux, uu, xy, xx, xu):
+    """``(A, B, Cu)`` of the linear sampled loop: the plant's cascade ``cm_plant`` measured by
+    ``Cp`` (rows: the controller's measurements), the controller linearised as
+    ``u_k = uy y_k + ux x_hat_{k-1} + uu u_{k-1}``, ``x_hat_k = xy y_k + xx x_hat_{k-1} + xu
+    u_{k-1}``. State ``(X_k, x_hat_{k-1}, u_{k-1}) -> (X_{k+1}, x_hat_k, u_k)``; the input
+    ``d_k`` adds to the held command on the plant side, the output is ``u_k`` (the loop broken
+    at the plant input: ``S = 1 + Cu (zI - A)^-1 B``)."""
+    n = 2 * NK + 1
+    A = np.zeros((n, n))
+    u_X, x_X = uy @ Cp, xy @ Cp
+    A[:NK, :NK] = cm_plant.Phi + np.outer(cm_plant.Gamma, u_X)
+    A[:NK, NK:2 * NK] = np.outer(cm_plant.Gamma, ux)
+    A[:NK, -1] = cm_plant.Gamma * uu
+    A[NK:2 * NK, :NK], A[NK:2 * NK, NK:2 * NK], A[NK:2 * NK, -1] = x_X, xx, xu
+    A[-1, :NK], A[-1, NK:2 * NK], A[-1, -1] = u_X, ux, uu
+    B = np.zeros(n)
+    B[:NK] = cm_plant.Gamma
+    return A, B, np.concatenate([u_X, ux, [uu]])
+
+
 def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
                   n_freq: int = 400, n_freq_margins: int = 1500) -> LoopAnalysis:
     """Linearise the cascade law (its CasADi function, by exact Jacobians) on ``plant``'s ZOH
@@ -547,22 +568,9 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     Ju, Jx, ur = (np.asarray(v, dtype=float) for v in J(
         np.zeros(3), np.zeros(NK), 0.0, 1e-9 * model.cylinder.stroke, data, gains,
         kb.move_weight, design.speed_loop.kp))
-    uy, ux, uu = Ju[0, :3], Ju[0, 3:3 + NK], Ju[0, -1]
-    xy, xx, xu = Jx[:, :3], Jx[:, 3:3 + NK], Jx[:, -1]
-    # state (X_k, xhat_{k-1}, u_{k-1}) -> (X_{k+1}, xhat_k, u_k), y_k = C X_k; input d_k adds to
-    # the held command on the plant side, output u_k + d_k
-    Cp = cm_plant.C
-    n = 2 * NK + 1
-    A = np.zeros((n, n))
-    u_X, x_X = uy @ Cp, xy @ Cp
-    A[:NK, :NK] = cm_plant.Phi + np.outer(cm_plant.Gamma, u_X)
-    A[:NK, NK:2 * NK] = np.outer(cm_plant.Gamma, ux)
-    A[:NK, -1] = cm_plant.Gamma * uu
-    A[NK:2 * NK, :NK], A[NK:2 * NK, NK:2 * NK], A[NK:2 * NK, -1] = x_X, xx, xu
-    A[-1, :NK], A[-1, NK:2 * NK], A[-1, -1] = u_X, ux, uu
-    B = np.zeros(n)
-    B[:NK] = cm_plant.Gamma
-    Cu = np.concatenate([u_X, ux, [uu]])
+    A, B, Cu = loop_matrices(cm_plant, cm_plant.C, Ju[0, :3], Ju[0, 3:3 + NK], Ju[0, -1],
+                             Jx[:, :3], Jx[:, 3:3 + NK], Jx[:, -1])
+    n = A.shape[0]
     ev = np.linalg.eigvals(A)
     ev = ev[np.abs(ev - 1.0) > 1e-9]  # the plant's constant disturbances (not controllable)
     Ts = design.sample_time

@@ -468,11 +468,8 @@ def run_sweep(spec: SweepSpec, *, client=None, scheduler: str | None = None,
                 bar.update(chunks[k][1] - chunks[k][0])
                 fut.release()
     finally:
-        if own is not None:
-            if scheduler:
-                own.close()  # the cluster is not ours: it keeps running
-            else:
-                close_cluster(own)
+        if own is not None:  # a scheduler's cluster is not ours: close_cluster leaves it be
+            close_cluster(own)
     columns = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     return SweepResult(spec, columns, time.perf_counter() - t0, workers,
                        [p for p in spec.grid_points])
