@@ -94,17 +94,21 @@ def controller_run(plant, model, design, controller: str, x_hold: float, f0: flo
 
 
 def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, h: float,
-                    guess=None, current_factor: float = 1.0):
+                    guess=None, current_factor: float = 1.0, x_start=None, t_start: float = 0.0):
     """The voltage trajectory minimising the peak deviation (module docstring): ``(peak [m],
     nodes, solver status, time of the peak [s], peak |i| [A])``. ``guess``: ``(t, states,
     voltage)`` of a closed-loop run to start from (interpolated onto the nodes), or the ``z``
     of an earlier solve; ``current_factor``: the nodes' current bound as a fraction of the
-    limit (the current overshoots it a little between the nodes)."""
+    limit (the current overshoots it a little between the nodes). ``x_start``: the plant state
+    [SI] at ``t_start`` [s] after the step, the trajectory's start (default: at rest under
+    ``f0`` at the step); the horizon still ends ``horizon`` after the step."""
+    horizon = horizon - t_start
     n = max(2, int(math.ceil(horizon / h)))
     h = horizon / n
     f, p = plant_function(), parameter_vector(plant)
     start, end = equilibrium(plant, x_hold, f0), equilibrium(plant, x_hold, f1)
     ff = float(start.F_f)
+    x_first = np.asarray(start.x if x_start is None else x_start, float)
     i_max, u_bus = plant.motor.current_limit, plant.motor.bus_voltage
     xs, us = ca.SX.sym("x", 5), ca.SX.sym("u")
 
@@ -121,7 +125,7 @@ def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, 
     X = ca.diag(sx) @ Xn
     gaps = ca.vec((X[:, 1:] - step(X[:, :n], u_bus * Un)) / np.tile(sx, (n, 1)).T)
     dev = (X[0, :] - x_hold) / stroke
-    g = ca.vertcat(Xn[:, 0] - np.asarray(start.x, float) / sx, gaps,
+    g = ca.vertcat(Xn[:, 0] - x_first / sx, gaps,
                    (Xn[:, n] - np.asarray(end.x, float) / sx),
                    ca.vec(sn - dev), ca.vec(sn + dev))
     n_eq = 5 + 5 * n + 5
@@ -140,12 +144,12 @@ def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, 
         x_init = x_init.copy()
         x_init[4::5] = np.clip(x_init[4::5], -c, c)
     elif guess is None:
-        x_init = np.tile(np.asarray(start.x, float) / sx, n + 1)
+        x_init = np.tile(x_first / sx, n + 1)
         u_init = np.full(n, float(end.U) / u_bus)
         s_init = 0.01
     else:  # the controller's run: feasible in the dynamics up to its sampling, a good start
         t, states, volts = guess[:3]
-        tn = np.arange(n + 1) * h
+        tn = t_start + np.arange(n + 1) * h
         xi = np.stack([np.interp(tn, t, states[:, j]) for j in range(5)], axis=1)
         xi[:, 4] = np.clip(xi[:, 4], -i_max, i_max)
         x_init = (xi / sx).ravel()
@@ -157,8 +161,74 @@ def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, 
     traj = z[:5 * (n + 1)].reshape(n + 1, 5) * sx
     volts = z[5 * (n + 1):5 * (n + 1) + n] * u_bus
     k = int(np.argmax(np.abs(traj[:, 0] - x_hold)))
-    return (float(z[-1] * stroke), n, status, k * h, float(np.abs(traj[:, 4]).max()),
-            replay(plant, np.asarray(start.x, float), volts, h, f1, ff, x_hold), z)
+    return (float(z[-1] * stroke), n, status, t_start + k * h, float(np.abs(traj[:, 4]).max()),
+            replay(plant, x_first, volts, h, f1, ff, x_hold), z)
+
+
+def within_limit(plant, x_hold: float, f0: float, f1: float, horizon: float, h: float, guess,
+                 **start):
+    """:func:`best_trajectory` with the nodes' current bound shrunk until the Radau replay keeps
+    the limit within ``CURRENT_TOLERANCE`` (at most four solves): ``(peak [m], nodes, status,
+    time of the peak [s], peak |i| at the nodes [A], replayed peak [m], replayed peak |i| [A],
+    the nodes' bound as a fraction of the limit)``. ``start``: ``x_start, t_start``."""
+    factor, i_lim = 1.0, plant.motor.current_limit
+    for _ in range(4):
+        best, n, status, t_peak, i_peak, (rep, rep_i), guess = best_trajectory(
+            plant, x_hold, f0, f1, horizon, h, guess, factor, **start)
+        if rep_i <= i_lim * (1 + CURRENT_TOLERANCE):
+            break
+        factor *= i_lim / rep_i * (1 - CURRENT_TOLERANCE)
+    return best, n, status, t_peak, i_peak, rep, rep_i, factor
+
+
+def lp_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, h: float,
+                  x_start=None, t_start: float = 0.0, end_at_rest: bool = True) -> float:
+    """The problem of :func:`best_trajectory` as a linear program (a second method): the plant
+    is affine in its states and the voltage (``model/plant.py``), so over a voltage held for
+    ``h`` its exact ZOH is affine too, the current and voltage bounds are linear and the peak
+    is the max of affine functions; the LP's optimum (SciPy's HiGHS) is the global one, with
+    the current bounded at the nodes. ``end_at_rest=False`` drops the final equilibrium, a
+    relaxation. Returns the optimal peak |x - x_hold| over the nodes [m]."""
+    from scipy.linalg import expm
+    from scipy.optimize import linprog
+
+    horizon = horizon - t_start
+    n = max(2, int(math.ceil(horizon / h)))
+    h = horizon / n
+    f, p = plant_function(), parameter_vector(plant)
+    start, end = equilibrium(plant, x_hold, f0), equilibrium(plant, x_hold, f1)
+    ff = float(start.F_f)
+    x_first = np.asarray(start.x if x_start is None else x_start, float)
+    c0, A, B = (np.asarray(v, float) for v in f(np.zeros(5), 0.0, p, f1, ff, 0))
+    M = np.zeros((7, 7))
+    M[:5, :5], M[:5, 5], M[:5, 6] = A, B.ravel(), c0.ravel()
+    E = expm(M * h)
+    Ad, Bd, cd = E[:5, :5], E[:5, 5], E[:5, 6]
+    i_max, u_bus, stroke = plant.motor.current_limit, plant.motor.bus_voltage, plant.cylinder.stroke
+    # X_k = F_k + G_k u (u = U / U_bus, n values) for k = 0..n
+    F, G = np.zeros((n + 1, 5)), np.zeros((n + 1, 5, n))
+    F[0] = x_first
+    for k in range(n):
+        F[k + 1] = Ad @ F[k] + cd
+        G[k + 1] = Ad @ G[k]
+        G[k + 1, :, k] += Bd * u_bus
+    # unknowns [u (n), s]; s >= +-(x_k - x_hold) / stroke, |i_k| <= i_max
+    ones = np.ones((n + 1, 1))
+    pos, cur = G[:, 0, :] / stroke, G[:, 4, :] / i_max
+    pos0, cur0 = (F[:, 0] - x_hold) / stroke, F[:, 4] / i_max
+    A_ub = np.block([[pos, -ones], [-pos, -ones], [cur, 0 * ones], [-cur, 0 * ones]])
+    b_ub = np.r_[-pos0, pos0, 1 - cur0, 1 + cur0]
+    A_eq = b_eq = None
+    if end_at_rest:
+        sx = np.array([stroke, 10.0 * stroke, max(abs(float(end.x[2])), 1e5),
+                       max(abs(float(end.x[3])), 10.0), i_max])
+        A_eq = np.c_[G[n] / sx[:, None], np.zeros(5)]
+        b_eq = (np.asarray(end.x, float) - F[n]) / sx
+    res = linprog(np.r_[np.zeros(n), 1.0], A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq,
+                  bounds=[(-1.0, 1.0)] * n + [(0.0, None)], method="highs")
+    if res.status != 0:
+        raise RuntimeError(f"LP: {res.message}")
+    return float(res.x[-1] * stroke)
 
 
 def replay(plant, x_start, volts, h: float, f1: float, ff: float, x_hold: float):
@@ -269,13 +339,19 @@ def main(argv=None) -> int:
             plant.motor.inductance / plant.motor.resistance]
     h = a.dt or max(min(design.sample_time / 10.0, min(t for t in fast if t > 0)),
                     horizon / a.nodes_max)
-    guess, factor, i_lim = runs["dvsmc"][2], 1.0, plant.motor.current_limit
-    for _ in range(4):  # shrink the nodes' current bound until the replay keeps the limit
-        best, n, status, t_peak, i_peak, (rep, rep_i), guess = best_trajectory(
-            plant, x_hold, f0, f1, horizon, h, guess, factor)
-        if rep_i <= i_lim * (1 + CURRENT_TOLERANCE):
-            break
-        factor *= i_lim / rep_i * (1 - CURRENT_TOLERANCE)
+    i_lim = plant.motor.current_limit
+    best, n, status, t_peak, i_peak, rep, rep_i, factor = within_limit(
+        plant, x_hold, f0, f1, horizon, h, runs["dvsmc"][2])
+    # the same from the DV-SMC run's state at sample L: what any drive could still do once
+    # it acts on the step from that sample on (module docstring)
+    late = {}
+    for first in (1, 2):
+        x_l = np.asarray(runs["dvsmc"][2][1][first], float)
+        r_l = within_limit(plant, x_hold, f0, f1, horizon, h, runs["dvsmc"][2],
+                           x_start=x_l, t_start=first * design.sample_time)
+        ok_l = (r_l[2] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+                and r_l[6] <= i_lim * (1 + CURRENT_TOLERANCE))
+        late[first] = max(r_l[5], abs(x_l[0] - x_hold)) if ok_l else math.nan
     held = {}
     if not a.no_held:
         u_law = np.asarray(runs["dvsmc"][2][3], float)
@@ -293,6 +369,9 @@ def main(argv=None) -> int:
     print(f"voltage-driven, step known at once: peak {best * 1e3:.4g} mm at {t_peak * 1e3:.3g} ms,"
           f" |i| up to {i_peak:.3g} A of {plant.motor.current_limit:g}; the same voltages "
           f"integrated by Radau: peak {rep * 1e3:.4g} mm, |i| up to {rep_i:.4g} A")
+    for first, peak in late.items():
+        print(f"voltage-driven from the DV-SMC's state at sample {first} (the step acted on from "
+              f"then on): peak {peak * 1e3:.4g} mm (Radau replay)")
     for first, (peak, law) in held.items():
         print(f"held speed commands through the design's inner loops, step known from sample "
               f"{first}: peak {peak * 1e3:.4g} mm (the DV-SMC's own commands replayed: "
@@ -306,6 +385,7 @@ def main(argv=None) -> int:
     best = rep
     print(f"model={model.name} plant={a.plant or 'nominal'} step_N={f1 - f0:g} "
           f"best_mm={best * 1e3 if ok else math.nan:.4g} "
+          + "".join(f"voltage_from{k}_mm={late[k] * 1e3:.4g} " for k in late)
           + "".join(f"held_from{k}_mm={held[k][0] * 1e3:.4g} " for k in held)
           + f"dvsmc_mm={runs['dvsmc'][0] * 1e3:.4g} "
           f"pid_mm={runs['pid'][0] * 1e3:.4g} "

@@ -569,3 +569,45 @@ def test_linear_settling_predicts_a_small_step(name):
     r = simulate(m, "dvsmc", x0 + h, 1.0, d, x0=x0)
     ts = settling_time_last_entry(r.time, r.x, x0 + h, 0.01, h)
     assert ts - d.sample_time <= la.step_settling_s <= ts
+
+
+def test_the_bus_never_stops_the_law_from_slowing_down():
+    """A heavy press (tests/data/large_slow_press.toml) travelling at the speed its bus
+    sustains: the law's predicted voltage at the end of the first sample *rises* when the
+    command falls (the current drops faster than the back-EMF), so bounding both sides of every
+    voltage row pinned the command at the bus-limited speed whatever the surface asked, and the
+    press drove 178 mm past a target it had reached (its 50 % step, 4.75 % overshoot of the
+    5 %). Of a voltage row only the side of the motion is kept now. Mid-travel, with the
+    voltage saturated: a target just behind the piston makes the law brake (a command at least
+    5 % lower: measured 6.6 %, what the first sample's current bound allows; it was equal to
+    the last one, 597.41 rad/s), a target far ahead leaves it at the bus-limited speed (the
+    unconstrained law asks about 700 rad/s)."""
+    from pathlib import Path
+
+    from eha_design.model.params import load_model
+    from eha_design.sim import engine
+    from eha_design.sim.run import prepare
+    from eha_design.tuning.resolve import design_for
+
+    model = load_model(Path(__file__).parent / "data" / "large_slow_press.toml")
+    design = design_for(model)
+    target = 0.5 * model.cylinder.stroke
+    prep = prepare(model, "dvsmc", target, 1.2, design)
+    ez = np.asarray(prep.eso_zoh()(prep.gains, prep.cm), dtype=float).ravel()
+    X, O = engine.casadi_rollout(prep.step(True), prep.xc0, prep.ref, prep.F_L, prep.noise,
+                                 prep.p, prep.gains, prep.cm, prep.aux, ez)
+    k = X.shape[0] - 1
+    assert O[k, graph.OUT["voltage_saturated"]] == 1  # travelling on the bus
+    step1 = graph.build_step(prep.controller, sample_time=prep.sample_time,
+                             **{**prep.structure, "n_sub": 1})
+    u_prev = float(X[k, graph.IDX["previous_u_star"]])
+    x_now = float(X[k, 0])
+
+    def command(x_target):
+        out = step1(X[k], [x_target, 0, 0, 0], prep.F_L[k], 0.0, prep.p, prep.gains, prep.cm,
+                    prep.aux)[1]
+        return float(np.asarray(out).ravel()[graph.OUT["u_star_raw"]])
+
+    assert u_prev > 0.9 * model.motor.bus_voltage / model.motor.back_emf_constant
+    assert command(x_now - 0.002 * model.cylinder.stroke) < 0.95 * u_prev
+    assert command(model.cylinder.stroke) <= u_prev * (1 + 1e-3)

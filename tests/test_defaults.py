@@ -10,6 +10,7 @@ the bound is loose for it: a failed design misses by mm.
 """
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
@@ -66,3 +67,63 @@ def test_default_cascade_design_meets_the_wang2021_goals(model):
     assert dev["dvsmc"].max() < dev["pid"].max()
     late = np.flatnonzero(dev["dvsmc"] > 0.05 * dev["dvsmc"].max())
     assert late[-1] * design.sample_time <= 0.5
+
+
+#: A model nothing had been tuned on, whose motor inertia dominates (tests/data): its default
+#: SMC / DV-SMC overshot every step by 2.4-4.8 % until the two fixes the tests below pin.
+HEAVY_PRESS = Path(__file__).parent / "data" / "large_slow_press.toml"
+
+
+def test_the_critically_damped_surface_peaks_at_omega_n_v_over_e():
+    """The derivation behind the braking bound of the default omega_n, against a numerical
+    integration: ``e'' + 2 w e' + w^2 e = 0`` entered at ``e = 2 v / w, e' = -v`` (where the
+    surface meets motion at speed ``v``) decelerates at most ``w v / e``. Tolerance 1e-6
+    relative: the integrator's (rtol 1e-10) and the sampled maximum's (grid 1e-4 / w)."""
+    import math
+
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    for w, v in ((15.8, 0.12), (48.1, 0.3)):
+        sol = solve_ivp(lambda t, y, w=w: [y[1], -2 * w * y[1] - w * w * y[0]], (0, 10 / w),
+                        [2 * v / w, -v], t_eval=np.linspace(0, 10 / w, 100_001), rtol=1e-10,
+                        atol=1e-14)
+        decel = -(2 * w * sol.y[1] + w * w * sol.y[0])  # e'' (the motion is at -v)
+        assert decel.max() == pytest.approx(w * v / math.e, rel=1e-6)
+        assert sol.t[decel.argmax()] == pytest.approx(1 / w, rel=1e-3)
+
+
+@pytest.mark.parametrize("name", ["wang2021", "compact_eha", "industrial_press_100kn",
+                                  str(HEAVY_PRESS)])
+def test_the_surface_never_asks_more_deceleration_than_the_current_gives(name):
+    """The default omega_n keeps the peak deceleration ``omega_n v / e`` of its surface, at the
+    speed the bus sustains, within what the current limit gives; on the shipped models the
+    bound does not bind, on the heavy press it is the one that sets omega_n (truth: the
+    derivation tested above, and the other bounds, which give the press 28.55 rad/s)."""
+    import math
+
+    from eha_design.tuning.defaults import braking_acceleration, travel_speed
+
+    model = load_model(name)
+    wn = design_for(model).dvsmc.omega_n
+    bound = math.e * braking_acceleration(model) / travel_speed(model)
+    assert wn <= bound * (1 + 1e-6)
+    if name == str(HEAVY_PRESS):
+        assert wn == pytest.approx(bound, rel=1e-6)
+    else:
+        assert wn < 0.97 * bound
+
+
+def test_a_press_whose_motor_inertia_dominates_settles_without_overshoot():
+    """The heavy press's default DV-SMC on 5 % and 50 % of its stroke: within the
+    bench_controllers.py criterion (overshoot <= 0.5 %, settled, on target). Measured 0.003 %
+    and 0.0003 %; before the braking bound 0.66 % and 0.06 %, and before the bus bound was made
+    one-sided (tests/test_cascade_law.py) 4.75 % and 2.39 %."""
+    model = load_model(HEAVY_PRESS)
+    design = design_for(model)
+    for frac, T in ((0.05, 3.0), (0.5, 7.0)):
+        step = frac * model.cylinder.stroke
+        res = simulate(model, "dvsmc", step, duration=T, design=design)
+        m = res.metrics()
+        assert m.overshoot_m <= 0.005 * step, (frac, m.overshoot_m / step)
+        assert m.settling_time_s < 0.8 * T and abs(res.x[-1] - step) < 1e-3 * step

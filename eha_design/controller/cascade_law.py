@@ -44,7 +44,14 @@ sample. Bounding that peak capped the speed step at ``(I_max - I_w) / kp_w`` and
 motor at about half its current while it caught up with a load step (wang2021 with twice its
 leakage, 3 kN step while holding: ``i_ref`` at the limit at every sample start for 35 ms,
 the current at 15-17 A; the mean bound keeps the drive at its limit for a moment at the
-sample's start and brings the deviation from 3.18 to 2.93 mm, docs/controllers.md). With one
+sample's start and brings the deviation from 3.18 to 2.93 mm, docs/controllers.md). Of a
+voltage row only the bound on the side of the motion is kept (the upper one while the
+estimated motor speed is >= 0): the bus limits how fast the motor may be driven, never how
+fast it slows down (braking lowers the back-EMF), but the linear prediction of the voltage at
+the end of the first sample *rises* when the command falls (the current drops before the
+speed does). With both sides kept, a heavy press travelling at the speed its bus sustains had
+its command pinned there, whatever the surface asked, and drove 178 mm past a target it had
+reached (tests/test_cascade_law.py). With one
 decision variable the small QP "least squares subject to these bounds" is solved exactly by
 clipping the unconstrained minimiser to the intersection of the intervals; an interval that
 would make the intersection empty (the limit cannot be met within the horizon, e.g. a load
@@ -287,7 +294,8 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
        (the current loop's voltage [V], ``U = kp_current (i_ref - i) + I_i``: the speed the bus
        can sustain under load, often well below ``U_bus / Ke``) for j = 1..horizon, and for
        the first sample on the mean of its two ends (``(i_ref[k] + i_ref[k+1]) / 2``, the
-       same for ``U``: the module docstring says why), intersected in order and an interval
+       same for ``U``: the module docstring says why; of ``U`` only the side of the motion,
+       by the sign of the estimated motor speed), intersected in order and an interval
        dropped if it would empty the intersection; the command is the least-squares one
        clipped to the result (the exact solution of the one-variable QP).
 
@@ -354,15 +362,21 @@ def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
     w, iw = PREDICTED.index("omega"), PREDICTED.index("speed_integral")
     ic, ii = PREDICTED.index("i"), PREDICTED.index("current_integral")
     d = xh[KALMAN_IDX["command_offset"]]  # the drive receives u + d (held over the horizon)
+    # the bus limits how fast the motor may be driven, never how fast it slows down: of a
+    # voltage row only the bound on the side of the motion is kept (module docstring)
+    forward = z0[w] >= 0
     for f, h in rows:
         a_i, b_i = kps * (d - f[w]) + f[iw], kps * (1 - h[w]) + h[iw]  # current reference
         a_u, b_u = kpc * (a_i - f[ic]) + f[ii], kpc * (b_i - h[ic]) + h[ii]  # voltage
-        for a, b, limit in ((a_i, b_i, lim[1]), (a_u, b_u, u_max)):
+        for a, b, limit, voltage in ((a_i, b_i, lim[1], False), (a_u, b_u, u_max, True)):
             ok = ca.fabs(b) > 1e-12 * ca.fmax(ca.fabs(kps) + ca.fabs(kpc), 1e-300)
             bb = ca.if_else(ok, b, 1)
             l1, l2 = (-limit - a) / bb, (limit - a) / bb
             lj = ca.if_else(ok, ca.fmin(l1, l2), -big)
             hj_ = ca.if_else(ok, ca.fmax(l1, l2), big)
+            if voltage:
+                lj = ca.if_else(forward, -big, lj)
+                hj_ = ca.if_else(forward, hj_, big)
             nlo, nhi = ca.fmax(lo, lj), ca.fmin(hi, hj_)
             keep = nlo <= nhi
             lo, hi = ca.if_else(keep, nlo, lo), ca.if_else(keep, nhi, hi)

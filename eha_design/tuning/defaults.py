@@ -146,8 +146,18 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     * Surface bandwidth ``omega_n = CASCADE_DELAY_PRODUCT / loop_delay`` (the lag of
       :func:`loop_delay`; the law models it, but its prediction is only as good as the model,
       and the product ``omega_n * delay`` sets how much a model error costs), at most
-      ``CASCADE_HYDRAULIC_FRACTION`` of the hydraulic natural frequency and at most the
-      speed-loop crossover divided by 5.
+      ``CASCADE_HYDRAULIC_FRACTION`` of the hydraulic natural frequency, at most the
+      speed-loop crossover divided by 5, and at most ``e a_brake / v_travel``
+      (:func:`braking_acceleration`, :func:`travel_speed`): on a critically damped surface
+      ``e'' + 2 omega_n e' + omega_n^2 e = 0`` entered at the travel speed ``v`` (``e = 2 v /
+      omega_n``, ``e' = -v``, ``e'' = 0``) the error is ``(2 v / omega_n + v t) exp(-omega_n t)``
+      and its deceleration ``omega_n^2 v t exp(-omega_n t)`` peaks at ``omega_n v / e`` (t =
+      1 / omega_n), which must not exceed what the current limit gives. An EHA whose motor
+      inertia dominates brakes slowly: a 5000 kg, 0.8 m press with a 0.04 kg m^2 motor (a
+      model nothing was tuned on) got omega_n 28.6 rad/s from the loop delay, asked 1.8x the
+      0.69 m/s^2 it can brake and overshot its 5 % step by 0.66 %; with the bound (15.8 rad/s)
+      by 0.003 %. On the shipped models it does not bind (their omega_n at 0.28-0.96 of it,
+      compact_eha the closest).
     * Boundary layer ``phi = omega_n^2 * 0.25 * stroke`` and ``epsilon = 3 omega_n phi`` as for
       the paper's laws (:func:`default_outer_gains`): steps up to a quarter of the stroke start
       inside the layer, where the surface decays at ``3 omega_n``.
@@ -187,6 +197,9 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     bounds = [CASCADE_DELAY_PRODUCT / delay, speed_crossover / 5.0]
     if math.isfinite(wh) and wh > 0:
         bounds.append(CASCADE_HYDRAULIC_FRACTION * wh)
+    a_brake, v_travel = braking_acceleration(model), travel_speed(model)
+    if a_brake > 0 and v_travel > 0:
+        bounds.append(math.e * a_brake / v_travel)
     omega_n = _round(min(bounds))
     phi = _round(omega_n**2 * 0.25 * stroke)
     nz = noise_levels(model, None)
@@ -235,6 +248,48 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     if not pool:
         return out
     return max(pool, key=lambda f: f["margin"])["trial"]
+
+
+def _hold_current(model: Model) -> float:
+    """The largest |current| [A] that holds the model's load at rest over the stroke (an
+    elastic load needs the most at an end)."""
+    return max(abs(float(equilibrium(model, x).x[4])) for x in (0.0, model.cylinder.stroke))
+
+
+def braking_acceleration(model: Model) -> float:
+    """The piston acceleration [m/s^2] the current limit gives in either direction while the
+    load is held: ``r (Kt I_max - Kt I_hold) / (J + M r^2)`` with ``r = Dp / A`` [m/rad],
+    ``I_hold`` the largest holding current over the stroke and ``J + M r^2`` the motor-pump
+    inertia plus the load mass reflected to the motor [kg m^2]; 0 if the limit cannot hold the
+    load.
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> round(braking_acceleration(load_model("wang2021")), 2)
+    7.03
+    """
+    m, c, ld = model.motor, model.cylinder, model.load
+    r = model.pump.displacement / c.area
+    torque = m.torque_constant * max(m.current_limit - _hold_current(model), 0.0)
+    return r * torque / (m.inertia + ld.mass * r**2)
+
+
+def travel_speed(model: Model) -> float:
+    """The piston speed [m/s] the bus sustains while the load is held: the motor at
+    ``(U_bus - R I_hold) / Ke``, less the leakage at the holding pressure (0 if none).
+
+    Examples
+    --------
+    >>> from eha_design.params import load_model
+    >>> round(travel_speed(load_model("wang2021")), 4)
+    0.3061
+    """
+    m, c = model.motor, model.cylinder
+    i_hold = _hold_current(model)
+    omega = (m.bus_voltage - m.resistance * i_hold) / m.back_emf_constant
+    dp = max(abs(float(equilibrium(model, x).x[2])) for x in (0.0, c.stroke))
+    return max((model.pump.displacement * omega - c.leakage * dp) / c.area, 0.0)
 
 
 def robustness(la) -> dict[str, Any]:
