@@ -10,10 +10,21 @@ node, and at the end the plant holds the same position under the new load (its e
 so the trajectory cannot buy a smaller peak by drifting away afterwards. Objective: the peak
 ``|x - x_hold|`` over the nodes. Direct multiple shooting, RK4, solved by IPOPT.
 
-What the number means: IPOPT returns a local optimum of a nonconvex problem, so the printed
-``best_mm`` is *achievable* (a feasible trajectory of the plant within its ratings), not a
-proven lower bound. A controller that deviates more than ``best_mm`` is limited by what it
-knows and how it acts (sampling, inner loops, estimation), not by the motor's ratings.
+What the number means: the plant is affine in its states and the voltage
+(``eha_design.model.plant``, the default constant friction), the bounds are boxes and the peak
+is the max of affine functions, so the problem is convex and IPOPT's optimum is the global one
+for voltages held over the node spacing ``h``. The same problem is solved a second way, as a
+linear program on the exact ZOH of the plant (SciPy's HiGHS, ``lp_*``); the two agree to the
+RK4 error. With the current bounded at the nodes only it is a bound for voltages held over
+``h``; it falls as ``h`` does (``--dt``: on wang2021 with leakage x2, 2.389 -> 2.378 mm from
+sample 2 for h = 0.5 -> 0.25 ms). A controller that deviates more than ``best_mm`` is limited
+by what it knows and how it acts (sampling, inner loops, estimation), not by the motor's
+ratings.
+
+The same problem started from the DV-SMC run's state at sample ``L`` (``voltage_fromL``, L =
+1, 2): what any drive could still do once it acts on the step from that sample on. At sample 1
+no controller has seen the step yet, so for L = 1 this is a bound on every controller with
+these inner loops; for L = 2 on every controller that first acts on it at sample 2.
 
 Second, closer to what a controller can do (``--held``, on by default): the best *held speed
 commands* found, one per controller sample ``Ts`` and within the speed limit, fed through the
@@ -41,7 +52,8 @@ tightened until it does).
 
 The last line::
 
-    model=NAME plant=SPEC step_N=X best_mm=X held_from1_mm=X held_from2_mm=X dvsmc_mm=X
+    model=NAME plant=SPEC step_N=X best_mm=X voltage_from1_mm=X voltage_from2_mm=X
+        lp_from0_mm=X lp_from1_mm=X lp_from2_mm=X held_from1_mm=X held_from2_mm=X dvsmc_mm=X
         pid_mm=X dvsmc_vs_best=X
 """
 
@@ -352,6 +364,10 @@ def main(argv=None) -> int:
         ok_l = (r_l[2] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
                 and r_l[6] <= i_lim * (1 + CURRENT_TOLERANCE))
         late[first] = max(r_l[5], abs(x_l[0] - x_hold)) if ok_l else math.nan
+    # the same three problems as linear programs (global optima; the plant is affine)
+    lp = {k: lp_trajectory(plant, x_hold, f0, f1, horizon, h,
+                           x_start=None if k == 0 else runs["dvsmc"][2][1][k],
+                           t_start=k * design.sample_time) for k in (0, 1, 2)}
     held = {}
     if not a.no_held:
         u_law = np.asarray(runs["dvsmc"][2][3], float)
@@ -372,6 +388,8 @@ def main(argv=None) -> int:
     for first, peak in late.items():
         print(f"voltage-driven from the DV-SMC's state at sample {first} (the step acted on from "
               f"then on): peak {peak * 1e3:.4g} mm (Radau replay)")
+    print("the same as linear programs (HiGHS, exact ZOH, current bounded at the nodes): "
+          + ", ".join(f"from sample {k} {v * 1e3:.4g} mm" for k, v in lp.items()))
     for first, (peak, law) in held.items():
         print(f"held speed commands through the design's inner loops, step known from sample "
               f"{first}: peak {peak * 1e3:.4g} mm (the DV-SMC's own commands replayed: "
@@ -386,6 +404,7 @@ def main(argv=None) -> int:
     print(f"model={model.name} plant={a.plant or 'nominal'} step_N={f1 - f0:g} "
           f"best_mm={best * 1e3 if ok else math.nan:.4g} "
           + "".join(f"voltage_from{k}_mm={late[k] * 1e3:.4g} " for k in late)
+          + "".join(f"lp_from{k}_mm={lp[k] * 1e3:.4g} " for k in lp)
           + "".join(f"held_from{k}_mm={held[k][0] * 1e3:.4g} " for k in held)
           + f"dvsmc_mm={runs['dvsmc'][0] * 1e3:.4g} "
           f"pid_mm={runs['pid'][0] * 1e3:.4g} "
