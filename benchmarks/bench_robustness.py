@@ -13,6 +13,9 @@ what the model assumes. Scenarios on each plant:
   stroke: peak deviation [mm] and recovery (last time the deviation exceeds 5 % of its peak,
   after the step) [s].
 
+On a model that needs them, the runs are longer and the sine slower (:func:`horizons`: a
+0.8 m press at 0.06 m/s needs 6.7 s for its 50 % step); on wang2021 they are the ones above.
+
 The last line::
 
     plants=N worst_overshoot_pct=X worst_settle_s=X worst_sine_mm=X worst_load_mm=X
@@ -24,11 +27,17 @@ The last line::
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 import warnings
 
 import numpy as np
+from scenarios import (
+    SETTLE_TIME_CONSTANTS,
+    SINE_SPEED_FRACTION,
+    position_bandwidth,
+)
 
 from eha_design.model.params import load_model
 from eha_design.sim.references import Step
@@ -49,20 +58,39 @@ def scale(model, factors):
     return model.with_values(vals, name=f"{model.name} variant")
 
 
+def horizons(model, design) -> dict:
+    """The run lengths [s] and the sine frequency [Hz] of :func:`run`: the issue's wang2021
+    scenarios (steps 1.5 s, sine 0.5 Hz for 4 s, load step at 0.5 s of a 1.5 s run), made
+    longer or slower where the model needs it, by the rules of ``scenarios.py``: a step runs
+    at least twice its travel at the rated speed plus 40 position-loop time constants, the
+    sine's peak speed is at most half the rated speed and it runs at least 3 periods plus 10
+    time constants, the load step's run at least 40 time constants after it. On wang2021 none
+    of these is longer than the fixed one (its numbers are the issue's)."""
+    S, v = model.cylinder.stroke, model.ratings.speed
+    tau = 1.0 / position_bandwidth(model, design)
+    f_sine = min(0.5, SINE_SPEED_FRACTION * v / (0.1 * S) / (2 * math.pi))
+    return {"steps": {f: max(1.5, 2 * f * S / v + SETTLE_TIME_CONSTANTS * tau) for f in STEPS},
+            "sine_hz": f_sine, "sine": max(4.0, 3 / f_sine + 10 * tau),
+            "load": max(1.5, 0.5 + SETTLE_TIME_CONSTANTS * tau)}
+
+
 def run(plant, model, design, controller):
     S = model.cylinder.stroke
     Ts = design.sample_time
+    hz = horizons(model, design)
     out = {}
     for frac in STEPS:
-        r = simulate(plant, controller, frac * S, duration=1.5, design=design,
+        r = simulate(plant, controller, frac * S, duration=hz["steps"][frac], design=design,
                      controller_model=model, on_divergence="return")
         m = r.metrics()
         out[f"step{frac:g}"] = (100 * m.overshoot_m / (frac * S), m.settling_time_s)
-    r = simulate(plant, controller, f"sine:{0.1 * S}:0.5", duration=4.0, design=design,
-                 controller_model=model, on_divergence="return")
-    out["sine_mm"] = 1e3 * float(np.max(np.abs(r.x - r.reference)[int(1.0 / Ts):]))
+    r = simulate(plant, controller, f"sine:{0.1 * S}:{hz['sine_hz']:.12g}", duration=hz["sine"],
+                 design=design, controller_model=model, on_divergence="return")
+    # after the first second, or the first period of a slower sine
+    first = max(1.0, 1.0 / hz["sine_hz"])
+    out["sine_mm"] = 1e3 * float(np.max(np.abs(r.x - r.reference)[int(first / Ts):]))
     x0 = 0.5 * S
-    r = simulate(plant, controller, x0, duration=1.5, design=design, x0=x0,
+    r = simulate(plant, controller, x0, duration=hz["load"], design=design, x0=x0,
                  load=Step(plant.load.force + 0.6 * model.load.force, 0.5, plant.load.force),
                  controller_model=model, on_divergence="return")
     dev = np.abs(r.x - x0)[int(0.5 / Ts):]
