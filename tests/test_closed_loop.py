@@ -290,3 +290,20 @@ def test_bad_limits_are_rejected():
         cl.LoopLimits(ms_max=0.5)
     with pytest.raises(Exception, match="delay_margin_samples must be a finite number > 0"):
         cl.LoopLimits(delay_margin_samples=-1)
+
+
+def test_the_internal_pole_row_says_what_it_found():
+    """The advisory "slowest controller-internal pole" row: for the PID, whose only internal
+    pole is its integrator's at 1 (closed by the loop), it says there is none besides integral
+    action instead of a time constant of nan; for the cascade DV-SMC, whose Kalman filter has
+    error poles inside the unit circle, it gives their time constant (truth: the definition,
+    ``-Ts / ln|z|``)."""
+    model = load_model("wang2021")
+    design = design_for(model)
+    rows, _ = cl.closed_loop_checks(model, design, ("pid", "dvsmc"), runs=False)
+    pole = {r.name.split(":")[0]: r for r in rows if "controller-internal pole" in r.name}
+    pid, dv = pole["closed loop (pid)"], pole["closed loop (dvsmc)"]
+    assert math.isnan(pid.value) and pid.passed and "none besides integral action" in pid.detail
+    assert 0 < dv.value < 1 and dv.passed
+    tc = -design.sample_time / math.log(dv.value)
+    assert f"time constant {tc:.4g} s" in dv.detail

@@ -585,13 +585,15 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
                                    f"at {mg.gain_margin_frequency:.4g} rad/s; phase margin "
                                    f"{mg.phase_margin_deg:.4g} deg at "
                                    f"{mg.phase_margin_frequency:.4g} rad/s", required=False))
-            tc = _time_constant(mg.slowest_controller_pole, Ts) \
-                if math.isfinite(mg.slowest_controller_pole) else math.nan
+            if math.isfinite(mg.slowest_controller_pole):
+                detail = (f"time constant {_time_constant(mg.slowest_controller_pole, Ts):.4g}"
+                          " s (the loop broken, plant held)")
+            else:  # a PID: its integrator's pole at 1 is closed by the loop, nothing else
+                detail = "none besides integral action (a pole at 1, closed by the loop)"
             out.append(CheckResult(f"{tag}: slowest controller-internal pole |z| "
                                    "(observer error pole for an observer-based law)",
                                    mg.slowest_controller_pole,
-                                   not mg.slowest_controller_pole >= 1,
-                                   f"time constant {tc:.4g} s (the loop broken, plant held)",
+                                   not mg.slowest_controller_pole >= 1, detail,
                                    required=False))
         if not runs:
             continue
