@@ -307,3 +307,34 @@ def test_the_internal_pole_row_says_what_it_found():
     assert 0 < dv.value < 1 and dv.passed
     tc = -design.sample_time / math.log(dv.value)
     assert f"time constant {tc:.4g} s" in dv.detail
+
+
+def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wrongly():
+    """An elastic-load EHA whose hydraulic mode sits at 0.96 of the Nyquist rate
+    (benchmarks/unseen_models): with the disturbance rate 2 omega_n its linear loop has a delay
+    margin of 1.35 samples, yet with one more whole sample it is unstable (an eigenvalue near
+    z = -1.03), and the nonlinear run with that sample, the check's own, never settles
+    (truth). The check fails it on the new row, and the default design no longer takes it;
+    the default's loop is stable with the extra sample, and its run settles."""
+    from eha_design.controller.cascade_design import loop_analysis
+    from eha_design.tuning.defaults import robustness
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "unseen_models"
+    model = load_model(path / "elastic_load_eha.toml")
+    default = design_for(model)
+    fast = default.replace(cascade=dc.replace(
+        default.cascade, horizon=5, move_weight=0.3,
+        disturbance_rate=2.0 * default.dvsmc.omega_n))
+    delay = (("one more sample of delay", 1.0, 1),)
+    la = loop_analysis(model, model, fast)
+    assert la.delay_margin_samples > 1.2 and la.delayed_spectral_radius > 1.0
+    assert not robustness(la)["robust"]
+    run = cl.perturbed_runs(model, fast, "dvsmc", fractions=(0.05,), cases=delay)[0]
+    assert not (run.settling_time_s <= run.duration_s and run.still)
+    rows, _ = cl.closed_loop_checks(model, fast, ("dvsmc",), runs=False)
+    row = next(r for r in rows if "one more sample of delay" in r.name)
+    assert not row.passed and row.value > 1.0
+    la0 = loop_analysis(model, model, default)
+    assert la0.delayed_spectral_radius < 1.0 and robustness(la0)["robust"]
+    run0 = cl.perturbed_runs(model, default, "dvsmc", fractions=(0.05,), cases=delay)[0]
+    assert run0.settling_time_s <= run0.duration_s and run0.still

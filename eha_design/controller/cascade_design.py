@@ -508,6 +508,9 @@ class LoopAnalysis:
     #: the last sample of the 20 / omega_n record if it has not settled by then). The last entry
     #: into the band lies within the following sample.
     step_settling_s: float = math.nan
+    #: Spectral radius with one more sample of delay at the held command [-]
+    #: (:func:`eha_design.controller.margins.delayed_spectral_radius`).
+    delayed_spectral_radius: float = math.nan
 
 
 @lru_cache(maxsize=32)
@@ -598,4 +601,5 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins)
     return LoopAnalysis(float(np.max(np.abs(ev))), float(np.abs(S[k])), float(w[k] / Ts),
                         kal.slowest_rate, max(peak - 1.0, 0.0), float(mg.gain_margin),
-                        float(mg.delay_margin_samples), float(load), settle * Ts)
+                        float(mg.delay_margin_samples), float(load), settle * Ts,
+                        float(mg.delayed_spectral_radius))

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LoopMargins", "margins_from_loop"]
+__all__ = ["LoopMargins", "delayed_spectral_radius", "margins_from_loop"]
 
 
 @dataclass
@@ -41,6 +41,13 @@ class LoopMargins:
     controller_poles: np.ndarray
     slowest_controller_pole: float
     sample_time: float
+    #: Spectral radius of the loop with one more whole sample of delay at the broken input
+    #: (the plant receives the previous sample's command), constant modes at 1 left out. The
+    #: delay margin is the continuous delay at a gain crossover that puts ``L`` at -1; for a
+    #: sampled loop whose gain at the Nyquist frequency is large it can promise a sample the
+    #: loop does not tolerate (an elastic-load EHA with its hydraulic mode at 0.96 of the
+    #: Nyquist rate: delay margin 1.35 samples, this radius 1.03; docs/controllers.md).
+    delayed_spectral_radius: float = math.nan
 
     @property
     def stable(self) -> bool:
@@ -70,7 +77,8 @@ class LoopMargins:
                 "gain_crossovers_rad_s": [num(w) for w in self.crossovers],
                 "slowest_controller_pole_abs": num(self.slowest_controller_pole),
                 "slowest_controller_pole_time_constant_s": num(
-                    _time_constant(self.slowest_controller_pole, self.sample_time))}
+                    _time_constant(self.slowest_controller_pole, self.sample_time)),
+                "delayed_spectral_radius": num(self.delayed_spectral_radius)}
 
 
 def _time_constant(z_abs: float, Ts: float) -> float:
@@ -156,7 +164,29 @@ def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
     slow = float(np.max(np.abs(ctrl_dyn))) if ctrl_dyn.size else math.nan
     return LoopMargins(rho, eig, ms, float(ms_w), gm, gm_w, math.degrees(pm_best)
                        if math.isfinite(pm_best) else math.inf, pm_w, dm, dm_w,
-                       [float(x) for x in cross], ctrl, slow, float(Ts))
+                       [float(x) for x in cross], ctrl, slow, float(Ts),
+                       delayed_spectral_radius(A, B, C))
+
+
+def delayed_spectral_radius(A, B, C) -> float:
+    """Spectral radius of the closed loop ``x+ = A x + B du``, ``u* = C x`` with one more sample
+    of delay at ``du``: ``x+ = (A - B C) x + B q``, ``q+ = C x`` (the plant receives the
+    previous sample's command, the controller keeps its own). Eigenvalues at 1 (constant
+    disturbance states, not controllable) are left out, as in the loop's own radius.
+
+    Examples
+    --------
+    >>> import numpy as np  # x+ = x + u, u = -k x: with one more sample z^2 - z + k
+    >>> round(delayed_spectral_radius(np.array([[0.5]]), np.array([1.0]), np.array([-0.5])), 4)
+    0.7071
+    """
+    A, B, C = np.asarray(A, float), np.asarray(B, float).ravel(), np.asarray(C, float).ravel()
+    n = A.shape[0]
+    Ad = np.zeros((n + 1, n + 1))
+    Ad[:n, :n], Ad[:n, n], Ad[n, :n] = A - np.outer(B, C), B, C
+    ev = np.linalg.eigvals(Ad)
+    ev = ev[np.abs(ev - 1.0) > 1e-9]
+    return float(np.max(np.abs(ev))) if ev.size else 0.0
 
 
 def _roots(fun, w, vals) -> list[float]:

@@ -172,8 +172,11 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       (:func:`eha_design.controller.cascade_design.loop_analysis`: plant, inner loops, filter,
       ZOH, Kalman, law). A pair is *robust* when its loop is stable, its linear step response
       overshoots at most :data:`CASCADE_LINEAR_OVERSHOOT`, its Ms is at most
-      :data:`CASCADE_MS_TARGET` and its delay margin at least
-      :data:`CASCADE_DELAY_MARGIN_TARGET` samples (targets inside the closed-loop check's limits
+      :data:`CASCADE_MS_TARGET`, its delay margin at least
+      :data:`CASCADE_DELAY_MARGIN_TARGET` samples and it stays stable with one more whole sample
+      of delay (``LoopAnalysis.delayed_spectral_radius < 1``: the delay margin, a continuous
+      delay at a gain crossover, promised 1.35 samples on an elastic-load EHA whose loop is
+      unstable with one) (targets inside the closed-loop check's limits
       Ms <= 2 and 1 sample, so that a design chosen on the exact linear model passes the check's
       RK4 graph too). Among the robust ones the default takes the shortest horizon (the law
       holds ``u`` over its horizon, so a longer one lags a moving reference), then among those
@@ -303,8 +306,11 @@ def robustness(la) -> dict[str, Any]:
     dm = la.delay_margin_samples if math.isfinite(la.delay_margin_samples) else (
         math.inf if la.spectral_radius < 1 else 0.0)
     sound = la.spectral_radius < 1 and la.step_overshoot <= CASCADE_LINEAR_OVERSHOOT
+    # a whole sample more, tested directly: the delay margin alone can promise it wrongly
+    delayed = not la.delayed_spectral_radius >= 1
     return {"sound": sound,
-            "robust": sound and ms <= CASCADE_MS_TARGET and dm >= CASCADE_DELAY_MARGIN_TARGET,
+            "robust": sound and ms <= CASCADE_MS_TARGET and dm >= CASCADE_DELAY_MARGIN_TARGET
+            and delayed,
             "ms": ms, "dm": dm,
             "margin": min(dm / CASCADE_DELAY_MARGIN_TARGET, CASCADE_MS_TARGET / ms)}
 
