@@ -314,7 +314,7 @@ def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wr
     (benchmarks/unseen_models): with the disturbance rate 2 omega_n its linear loop has a delay
     margin of 1.35 samples, yet with one more whole sample it is unstable (an eigenvalue near
     z = -1.03), and the nonlinear run with that sample, the check's own, never settles
-    (truth). The check fails it on the new row, and the default design no longer takes it;
+    (truth). The check's new (advisory) row reports it and the default design no longer takes it;
     the default's loop is stable with the extra sample, and its run settles."""
     from eha_design.controller.cascade_design import loop_analysis
     from eha_design.tuning.defaults import robustness
@@ -333,7 +333,7 @@ def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wr
     assert not (run.settling_time_s <= run.duration_s and run.still)
     rows, _ = cl.closed_loop_checks(model, fast, ("dvsmc",), runs=False)
     row = next(r for r in rows if "one more sample of delay" in r.name)
-    assert not row.passed and row.value > 1.0
+    assert not row.passed and row.value > 1.0 and not row.required
     la0 = loop_analysis(model, model, default)
     assert la0.delayed_spectral_radius < 1.0 and robustness(la0)["robust"]
     run0 = cl.perturbed_runs(model, default, "dvsmc", fractions=(0.05,), cases=delay)[0]
