@@ -253,10 +253,11 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     return max(pool, key=lambda f: f["margin"])["trial"]
 
 
-def _hold_current(model: Model) -> float:
-    """The largest |current| [A] that holds the model's load at rest over the stroke (an
-    elastic load needs the most at an end)."""
-    return max(abs(float(equilibrium(model, x).x[4])) for x in (0.0, model.cylinder.stroke))
+def _holding(model: Model) -> tuple[float, float]:
+    """The largest |pressure difference| [Pa] and |current| [A] that hold the model's load at
+    rest over the stroke (an elastic load needs the most at an end)."""
+    ends = [equilibrium(model, x).x for x in (0.0, model.cylinder.stroke)]
+    return max(abs(float(x[2])) for x in ends), max(abs(float(x[4])) for x in ends)
 
 
 def braking_acceleration(model: Model) -> float:
@@ -274,7 +275,7 @@ def braking_acceleration(model: Model) -> float:
     """
     m, c, ld = model.motor, model.cylinder, model.load
     r = model.pump.displacement / c.area
-    torque = m.torque_constant * max(m.current_limit - _hold_current(model), 0.0)
+    torque = m.torque_constant * max(m.current_limit - _holding(model)[1], 0.0)
     return r * torque / (m.inertia + ld.mass * r**2)
 
 
@@ -289,9 +290,8 @@ def travel_speed(model: Model) -> float:
     0.3061
     """
     m, c = model.motor, model.cylinder
-    i_hold = _hold_current(model)
+    dp, i_hold = _holding(model)
     omega = (m.bus_voltage - m.resistance * i_hold) / m.back_emf_constant
-    dp = max(abs(float(equilibrium(model, x).x[2])) for x in (0.0, c.stroke))
     return max((model.pump.displacement * omega - c.leakage * dp) / c.area, 0.0)
 
 
