@@ -13,18 +13,24 @@ so the trajectory cannot buy a smaller peak by drifting away afterwards. Objecti
 What the number means: the plant is affine in its states and the voltage
 (``eha_design.model.plant``, the default constant friction), the bounds are boxes and the peak
 is the max of affine functions, so the problem is convex and IPOPT's optimum is the global one
-for voltages held over the node spacing ``h``. The same problem is solved a second way, as a
-linear program on the exact ZOH of the plant (SciPy's HiGHS, ``lp_*``); the two agree to the
-RK4 error. With the current bounded at the nodes only it is a bound for voltages held over
-``h``; it falls as ``h`` does (``--dt``: on wang2021 with leakage x2, 2.389 -> 2.378 mm from
-sample 2 for h = 0.5 -> 0.25 ms). A controller that deviates more than ``best_mm`` is limited
-by what it knows and how it acts (sampling, inner loops, estimation), not by the motor's
-ratings.
+for voltages held over the node spacing ``h``. It is solved a second way, as a linear program
+on the exact ZOH of the plant (SciPy's HiGHS, ``lp_*``) *without* the final rest condition, a
+relaxation: so ``lp_*`` bounds also controllers that take longer to recover than the horizon
+(on wang2021 and on ``benchmarks/unseen_models/tiny_fast_eha.toml`` the rest condition does
+not bind: the two agree to the RK4 error). With the current bounded at the nodes only it is a
+bound for voltages held over ``h``; it falls as ``h`` does (``--dt``: on wang2021 with leakage
+x2, 2.389 -> 2.378 mm from sample 2 for h = 0.5 -> 0.25 ms). A controller that deviates
+more than ``best_mm`` is limited by what it knows and how it acts (sampling, inner loops,
+estimation), not by the motor's ratings.
 
 The same problem started from the DV-SMC run's state at sample ``L`` (``voltage_fromL``, L =
 1, 2): what any drive could still do once it acts on the step from that sample on. At sample 1
-no controller has seen the step yet, so for L = 1 this is a bound on every controller with
-these inner loops; for L = 2 on every controller that first acts on it at sample 2.
+no controller has seen the step yet, so for L = 1 the LP is a bound on every controller with
+these inner loops; for L = 2 on every controller whose command over the first sample after
+the step is the DV-SMC's (which has seen 5 ms of it and reacted a little: 554 -> 558 rad/s on
+wang2021 with leakage x2). ``dvsmc_mm`` is the DV-SMC's peak at its samples; between them it
+can be higher (the replay of its commands, printed, integrates through the sample: on the tiny
+EHA 0.0400 mm against 0.0387 at the samples, above ``lp_from2_mm`` = 0.0391).
 
 Second, closer to what a controller can do (``--held``, on by default): the best *held speed
 commands* found, one per controller sample ``Ts`` and within the speed limit, fed through the
@@ -105,6 +111,24 @@ def controller_run(plant, model, design, controller: str, x_hold: float, f0: flo
             guess)
 
 
+def _problem(plant, x_hold: float, f0: float, f1: float, horizon: float, h: float, x_start,
+             t_start: float):
+    """What :func:`best_trajectory` and :func:`lp_trajectory` share: ``(n, h, f, p, end, ff,
+    x_first, sx)``, the node count and spacing over what is left of the horizon after
+    ``t_start``, the plant function and parameters, the rest state under ``f1``, the friction
+    force, the start state and the states' natural sizes ``sx`` [m, m/s (a stroke in 0.1 s),
+    Pa, rad/s, A] the unknowns are scaled by."""
+    horizon = horizon - t_start
+    n = max(2, int(math.ceil(horizon / h)))
+    start, end = equilibrium(plant, x_hold, f0), equilibrium(plant, x_hold, f1)
+    x_first = np.asarray(start.x if x_start is None else x_start, float)
+    stroke = plant.cylinder.stroke
+    sx = np.array([stroke, 10.0 * stroke, max(abs(float(end.x[2])), 1e5),
+                   max(abs(float(end.x[3])), 10.0), plant.motor.current_limit])
+    return (n, horizon / n, plant_function(), parameter_vector(plant), end, float(start.F_f),
+            x_first, sx)
+
+
 def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, h: float,
                     guess=None, current_factor: float = 1.0, x_start=None, t_start: float = 0.0):
     """The voltage trajectory minimising the peak deviation (module docstring): ``(peak [m],
@@ -114,13 +138,8 @@ def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, 
     limit (the current overshoots it a little between the nodes). ``x_start``: the plant state
     [SI] at ``t_start`` [s] after the step, the trajectory's start (default: at rest under
     ``f0`` at the step); the horizon still ends ``horizon`` after the step."""
-    horizon = horizon - t_start
-    n = max(2, int(math.ceil(horizon / h)))
-    h = horizon / n
-    f, p = plant_function(), parameter_vector(plant)
-    start, end = equilibrium(plant, x_hold, f0), equilibrium(plant, x_hold, f1)
-    ff = float(start.F_f)
-    x_first = np.asarray(start.x if x_start is None else x_start, float)
+    n, h, f, p, end, ff, x_first, sx = _problem(plant, x_hold, f0, f1, horizon, h, x_start,
+                                                t_start)
     i_max, u_bus = plant.motor.current_limit, plant.motor.bus_voltage
     xs, us = ca.SX.sym("x", 5), ca.SX.sym("u")
 
@@ -130,9 +149,6 @@ def best_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, 
     step = ca.Function("rk4", [xs, us], [rk4_step(rate, xs, h)]).map(n)
     # scaled unknowns: states by their natural size, voltage by the bus, the peak by the stroke
     stroke = plant.cylinder.stroke
-    # [m, m/s (a stroke in 0.1 s), Pa, rad/s, A]
-    sx = np.array([stroke, 10.0 * stroke, max(abs(float(end.x[2])), 1e5),
-                   max(abs(float(end.x[3])), 10.0), i_max])
     Xn, Un, sn = ca.MX.sym("X", 5, n + 1), ca.MX.sym("U", 1, n), ca.MX.sym("s")
     X = ca.diag(sx) @ Xn
     gaps = ca.vec((X[:, 1:] - step(X[:, :n], u_bus * Un)) / np.tile(sx, (n, 1)).T)
@@ -204,13 +220,8 @@ def lp_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, h:
     from scipy.linalg import expm
     from scipy.optimize import linprog
 
-    horizon = horizon - t_start
-    n = max(2, int(math.ceil(horizon / h)))
-    h = horizon / n
-    f, p = plant_function(), parameter_vector(plant)
-    start, end = equilibrium(plant, x_hold, f0), equilibrium(plant, x_hold, f1)
-    ff = float(start.F_f)
-    x_first = np.asarray(start.x if x_start is None else x_start, float)
+    n, h, f, p, end, ff, x_first, sx = _problem(plant, x_hold, f0, f1, horizon, h, x_start,
+                                                t_start)
     c0, A, B = (np.asarray(v, float) for v in f(np.zeros(5), 0.0, p, f1, ff, 0))
     M = np.zeros((7, 7))
     M[:5, :5], M[:5, 5], M[:5, 6] = A, B.ravel(), c0.ravel()
@@ -232,8 +243,6 @@ def lp_trajectory(plant, x_hold: float, f0: float, f1: float, horizon: float, h:
     b_ub = np.r_[-pos0, pos0, 1 - cur0, 1 + cur0]
     A_eq = b_eq = None
     if end_at_rest:
-        sx = np.array([stroke, 10.0 * stroke, max(abs(float(end.x[2])), 1e5),
-                       max(abs(float(end.x[3])), 10.0), i_max])
         A_eq = np.c_[G[n] / sx[:, None], np.zeros(5)]
         b_eq = (np.asarray(end.x, float) - F[n]) / sx
     res = linprog(np.r_[np.zeros(n), 1.0], A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq,
@@ -364,10 +373,12 @@ def main(argv=None) -> int:
         ok_l = (r_l[2] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
                 and r_l[6] <= i_lim * (1 + CURRENT_TOLERANCE))
         late[first] = max(r_l[5], abs(x_l[0] - x_hold)) if ok_l else math.nan
-    # the same three problems as linear programs (global optima; the plant is affine)
+    # the same three problems as linear programs without the rest condition (relaxations,
+    # global optima: the plant is affine)
     lp = {k: lp_trajectory(plant, x_hold, f0, f1, horizon, h,
                            x_start=None if k == 0 else runs["dvsmc"][2][1][k],
-                           t_start=k * design.sample_time) for k in (0, 1, 2)}
+                           t_start=k * design.sample_time, end_at_rest=False)
+          for k in (0, 1, 2)}
     held = {}
     if not a.no_held:
         u_law = np.asarray(runs["dvsmc"][2][3], float)
@@ -388,7 +399,8 @@ def main(argv=None) -> int:
     for first, peak in late.items():
         print(f"voltage-driven from the DV-SMC's state at sample {first} (the step acted on from "
               f"then on): peak {peak * 1e3:.4g} mm (Radau replay)")
-    print("the same as linear programs (HiGHS, exact ZOH, current bounded at the nodes): "
+    print("the same as linear programs without the rest condition (HiGHS, exact ZOH, current "
+          "bounded at the nodes): "
           + ", ".join(f"from sample {k} {v * 1e3:.4g} mm" for k, v in lp.items()))
     for first, (peak, law) in held.items():
         print(f"held speed commands through the design's inner loops, step known from sample "
