@@ -611,3 +611,43 @@ def test_the_bus_never_stops_the_law_from_slowing_down():
     assert u_prev > 0.9 * model.motor.bus_voltage / model.motor.back_emf_constant
     assert command(x_now - 0.002 * model.cylinder.stroke) < 0.95 * u_prev
     assert command(model.cylinder.stroke) <= u_prev * (1 + 1e-3)
+
+
+def test_the_clipped_speed_loop_is_the_linear_loop_fed_the_realised_command():
+    """The identity the observer's time update rests on (module docstring of cascade_law):
+    with back-calculation anti-windup of tracking time kp / ki, the speed loop whose current
+    reference is clipped has the current reference and the integral rate of the *linear* loop
+    fed ``u - (v_s - clip(v_s)) / kp``. Checked on drive_signals / integral_rates (the
+    equations the simulation integrates) at both limits and inside them."""
+    from eha_design.model.drive import drive_signals, integral_rates
+
+    kp, ki, kpc, kic, i_max = 0.8, 40.0, 3.0, 900.0, 20.0
+    for u, omega, iw in ((300.0, 10.0, 5.0), (-250.0, 40.0, -3.0), (12.0, 10.0, 1.0)):
+        sig = drive_signals(u, omega, 0.0, iw, 0.0, kp, kpc, i_max, 1e9)
+        v_s, i_ref = float(sig["v_s"]), float(sig["i_ref"])
+        rate = float(integral_rates(sig, ki, kp, kic, kpc)[0])
+        u_d = u - (v_s - max(-i_max, min(i_max, v_s))) / kp
+        assert kp * (u_d - omega) + iw == pytest.approx(i_ref, rel=1e-12, abs=1e-12)
+        assert ki * (u_d - omega) == pytest.approx(rate, rel=1e-12, abs=1e-12)
+        assert (u_d == u) == (abs(v_s) <= i_max)
+
+
+def test_a_plant_input_gain_error_does_not_make_the_current_limit_a_relay():
+    """The heavy press's 5 % step under the check's plant-input gain x1.5: the drive clips the
+    current the law planned at the limit, the Kalman filter's linear model had the motor take
+    more than it can and explained it with its force estimate (from -130 to +216 kN on a press
+    that carries 53 kN), and the loop limit-cycled between the current limits (tail
+    oscillation 2.5 times the settling band, never settled). Fed the command the clipped loop
+    realised while the measured current is at the limit, the run settles (measured 0.55 s of
+    the 30 s) and is still. The truth is the check's own nonlinear perturbed run."""
+    from pathlib import Path
+
+    from eha_design.model.params import load_model
+    from eha_design.tuning.resolve import design_for
+    from eha_design.verify.closed_loop import perturbed_runs
+
+    model = load_model(Path(__file__).parent / "data" / "large_slow_press.toml")
+    (run,) = perturbed_runs(model, design_for(model), "dvsmc", fractions=(0.05,),
+                            cases=(("plant-input gain x1.5", 1.5, 0),))
+    assert run.finite and run.within_stroke
+    assert run.settling_time_s < run.duration_s and run.still, run.to_dict()

@@ -59,6 +59,23 @@ beyond the rating) is dropped, later samples first, so the command stays one the
 follow now. This is why the limits do not make the law a relay: it never asks for a mean
 current the drive would clip.
 
+**The observer at the current limit.** The Kalman filter's model is the linear cascade; when
+the drive does clip its current reference the model would have the motor take a current it
+cannot, and the filter explains the difference with its disturbance states. With a gain error
+at the plant input (the check's gain x1.5, :mod:`eha_design.verify.closed_loop`) that happens
+on every large step: on a 5000 kg press (tests/data/large_slow_press.toml) the force
+estimate swung between -130 and +216 kN (the press carries 53 kN) in a limit cycle between the
+current limits, and an elastic-load EHA limit-cycled the same way. So
+when the *measured* current shows the drive at its limit (``|i| >=``
+:data:`SATURATED_CURRENT_FRACTION` of it) the time update is fed the command the clipped loop
+realised instead of the one sent: with back-calculation anti-windup of tracking time
+``Tt = kp_w / ki_w`` (:mod:`eha_design.model.drive`) the clipped speed loop is exactly the
+linear loop fed with ``u - (v_s - clip(v_s)) / kp_w``, ``v_s = kp_w (u + d - omega) + I_w``
+(evaluated at the sample's start and held over it). Below that current the command is fed
+as sent: there the law's mean bound lets the drive clip the start of a sample for a moment
+only, and treating the whole sample as clipped cost 3.4 % of the load rejection of wang2021
+with twice its leakage (docs/controllers.md).
+
 Units (SI): positions m, velocities m/s, accelerations m/s^2, u rad/s, sigma m/s^2, epsilon
 m/s^3, phi m/s^2, omega_n rad/s, delta 1/m^2, Ts s.
 
@@ -112,13 +129,20 @@ from .numeric import (
 )
 
 __all__ = ["CascadeLaw", "HORIZON", "KALMAN_IDX", "KALMAN_LABELS", "KALMAN_UNITS", "MAX_HORIZON",
-           "MEASUREMENTS", "NK", "PREDICTED", "cascade_law", "controller_function",
+           "MEASUREMENTS", "NK", "PREDICTED", "SATURATED_CURRENT_FRACTION", "cascade_law",
+           "controller_function",
            "data_layout", "data_size", "prediction_symbols",
            "reaching_flow", "target_symbols"]
 
 #: Estimates at the sample k: position [m], velocity [m/s], acceleration [m/s^2].
 x0, v0, a0 = sp.symbols("x0 v0 a0", real=True)
 #: The command being chosen and the one applied over the last sample [rad/s].
+#: Fraction of the current limit [-] at which the measured current counts as the drive at its
+#: limit, so that the observer's time update is fed the command the clipped speed loop
+#: realised (module docstring). Any value in 0.7-0.97 gave the same verdicts on the models
+#: where it matters (benchmarks/unseen_models, tests/data/large_slow_press.toml; measured).
+SATURATED_CURRENT_FRACTION = 0.9
+
 U = sp.Symbol("u", real=True)
 U_PREV = sp.Symbol("u_prev", real=True)
 #: Move-suppression weight lambda [-] (0: the plain least-squares fit).
@@ -283,9 +307,12 @@ def controller_function(surface_kind: str = "dvsmc", reaching: str = "sat",
     ``ctrl(ref[4], y[3], x_prev[NK], u_prev, data, gains, move_weight, limits[2], kp_speed,
     voltage_limit, kp_current) -> (u, sigma, x_hat[NK])``
 
-    1. Kalman update (current-estimator form): ``X_bar = Phi [x_prev; 1] + Gamma u_prev``,
+    1. Kalman update (current-estimator form): ``X_bar = Phi [x_prev; 1] + Gamma u_d``,
        ``X_hat = X_bar + M (y - C X_bar)`` with ``C`` picking the filtered (or, without a filter,
-       the raw) position, the motor speed and the current;
+       the raw) position, the motor speed and the current; ``u_d = u_prev`` unless the
+       measured current is at the limit (``|y[2]| >= SATURATED_CURRENT_FRACTION limits[1]``),
+       then the command the clipped speed loop realised, ``u_prev - (v_s - clip(v_s)) /
+       kp_speed`` at the start of the last sample (module docstring);
     2. the prediction ``P_j [X_hat; 1] + H_j u`` and the least-squares command of
        :func:`cascade_law` on the reaching-law targets;
     3. the bounds ``|u| <= limits[0]`` (speed [rad/s]), ``|i_ref[k+j]| <= limits[1]``
@@ -319,9 +346,14 @@ def _build_controller(surface_kind, reaching, horizon, sample_time, filtered):
     lim, kps = ca.SX.sym("limits", 2), ca.SX.sym("kp_speed")
     lam = ca.SX.sym("move_weight")
     u_max, kpc = ca.SX.sym("voltage_limit"), ca.SX.sym("kp_current")
-    # 1. Kalman update
+    # 1. Kalman update, fed the command the drive realised when it was at its current limit
+    v_s = kps * (up + xp[KALMAN_IDX["command_offset"]] - xp[KALMAN_IDX["omega"]]) + \
+        xp[KALMAN_IDX["speed_integral"]]
+    clipped = v_s - ca.fmin(ca.fmax(v_s, -lim[1]), lim[1])
+    at_limit = ca.fabs(y[2]) >= SATURATED_CURRENT_FRACTION * lim[1]
+    u_drive = up - ca.if_else(at_limit, clipped, 0) / kps
     xbar = ca.mtimes(_block(data, layout, "Phi"), ca.vertcat(xp, 1)) + \
-        _block(data, layout, "Gamma") * up
+        _block(data, layout, "Gamma") * u_drive
     pos = KALMAN_IDX["filter_y"] if filtered else KALMAN_IDX["x"]
     innov = y - ca.vertcat(xbar[pos], xbar[KALMAN_IDX["omega"]], xbar[KALMAN_IDX["i"]])
     xh = xbar + ca.mtimes(_block(data, layout, "M"), innov)
