@@ -10,11 +10,14 @@ the bound is loose for it: a failed design misses by mm.
 """
 
 import dataclasses
+import re
 from pathlib import Path
 
 import pytest
 
+import eha_design
 from eha_design.design import design_for
+from eha_design.errors import DesignError
 from eha_design.params import load_model
 from eha_design.simulate import simulate
 
@@ -127,3 +130,32 @@ def test_a_press_whose_motor_inertia_dominates_settles_without_overshoot():
         m = res.metrics()
         assert m.overshoot_m <= 0.005 * step, (frac, m.overshoot_m / step)
         assert m.settling_time_s < 0.8 * T and abs(res.x[-1] - step) < 1e-3 * step
+
+
+def test_a_model_stating_its_rate_gets_the_default_design_of_that_rate(tmp_path):
+    """A model whose [design] section states 100 Hz and a 20 Hz filter: its design used to be
+    the 200 Hz / 40 Hz default with only those two numbers replaced, so the position PI kept
+    gains sampled at 5 ms and the surface the 14.4 ms loop delay of 200 Hz. The truth for the
+    gains is the public tuning route at that rate (tune_cascade on default_targets)."""
+    from eha_design.tuning import tune_cascade
+    from eha_design.tuning.defaults import default_design, default_targets
+    from eha_design.tuning.resolve import design_for
+
+    text = (Path(eha_design.__file__).parent / "model" / "files" / "wang2021.toml").read_text()
+    path = tmp_path / "wang2021_100hz.toml"
+    path.write_text(text + "\n[design]\nsample_time = 0.01\nfeedback_filter_hz = 20.0\n")
+    model = load_model(path)
+    d = design_for(model)
+    assert (d.sample_time, d.feedback_filter_hz) == (0.01, 20.0)
+    assert d.position_loop.sample_time == 0.01
+    tuned = tune_cascade(model, default_targets(model, 0.01, 20.0), adapt=True)
+    assert d.position_loop == tuned.loops["position"].gains
+    assert d.source == default_design(model, 0.01, 20.0).source
+
+    def delay_ms(design):
+        return float(re.search(r"loop delay ([0-9.]+) ms", design.source).group(1))
+
+    # a longer hold and a slower filter: the surface is designed on a longer loop delay
+    assert delay_ms(d) > 1.5 * delay_ms(default_design(model))
+    with pytest.raises(DesignError, match="sample_time must be a finite number > 0"):
+        default_design(model, -0.01)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import control
 import numpy as np
@@ -192,3 +193,43 @@ def test_2dof_target_errors_name_the_problem():
         tune_pi_2dof(control.tf([1.0], [1.0, 0.0], 0.01), 400.0)
     with pytest.raises(DesignError, match="default_targets: position must be one of"):
         default_targets(load_model("wang2021"), position="pid")
+
+
+def test_sensitivity_peak_is_the_dense_grid_maximum():
+    # A lightly damped loop L = wn^2 / (s (s + 2 zeta wn)): the truth is a 2e6-point grid
+    # (spacing 8e-6 relative); the routine's 2000-point log grid plus two local grids must
+    # find the same peak within 1e-6 relative (|S| is flat to second order at its maximum).
+    from eha_design.tuning.pid import sensitivity_peak
+
+    for zeta, wn in ((0.1, 1.0), (0.02, 35.0)):
+        L = control.tf([wn**2], [1.0, 2 * zeta * wn, 0.0])
+        w = np.geomspace(1e-4 * wn, 1e3 * wn, 2_000_000)
+        S = np.abs(1 / (1 + L(1j * w)))
+        ms, w_ms = sensitivity_peak(L)
+        assert ms == pytest.approx(S.max(), rel=1e-6)
+        assert w_ms == pytest.approx(w[S.argmax()], rel=1e-3)
+
+
+CRANE = Path(__file__).parent / "data" / "crane_boom_eha.toml"
+
+
+def test_the_default_position_loop_is_relaxed_until_the_check_passes_its_ms():
+    """A crane EHA (tests/data/crane_boom_eha.toml: 8 t, 1.8 m, hydraulic mode 40 rad/s with
+    damping 0.081). Its default position target, 8.59 rad/s, gave no 2-DOF PI with a real
+    slowest pole, and that error was not relaxed: no default design at all (every command
+    exited 2). Relaxed to 6.01 rad/s, the PI keeps PM 72 deg yet the loop's sensitivity peak
+    is 4.37 at 35.9 rad/s, on the hydraulic mode, and `eha-design check` failed it. The truth
+    here is the check's own Ms row (its linearisation of the sampled closed loop)."""
+    from eha_design.verify.closed_loop import closed_loop_checks
+
+    model = load_model(CRANE)
+    targets = default_targets(model)
+    with pytest.raises(DesignError, match="no integral ratio"):
+        tune_cascade(model, targets)  # the target itself is infeasible
+    notes = tune_cascade(model, targets, adapt=True).loops["position"].notes
+    assert any("no integral ratio" in n for n in notes)
+    assert any("sensitivity peak is Ms = 4.37" in n for n in notes), notes
+    rows, _ = closed_loop_checks(model, default_design(model), ("pid",), runs=False)
+    (ms,) = [r for r in rows if "input sensitivity peak" in r.name]
+    # re-tuned to 0.95 of the limit, within the bisection's 3.7 % in crossover
+    assert ms.passed and 1.7 < ms.value <= 2.0, (ms.value, notes)

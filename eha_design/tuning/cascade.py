@@ -37,6 +37,7 @@ from .pid import (
     _freqresp,
     bandwidth,
     loop_margins,
+    sensitivity_peak,
     tune_pi,
     tune_pi_2dof,
     tune_pid,
@@ -47,6 +48,7 @@ __all__ = [
     "CROSSOVER_RTOL",
     "LOOP_NAMES",
     "PM_ATOL_DEG",
+    "POSITION_MS_MAX",
     "STRUCTURES",
     "CascadeTargets",
     "CascadeTuning",
@@ -59,6 +61,13 @@ __all__ = [
 LOOP_NAMES = ("current", "speed", "position")
 #: Controller structures of a loop (:class:`LoopTarget`).
 STRUCTURES = ("pi", "pid", "pi2dof")
+
+#: Largest input-sensitivity peak ``max |1 / (1 + L)|`` of the position loop that
+#: ``tune_cascade(adapt=True)`` accepts [-]: the limit of ``eha-design check``
+#: (``LoopLimits.ms_max``; Ms <= 2 guarantees a gain margin of 2 and a phase margin of
+#: 29 deg). The PI's phase margin at its crossover does not bound it: a lightly damped
+#: hydraulic mode above the crossover can bring ``L`` close to -1 there.
+POSITION_MS_MAX = 2.0
 
 #: Tolerances of the check that control.stability_margins measures the tuned crossover and
 #: PM: a larger difference means the loop has another 0 dB crossing with a smaller margin.
@@ -327,6 +336,11 @@ def _relaxed(exc: InfeasibleTarget, target: LoopTarget) -> LoopTarget | None:
         # the lowest PM the structure reaches, 5 deg inside the feasible interval
         pm = min(lo + 5.0, 0.5 * (lo + hi)) if target.phase_margin_deg < lo else hi - 5.0
         return dataclasses.replace(target, phase_margin_deg=pm)
+    if target.structure == "pi2dof":
+        # the 2-DOF PI has no PM to trade: its slowest closed-loop pole stays complex (or the
+        # loop unstable) at every integral ratio, so lower the crossover (by the factor of the
+        # other relaxations; a slower loop sees less of the plant's lag)
+        return dataclasses.replace(target, crossover_rad_s=0.7 * target.crossover_rad_s)
     return None
 
 
@@ -430,6 +444,42 @@ def _make_loop(name, plant, target, units, linear_range, adapt=False,
                       + " | ".join(notes[-3:]))
 
 
+def _within_sensitivity(loop: LoopTuning, make, limit: float = POSITION_MS_MAX,
+                        steps: int = 7) -> LoopTuning:
+    """``loop`` if its sensitivity peak is at most ``limit``; else the same loop re-tuned at
+    the highest crossover whose peak is at most 0.95 ``limit`` (geometric bisection, ``steps``
+    halvings of the log-interval from 1 % of the first crossover to it: 3.7 % at 7), the
+    relaxation recorded in its notes. The 5 % keep the result inside the limit of the check,
+    whose peak comes from its own linearisation of the closed loop (it agreed with this one to
+    0.01 % on a crane model: 4.3675 against 4.368)."""
+    ms, w_ms = sensitivity_peak(loop.open_loop)
+    if ms <= limit:
+        return loop
+    ms_max = 0.95 * limit
+    msg = (f"{loop.name} loop: at crossover {loop.crossover_rad_s:.4g} rad/s the sensitivity "
+           f"peak is Ms = {ms:.3g} at {w_ms:.4g} rad/s, above {limit:g}")
+    hi, lo = loop.target.crossover_rad_s, 1e-2 * loop.target.crossover_rad_s
+
+    def trial(wc):
+        try:
+            cand = make(dataclasses.replace(loop.target, crossover_rad_s=wc))
+        except DesignError:
+            return None
+        return cand if sensitivity_peak(cand.open_loop)[0] <= ms_max else None
+
+    best = trial(lo)
+    if best is None:
+        raise DesignError(msg + f"; no crossover down to {lo:.4g} rad/s keeps Ms <= {ms_max:g}")
+    for _ in range(steps):
+        mid = math.sqrt(lo * hi)
+        cand = trial(mid)
+        lo, hi, best = (mid, hi, cand) if cand is not None else (lo, mid, best)
+    ms_new, w_new = sensitivity_peak(best.open_loop)
+    return dataclasses.replace(best, notes=loop.notes + best.notes + (
+        f"{msg}; used wc={best.crossover_rad_s:.4g} rad/s (Ms {ms_new:.3g} at "
+        f"{w_new:.4g} rad/s)",))
+
+
 def _separated(inner: LoopTuning, outer_name: str, target: LoopTarget, ratio: float,
                adapt: bool) -> LoopTarget:
     """Check (or, with ``adapt``, enforce) that the outer target sits ``ratio`` x below the
@@ -516,8 +566,13 @@ def tune_cascade(model: Model, targets: CascadeTargets | None = None, *,
     position_target = _separated(loops["speed"], "position", targets.position, ratio, adapt)
     g_x = position_loop_plant(model, (loops["current"].gains, loops["speed"].gains),
                               targets.position.sample_time, targets.feedback_filter_hz)
-    loops["position"] = _make_loop("position", g_x, position_target, ("m", "rad/s"),
-                                   lambda g: (w_max - abs(w_hold)) / g.kp, adapt)
+    def position_loop(target):
+        return _make_loop("position", g_x, target, ("m", "rad/s"),
+                          lambda g: (w_max - abs(w_hold)) / g.kp, adapt)
+
+    loops["position"] = position_loop(position_target)
+    if adapt:
+        loops["position"] = _within_sensitivity(loops["position"], position_loop)
     separation = {
         "current/speed": loops["current"].crossover_rad_s / loops["speed"].crossover_rad_s,
         "speed/position": loops["speed"].crossover_rad_s / loops["position"].crossover_rad_s,

@@ -635,8 +635,9 @@ _DEFAULT_CACHE: dict[tuple, Design] = {}
 MAX_CACHED_DESIGNS = 32
 
 
-def _tuned_default(model: Model) -> Design:
-    return design_from_tuning(model, _tuning(model))
+def _tuned_default(model: Model, sample_time: float, filter_hz: float) -> Design:
+    return design_from_tuning(model, _tuning(model, sample_time=sample_time,
+                                             filter_hz=filter_hz))
 
 
 def _model_key(model: Model) -> tuple:
@@ -657,18 +658,24 @@ def paper_design(model: Model) -> Design:
     return _DEFAULT_CACHE[key]
 
 
-def _tuning(model: Model, position: str = "pi2dof") -> CascadeTuning:
+def _tuning(model: Model, position: str = "pi2dof", sample_time: float = 0.005,
+            filter_hz: float = 40.0) -> CascadeTuning:
     from .cascade import tune_cascade  # python-control: imported only when tuning runs
 
-    return tune_cascade(model, default_targets(model, position=position), adapt=True)
+    return tune_cascade(model, default_targets(model, sample_time, filter_hz,
+                                               position=position), adapt=True)
 
 
-def default_design(model: Model) -> Design:
-    """The tuned default design of ``model`` (cached per parameter values).
+def default_design(model: Model, sample_time: float = 0.005,
+                   feedback_filter_hz: float = 40.0) -> Design:
+    """The tuned default design of ``model`` for a controller sampled every ``sample_time``
+    [s] on a position filtered at ``feedback_filter_hz`` [Hz] (0: none), cached per parameter
+    values and rate. The defaults are the paper's 200 Hz and 40 Hz.
 
     :func:`tune_cascade` on :func:`default_targets`, completed by
     :func:`default_cascade_gains`: the cascade SMC / DV-SMC with its Kalman filter. Used by
-    :func:`eha_design.design.design_for` when a model has no ``[design]`` section.
+    :func:`eha_design.design.design_for`, at the rate of the model's ``[design]`` section
+    when it states one.
 
     Examples
     --------
@@ -677,10 +684,18 @@ def default_design(model: Model) -> Design:
     >>> d.source.startswith("tuning.default_design v3"), d.law
     (True, 'cascade')
     """
-    key = _model_key(model)
+    for name, value, zero_ok in (("sample_time", sample_time, False),
+                                 ("feedback_filter_hz", feedback_filter_hz, True)):
+        if not (isinstance(value, int | float) and not isinstance(value, bool)
+                and math.isfinite(value) and (value > 0 or (zero_ok and value == 0))):
+            raise DesignError(f"default_design: {name} must be a finite number "
+                              f"{'>= 0' if zero_ok else '> 0'}; received {value!r}")
+    rate = (float(sample_time), float(feedback_filter_hz))
+    key = _model_key(model) + (rate,)
     if key not in _DEFAULT_CACHE:
         # on disk too: tuning takes seconds and every command-line call would redo it
-        _DEFAULT_CACHE[key] = cached("default_design", key, lambda: _tuned_default(model))
+        _DEFAULT_CACHE[key] = cached("default_design", key,
+                                     lambda: _tuned_default(model, *rate))
         while len(_DEFAULT_CACHE) > MAX_CACHED_DESIGNS:
             del _DEFAULT_CACHE[next(iter(_DEFAULT_CACHE))]
     return _DEFAULT_CACHE[key]

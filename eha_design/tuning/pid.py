@@ -50,6 +50,7 @@ __all__ = [
     "InfeasibleTarget",
     "controller_tf",
     "loop_margins",
+    "sensitivity_peak",
     "tune_pi",
     "tune_pi_2dof",
     "tune_pid",
@@ -176,6 +177,44 @@ def _response(sys, w: float) -> complex:
 
 def _unwrapped_phase(sys, w: float) -> float:
     return (sys if isinstance(sys, _Freq) else _Freq(sys)).phase(w)
+
+
+def sensitivity_peak(open_loop, w_min: float | None = None, w_max: float | None = None,
+                     n_freq: int = 2000) -> tuple[float, float]:
+    """Peak of ``|1 / (1 + L)|`` and its frequency [rad/s] for a SISO loop ``L``.
+
+    A logarithmic grid of ``n_freq`` points from ``w_min`` to ``w_max`` (defaults: the
+    Nyquist frequency of a discrete loop, else 1e3 times its fastest pole or zero, and 1e-6 of
+    that), then twice a 41-point grid between the neighbours of the largest value: a peak
+    narrower than the grid spacing is still found if the grid sees its flank (the spacing is
+    0.7 % of the frequency at 2000 points over six decades).
+
+    Examples
+    --------
+    >>> import control  # L = 1 / (s (s + 0.2)): a lightly damped loop, |S| peaks near 1 rad/s
+    >>> ms, w = sensitivity_peak(control.tf([1.0], [1.0, 0.2, 0.0]))
+    >>> round(ms, 3), round(w, 2)
+    (5.123, 1.01)
+    """
+    f = _Freq(open_loop)
+    dt = open_loop.dt if open_loop.isdtime(strict=True) else 0.0
+    if w_max is None:
+        if dt:
+            w_max = math.pi / dt
+        else:
+            roots = np.r_[np.asarray(open_loop.poles()), np.asarray(open_loop.zeros())]
+            w_max = 1e3 * max(float(np.max(np.abs(roots))) if roots.size else 1.0, 1.0)
+    if w_min is None:
+        w_min = 1e-6 * w_max
+    w = np.geomspace(w_min, w_max, n_freq)
+    with np.errstate(all="ignore"):
+        mag = np.abs(1.0 / (1.0 + f(w)))
+        for _ in range(2):
+            k = int(np.nanargmax(mag))
+            w = np.linspace(w[max(k - 1, 0)], w[min(k + 1, w.size - 1)], 41)
+            mag = np.abs(1.0 / (1.0 + f(w)))
+    k = int(np.nanargmax(mag))
+    return float(mag[k]), float(w[k])
 
 
 def _with_delay(plant, sample_time: float):
@@ -501,11 +540,13 @@ def tune_pi_2dof(plant, wc: float, *, integral_ratio: float = 4.0, loop: str = "
     while not real:
         lo, ratio = ratio, 2.0 * ratio
         if ratio > MAX_INTEGRAL_RATIO:
-            raise DesignError(
+            raise InfeasibleTarget(
                 f"{loop} loop: no integral ratio from {integral_ratio:g} to "
                 f"{MAX_INTEGRAL_RATIO:g} gives a stable loop with a real slowest pole at "
                 f"crossover {wc:g} rad/s (phase margin {m['phase_margin_deg']:.1f} deg); lower "
-                f"the crossover target")
+                f"the crossover target", loop=loop, crossover_rad_s=float(wc),
+                phase_margin_deg=math.nan, phase_margin_range=(math.nan, math.nan),
+                best_crossover_rad_s=math.nan)
         gains, m, p, real = trial(ratio)
     if lo is not None:
         hi, best = ratio, (gains, m, p)

@@ -20,13 +20,24 @@ def design_for(model, design_path: str | Path | None = None) -> Design:
     """The design to use for ``model``: a design file, else the model's ``[design]`` section,
     else the default design computed from the model by :func:`eha_design.tuning.default_design`.
 
-    Sections given only partly are completed from the computed default.
+    Sections given only partly are completed from the computed default, computed at the
+    section's own ``sample_time`` and ``feedback_filter_hz`` when it states them (the loops,
+    the surface and the observer of a 100 Hz controller are not those of a 200 Hz one).
     """
     if design_path is not None:
         try:  # a complete design file needs no default design (computing one takes seconds)
             return load_design(design_path)
         except IncompleteDesignError:
-            return load_design(design_path, base=default_design(model))
+            return _at_own_rate(model, lambda base: load_design(design_path, base=base))
     if "design" in model.extra:
-        return design_from_dict(model.extra["design"], base=default_design(model))
+        return _at_own_rate(model, lambda base: design_from_dict(model.extra["design"],
+                                                                 base=base))
     return default_design(model)
+
+
+def _at_own_rate(model, complete) -> Design:
+    """``complete(base)`` with ``base`` the default design at the rate the result states
+    (the first pass, on the 200 Hz default, also validates the section)."""
+    first = complete(default_design(model))
+    base = default_design(model, first.sample_time, first.feedback_filter_hz)
+    return first if base is default_design(model) else complete(base)
