@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import control
 import numpy as np
@@ -504,3 +505,48 @@ def test_cli_targets_plot_and_error(tmp_path, capsys):
     assert cli_main(["tune-pid", "wang2021", "--position-wc", "60"]) == 2
     err = capsys.readouterr().err
     assert "position loop" in err and "best achievable" in err
+
+
+def _dense_ms(open_loop):
+    """Independent truth for a sensitivity peak: 2e5 log-spaced points from 1e-2 to 1e6
+    rad/s (0.007 % spacing; the notches here have damping 0.04-0.05, about 8 % wide)."""
+    w = np.geomspace(1e-2, 1e6, 200_000)
+    return float(np.max(np.abs(1 / (1 + np.asarray(open_loop(1j * w)).ravel()))))
+
+
+def test_a_notch_of_the_current_loop_plant_raises_its_crossover_instead_of_collapsing_it():
+    """A stiff clamp (tests/data/stiff_clamp_eha.toml: 1e7 N/m spring, a motor 977x the
+    reflected load inertia). Its current-loop plant i/U has a lightly damped pair of zeros
+    below the crossover: where the motor's inertia resonates against the oil and the spring,
+    the back-EMF takes the voltage and the current hardly moves. The PI at the default 1155
+    rad/s crosses 0 dB there twice more (PM 23 deg, Ms 2.5), and the tuner lowered the
+    crossover by 0.7 twelve times: 0.84 rad/s, dragging the speed and position loops to
+    0.17 and 0.034 rad/s (no controller reached its steps). Lowering the crossover only
+    deepens the notch's dip; raising it lifts the loop gain there. Now the loop is raised
+    to Ms <= 2 (1444 rad/s) and the outer loops follow it."""
+    model = load_model(Path(__file__).parent / "data" / "stiff_clamp_eha.toml")
+    targets = default_targets(model)
+    plant = current_loop_plant(model)
+    # the notch, from the frequency response (control.zeros gives spurious zeros for this
+    # badly scaled plant): |i/U| at about 13 rad/s is below a hundredth of its value at 1 rad/s
+    w = np.geomspace(1.0, 0.1 * targets.current.crossover_rad_s, 5000)
+    mag = np.abs(np.asarray(plant(1j * w)).ravel())
+    k = int(np.argmin(mag))
+    assert 5 < w[k] < 30 and mag[k] < 0.01 * mag[0]
+    t = tune_cascade(model, targets, adapt=True)
+    cur = t.loops["current"]
+    assert cur.crossover_rad_s >= targets.current.crossover_rad_s
+    assert _dense_ms(cur.open_loop) <= 2.0
+    assert t.loops["position"].crossover_rad_s > 1.0  # was 0.034 rad/s
+
+
+def test_a_drive_loop_that_crosses_0_db_again_is_kept_where_it_is_robust():
+    """industrial_press_100kn's speed loop at its 191 rad/s target also crosses 0 dB at 149
+    and 165 rad/s (PM 57 and 75 deg, Ms 1.12): it used to be lowered to 134 rad/s for it.
+    Kept now; its reported crossover is the designed one. Truth: the dense-grid Ms."""
+    model = load_model("industrial_press_100kn")
+    t = tune_cascade(model, default_targets(model), adapt=True)
+    speed = t.loops["speed"]
+    assert speed.crossover_rad_s == pytest.approx(default_targets(model).speed.crossover_rad_s)
+    assert _dense_ms(speed.open_loop) <= 1.2
+    assert any("also crosses 0 dB" in n for n in speed.notes)

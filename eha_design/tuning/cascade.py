@@ -48,6 +48,7 @@ __all__ = [
     "CROSSOVER_RTOL",
     "LOOP_NAMES",
     "PM_ATOL_DEG",
+    "LOOP_MS_MAX",
     "POSITION_MS_MAX",
     "STRUCTURES",
     "CascadeTargets",
@@ -61,6 +62,12 @@ __all__ = [
 LOOP_NAMES = ("current", "speed", "position")
 #: Controller structures of a loop (:class:`LoopTarget`).
 STRUCTURES = ("pi", "pid", "pi2dof")
+
+#: Largest sensitivity peak [-] of a drive loop (current, speed) that also crosses 0 dB away
+#: from its designed crossover (a notch or a resonance of its plant) and is still accepted
+#: as it is: the same 2 as :data:`POSITION_MS_MAX` (a phase margin of at least 29 deg at every
+#: crossing).
+LOOP_MS_MAX = 2.0
 
 #: Largest input-sensitivity peak ``max |1 / (1 + L)|`` of the position loop that
 #: ``tune_cascade(adapt=True)`` accepts [-]: the limit of ``eha-design check``
@@ -370,6 +377,7 @@ def _make_loop(name, plant, target, units, linear_range, adapt=False,
                kp_max=math.inf, kp_limit_text="") -> LoopTuning:
     """Tune, verify with control.stability_margins and (``adapt``) relax until feasible."""
     notes = []
+    first_wc = target.crossover_rad_s
     for _ in range(12):
         try:
             gains = _gains_for(name, plant, target)
@@ -421,21 +429,42 @@ def _make_loop(name, plant, target, units, linear_range, adapt=False,
                 notes.append(msg)
                 target = dataclasses.replace(target, crossover_rad_s=0.9 * target.crossover_rad_s)
                 continue
+        wc_m, pm_m = m["crossover_rad_s"], m["phase_margin_deg"]
         if wc_err > CROSSOVER_RTOL or pm_err > PM_ATOL_DEG:
-            # the loop crosses 0 dB again elsewhere (a resonance) with a smaller margin
-            msg = (f"{name} loop: tuned for crossover {target.crossover_rad_s:g} rad/s and PM "
-                   f"{target.phase_margin_deg:g} deg, but control.stability_margins measures "
-                   f"PM {m['phase_margin_deg']:.1f} deg at {m['crossover_rad_s']:.4g} rad/s "
-                   f"(another 0 dB crossing, e.g. a resonance); lower the crossover target")
-            if not adapt:
-                raise DesignError(msg)
-            notes.append(msg)
-            target = dataclasses.replace(target, crossover_rad_s=0.7 * target.crossover_rad_s)
-            continue
+            # the loop crosses 0 dB again elsewhere with a smaller margin: a resonance above the
+            # crossover, or a notch of the plant below it (the current loop's i/U where the
+            # motor's mechanics resonate against the oil: the back-EMF takes the voltage)
+            wt = target.crossover_rad_s
+            at = [(w, p) for w, p in m["crossings"] if abs(w / wt - 1) <= CROSSOVER_RTOL]
+            others = [(w, p) for w, p in m["crossings"] if (w, p) not in at]
+            ms, w_ms = sensitivity_peak(m["open_loop"])
+            where = ", ".join(f"{w:.4g} rad/s (PM {p:.1f} deg)" for w, p in others)
+            if (at and abs(at[0][1] - target.phase_margin_deg) <= PM_ATOL_DEG
+                    and target.structure != "pi2dof" and ms <= LOOP_MS_MAX):
+                # designed crossover met; the others are robust enough: keep the loop, and
+                # report the designed crossover (the outer loops separate from it)
+                notes.append(f"{name} loop: also crosses 0 dB at {where}; accepted: Ms "
+                             f"{ms:.3g} <= {LOOP_MS_MAX:g}")
+                wc_m, pm_m = at[0]
+            else:
+                msg = (f"{name} loop: tuned for crossover {wt:g} rad/s and PM "
+                       f"{target.phase_margin_deg:g} deg, but control.stability_margins measures "
+                       f"PM {m['phase_margin_deg']:.1f} deg at {m['crossover_rad_s']:.4g} rad/s "
+                       f"(another 0 dB crossing, e.g. a resonance; Ms {ms:.3g} at "
+                       f"{w_ms:.4g} rad/s); lower the crossover target")
+                if not adapt:
+                    raise DesignError(msg)
+                notes.append(msg)
+                # a notch below the crossover needs more gain there, a resonance above it less
+                raise_to = min(1.25 * wt, 0.95 * wt * kp_max / gains.kp, 2.0 * first_wc)
+                notch = others and all(w < wt for w, _ in others)
+                wc_new = raise_to if notch and raise_to > 1.01 * wt else 0.7 * wt
+                target = dataclasses.replace(target, crossover_rad_s=wc_new)
+                continue
         return LoopTuning(
             name=name, gains=gains, target=target, plant=plant, open_loop=m["open_loop"],
-            closed_loop=m["closed_loop"], crossover_rad_s=m["crossover_rad_s"],
-            phase_margin_deg=m["phase_margin_deg"], gain_margin_db=m["gain_margin_db"],
+            closed_loop=m["closed_loop"], crossover_rad_s=wc_m,
+            phase_margin_deg=pm_m, gain_margin_db=m["gain_margin_db"],
             phase_crossover_rad_s=m["phase_crossover_rad_s"],
             bandwidth_rad_s=bandwidth(m["closed_loop"]), linear_range=linear_range(gains),
             units=units, notes=tuple(notes),

@@ -180,14 +180,15 @@ def _unwrapped_phase(sys, w: float) -> float:
 
 
 def sensitivity_peak(open_loop, w_min: float | None = None, w_max: float | None = None,
-                     n_freq: int = 2000) -> tuple[float, float]:
+                     per_decade: int = 400) -> tuple[float, float]:
     """Peak of ``|1 / (1 + L)|`` and its frequency [rad/s] for a SISO loop ``L``.
 
-    A logarithmic grid of ``n_freq`` points from ``w_min`` to ``w_max`` (defaults: the
-    Nyquist frequency of a discrete loop, else 1e3 times its fastest pole or zero, and 1e-6 of
-    that), then twice a 41-point grid between the neighbours of the largest value: a peak
-    narrower than the grid spacing is still found if the grid sees its flank (the spacing is
-    0.7 % of the frequency at 2000 points over six decades).
+    A logarithmic grid of ``per_decade`` points a decade from ``w_min`` to ``w_max``
+    (defaults: a hundredth of the slowest nonzero pole or zero of ``L`` and a hundred times
+    the fastest, at most the Nyquist frequency of a discrete loop), its gain crossovers
+    added (where ``|1 + L| = 2 sin(PM/2)``), then twice a 41-point grid between the
+    neighbours of the largest value. At 400 a decade the spacing is 0.58 % of the frequency:
+    a resonance of damping 0.003 or more is seen on its flank.
 
     Examples
     --------
@@ -198,15 +199,23 @@ def sensitivity_peak(open_loop, w_min: float | None = None, w_max: float | None 
     """
     f = _Freq(open_loop)
     dt = open_loop.dt if open_loop.isdtime(strict=True) else 0.0
+    roots = np.abs(np.r_[np.asarray(open_loop.poles()), np.asarray(open_loop.zeros())])
+    if dt:  # the equivalent continuous frequencies of the discrete roots
+        roots = np.abs(np.log(roots[roots > 0].astype(complex))) / dt
+    roots = roots[np.isfinite(roots) & (roots > 0)]
+    lo, hi = (float(roots.min()), float(roots.max())) if roots.size else (1.0, 1.0)
     if w_max is None:
-        if dt:
-            w_max = math.pi / dt
-        else:
-            roots = np.r_[np.asarray(open_loop.poles()), np.asarray(open_loop.zeros())]
-            w_max = 1e3 * max(float(np.max(np.abs(roots))) if roots.size else 1.0, 1.0)
+        w_max = min(1e2 * hi, math.pi / dt) if dt else 1e2 * hi
     if w_min is None:
-        w_min = 1e-6 * w_max
-    w = np.geomspace(w_min, w_max, n_freq)
+        w_min = min(1e-2 * lo, 1e-3 * w_max)
+    decades = math.log10(w_max / w_min)
+    w = np.geomspace(w_min, w_max, max(int(per_decade * decades), 50))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        wgc = np.atleast_1d(control.stability_margins(open_loop, returnall=True,
+                                                      method="frd" if dt else "best")[4])
+    wgc = wgc[np.isfinite(wgc) & (wgc > w_min) & (wgc < w_max)]
+    w = np.sort(np.r_[w, wgc])
     with np.errstate(all="ignore"):
         mag = np.abs(1.0 / (1.0 + f(w)))
         for _ in range(2):
@@ -574,7 +583,8 @@ def loop_margins(plant, gains: PIDGains) -> dict[str, float]:
     -------
     dict
         ``crossover_rad_s``, ``phase_margin_deg``, ``gain_margin_db`` (inf if none),
-        ``phase_crossover_rad_s``, ``stable`` (closed-loop poles), ``open_loop`` (C G),
+        ``phase_crossover_rad_s``, ``crossings`` (every gain crossover and its phase margin,
+        ``[(rad/s, deg), ...]``), ``stable`` (closed-loop poles), ``open_loop`` (C G),
         ``closed_loop`` (reference -> measured signal; with kd > 0 the derivative acts on the
         measurement only and the proportional term on ``b r - y`` with the setpoint weight
         ``b = gains.setpoint_weight``, as in :mod:`eha_design.sim.graph`).
@@ -591,6 +601,8 @@ def loop_margins(plant, gains: PIDGains) -> dict[str, float]:
         # the polynomial method loses the crossings of a discrete loop whose poles crowd z = 1
         # (measured: 620 rad/s instead of 2449 rad/s for a 2500 rad/s loop sampled at 20 kHz)
         gm, pm, _, wpc, wgc, _ = control.stability_margins(ol, method="frd" if dt else "best")
+        _, pms, _, _, wgcs, _ = control.stability_margins(ol, returnall=True,
+                                                          method="frd" if dt else "best")
     if np.isfinite(gm) and gm > GM_INFINITE:
         # a "phase crossover" where |L| < 1e-6 is the numerical tail of a loop whose phase
         # only tends to -180 deg (e.g. PI x first-order x integrator): no finite gain margin
@@ -605,6 +617,10 @@ def loop_margins(plant, gains: PIDGains) -> dict[str, float]:
         "phase_margin_deg": float(pm),
         "gain_margin_db": float(20 * np.log10(gm)) if np.isfinite(gm) and gm > 0 else math.inf,
         "phase_crossover_rad_s": float(wpc) if np.isfinite(wpc) else math.nan,
+        # every gain crossover [rad/s] with its phase margin [deg], by frequency
+        "crossings": sorted((float(w), float(p)) for w, p in zip(np.atleast_1d(wgcs),
+                                                                  np.atleast_1d(pms),
+                                                                  strict=True)),
         "stable": stable,
         "open_loop": ol,
         "closed_loop": cl,
