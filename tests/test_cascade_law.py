@@ -571,6 +571,77 @@ def test_linear_settling_predicts_a_small_step(name):
     assert ts - d.sample_time <= la.step_settling_s <= ts
 
 
+@pytest.fixture(scope="module")
+def slow_loop():
+    """A high-inertia, current-limited EHA (tests/data/high_inertia_current_limited_eha.toml)
+    with the cell its default design took while loop_analysis read Ms on a 400-point linear
+    grid (horizon 3, move weight 1.5, disturbance rate omega_n): a closed-loop pair at 0.53
+    rad/s, damping 0.16, slower than the surface (omega_n = 3.87 rad/s)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from eha_design.model.params import load_model
+    from eha_design.tuning.resolve import design_for
+
+    m = load_model(Path(__file__).parent / "data" / "high_inertia_current_limited_eha.toml")
+    d = design_for(m)
+    return m, d.replace(cascade=replace(d.cascade, horizon=3, move_weight=1.5,
+                                        residual_damping=0.0,
+                                        disturbance_rate=d.dvsmc.omega_n))
+
+
+def test_loop_analysis_ms_is_the_peak_of_a_dense_grid(slow_loop, monkeypatch):
+    """Ms of loop_analysis against the peak of ``|S|`` of the same loop matrices on 1e5
+    logarithmic points over ``[1e-6, pi]`` (normalised frequency). The peak, 4.91 at 0.54
+    rad/s, lay between the first two points of the former linear grid, which read 1.68. The
+    dense grid's relative step is 1.5e-4; at a peak of damping 0.16 it reads within
+    ``(1.5e-4)^2 / 0.16^2 ~ 1e-6`` of the top: tolerance 1e-5."""
+    from eha_design.controller import cascade_design
+
+    m, d = slow_loop
+    seen = {}
+    real = cascade_design.loop_matrices
+
+    def spy(*args):
+        seen["abc"] = real(*args)
+        return seen["abc"]
+
+    monkeypatch.setattr(cascade_design, "loop_matrices", spy)
+    la = loop_analysis(m, m, d)
+    A, B, C = seen["abc"]
+    w = np.logspace(-6, math.log10(math.pi), 100_000)
+    S = np.concatenate([1.0 + (np.linalg.solve(
+        np.exp(1j * c)[:, None, None] * np.eye(A.shape[0]) - A,
+        np.broadcast_to(B[:, None], (c.size, B.size, 1)))[..., 0] @ C)
+        for c in np.array_split(w, 20)])
+    k = int(np.argmax(np.abs(S)))
+    assert np.abs(S[k]) > 4.5  # the sharp low-frequency peak this test is about
+    assert la.ms == pytest.approx(np.abs(S[k]), rel=1e-5)
+    assert la.omega_ms == pytest.approx(w[k] / d.sample_time, rel=1e-3)
+
+
+def test_loop_analysis_step_record_outlasts_the_slowest_pole(slow_loop):
+    """The linear step's overshoot and settling against the simulator's nonlinear closed loop
+    (RK4 plant, the graph's law and filter) on a step of 0.1 % of the stroke from mid-stroke,
+    run for 80 s: it overshoots 60 % at 6 s and settles at 55 s, after the 10 / omega_n (2.6
+    s) and 20 / omega_n (5.2 s) over which loop_analysis read them (0 and 5.18 s, the end
+    of its record). Overshoot within 1e-3 of the step (the two integrations agree to 1e-6 on
+    this loop: measured), settling within one sample (as in
+    test_linear_settling_predicts_a_small_step)."""
+    from eha_design.sim.metrics import settling_time_last_entry
+    from eha_design.sim.run import simulate
+
+    m, d = slow_loop
+    la = loop_analysis(m, m, d)
+    h, x0 = 1e-3 * m.cylinder.stroke, 0.5 * m.cylinder.stroke
+    r = simulate(m, "dvsmc", x0 + h, 80.0, d, x0=x0)
+    overshoot = (float(np.max(r.x)) - x0 - h) / h
+    assert overshoot > 0.5
+    assert la.step_overshoot == pytest.approx(overshoot, abs=1e-3)
+    ts = settling_time_last_entry(r.time, r.x, x0 + h, 0.01, h)
+    assert ts - d.sample_time <= la.step_settling_s <= ts
+
+
 def test_the_bus_never_stops_the_law_from_slowing_down():
     """A heavy press (tests/data/large_slow_press.toml) travelling at the speed its bus
     sustains: the law's predicted voltage at the end of the first sample *rises* when the

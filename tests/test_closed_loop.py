@@ -53,6 +53,57 @@ def test_margins_of_a_discrete_integrator_loop_match_the_hand_derivation():
     assert mg.phase_margin_frequency == pytest.approx(wgc, rel=1e-6)
 
 
+def test_ms_of_a_slow_real_pole_is_its_low_frequency_limit():
+    # S = (z - a) / (z - p) (x+ = p x + du, u* = (p - a) x): |S(e^{j th})|^2 =
+    # (1 + a^2 - 2 a cos th) / (1 + p^2 - 2 p cos th) falls with th for a < p, so
+    # Ms = (1 - a) / (1 - p), approached as th -> 0. With p = 1 - 1e-6 the pole's frequency
+    # is 1e-6 / Ts, far below the former grid's 1e-4 pi / Ts, where |S| reads 1.6e3, not 5e5.
+    # The grid reaches 0.01 of the pole's frequency: |S| there is within 5e-5 of the limit
+    # (tolerance 1e-4).
+    a, p, Ts = 0.5, 1.0 - 1e-6, 0.01
+    mg = cl.margins_from_loop(np.array([[p]]), np.array([1.0]), np.array([p - a]), Ts)
+    assert mg.ms == pytest.approx((1 - a) / (1 - p), rel=1e-4)
+    assert mg.ms_frequency < 1e-7 / Ts
+
+
+def _resonant_pair(omega, zeta, gain, Ts):
+    """``(A, B, C)`` of a 2-state block whose poles ``l, conj l`` are the ZOH of ``s^2 + 2 zeta
+    omega s + omega^2`` (``A`` the rotation by ``arg l`` scaled by ``|l|``): input to its first
+    state, output ``gain`` times its second, ``G = gain Im(l) / ((z - l)(z - conj l))``."""
+    lam = complex(np.exp((-zeta * omega + 1j * omega * math.sqrt(1 - zeta**2)) * Ts))
+    A = np.array([[lam.real, -lam.imag], [lam.imag, lam.real]])
+    return A, np.array([1.0, 0.0]), np.array([0.0, gain])
+
+
+def test_ms_finds_a_sharp_resonance_beside_a_broad_peak():
+    # Two resonant pairs in parallel (S = 1 + G1 + G2): a broad one (damping 0.3) and one of
+    # damping 1e-4, whose peak is 2e-4 wide in relative frequency, placed halfway between two
+    # points of the 4000-point grid (relative step 2.3e-3). There the grid reads the sharp peak
+    # (100.5) at 8.8, below the broad one (17.1), and a search refining only the grid's
+    # maximum returned 17.1. Truth: 1e5 points over +-50 dampings of the sharp pole's
+    # frequency (relative step 1e-7, far below its width 2e-4; it reads 1e-7 below the
+    # refined peak): tolerance 1e-6.
+    Ts = 0.001
+    wN = math.pi / Ts
+    grid = np.logspace(math.log10(1e-4 * wN), math.log10(wN), 4000)
+    w2 = math.sqrt(grid[2500] * grid[2501])
+    A1, B1, C1 = _resonant_pair(0.3 * w2, 0.3, 0.3, Ts)
+    A2, B2, C2 = _resonant_pair(w2, 1e-4, 0.002, Ts)
+    A = np.block([[A1, np.zeros((2, 2))], [np.zeros((2, 2)), A2]])
+    B, C = np.concatenate([B1, B2]), np.concatenate([C1, C2])
+
+    def S(w):
+        z = np.exp(1j * w * Ts)
+        return np.abs(1.0 + np.array([C @ np.linalg.solve(zi * np.eye(4) - A, B) for zi in z]))
+
+    dense = np.linspace(w2 * (1 - 5e-3), w2 * (1 + 5e-3), 100_000)
+    top = float(np.max(S(dense)))
+    assert top > 3 * float(np.max(S(grid)))  # what a fixed grid sees of it
+    mg = cl.margins_from_loop(A, B, C, Ts)
+    assert mg.ms == pytest.approx(top, rel=1e-6)
+    assert mg.ms_frequency == pytest.approx(w2, rel=1e-3)
+
+
 @pytest.fixture(scope="module")
 def wang():
     return load_model("wang2021")

@@ -77,8 +77,9 @@ def test_ad_gradient_matches_finite_differences_of_the_same_cost(problem):
 def test_loop_rows_agree_with_two_independent_linearisations(model, design, problem):
     # Ms of the NLP's loop rows (frequency data of the ZOH cascade and the law's Jacobian)
     # against (1) cascade_design.loop_analysis (the same model as one state-space matrix,
-    # 400 frequencies) and (2) the closed-loop check (the whole RK4 graph linearised at its
-    # equilibrium, golden-section peak search): 1e-6 and 2 % (RK4 vs exact ZOH, grids).
+    # margins_from_loop's refined peak; wang2021's lies at Nyquist, a point of both grids) and
+    # (2) the closed-loop check (the whole RK4 graph linearised at its equilibrium,
+    # golden-section peak search): 1e-6 and 2 % (RK4 vs exact ZOH, grids).
     from eha_design.controller.cascade_design import loop_analysis
     from eha_design.verify.closed_loop import linearise_loop, loop_margins
 

@@ -481,20 +481,31 @@ def _kalman_cached(model, cmod, kb) -> KalmanDesign:
 #: Settling band of :attr:`LoopAnalysis.step_settling_s`, a fraction of the step [-] (the
 #: band of the step metrics, ``sim.metrics``).
 SETTLING_BAND = 0.01
+#: The linear step and load-step records of :func:`loop_analysis` last until the slowest
+#: closed-loop mode's envelope ``rho^k`` has decayed to this fraction (9.2 of its time
+#: constants), at least ``20 / omega_n``: a loop whose slowest pole is slower than the
+#: surface overshoots after ``10 / omega_n`` (a high-inertia EHA: 60 % at 6 s, its record
+#: was 2.6 s; docs/controllers.md).
+STEP_RECORD_DECAY = 1e-4
+#: ... and at most this many ``1 / omega_n`` (a loop this slow is reported as not settled).
+STEP_RECORD_MAX = 1000.0
 
 
 @dataclass(frozen=True)
 class LoopAnalysis:
     """The linear sampled loop of the cascade law on a plant (inside the boundary layer, limits
     inactive): ``spectral_radius`` of the closed loop [-] (constant-disturbance modes left out),
-    ``ms`` the peak input sensitivity at the held command over ``0 < omega <= pi/Ts`` [-],
-    ``omega_ms`` where it peaks [rad/s], ``observer_slowest_rate`` [1/s]."""
+    ``ms`` the peak input sensitivity at the held command over ``0 < omega <= pi/Ts`` [-] and
+    ``omega_ms`` where it peaks [rad/s] (both from
+    :func:`eha_design.controller.margins.margins_from_loop`, as the check's),
+    ``observer_slowest_rate`` [1/s]."""
 
     spectral_radius: float
     ms: float
     omega_ms: float
     observer_slowest_rate: float
-    #: Overshoot of the linear loop's response to a small reference step [fraction of the step].
+    #: Overshoot of the linear loop's response to a small reference step [fraction of the step],
+    #: over the record of :data:`STEP_RECORD_DECAY` (as the load deviation and the settling).
     step_overshoot: float
     #: Gain margin [-] and delay margin [samples] of the loop broken at the held command
     #: (:func:`eha_design.controller.margins.margins_from_loop`, the check's numbers).
@@ -505,8 +516,8 @@ class LoopAnalysis:
     load_deviation: float = math.nan
     #: Settling time of the linear loop's step response [s]: the time of its last sample
     #: outside :data:`SETTLING_BAND` of the step (the reference steps at sample 0; 0 if none is;
-    #: the last sample of the 20 / omega_n record if it has not settled by then). The last entry
-    #: into the band lies within the following sample.
+    #: the last sample of the record, :data:`STEP_RECORD_DECAY`, if it has not settled by then).
+    #: The last entry into the band lies within the following sample.
     step_settling_s: float = math.nan
     #: Spectral radius with one more sample of delay at the held command [-]
     #: (:func:`eha_design.controller.margins.delayed_spectral_radius`).
@@ -551,13 +562,15 @@ def loop_matrices(cm_plant: CascadeModel, Cp: np.ndarray, uy, ux, uu, xy, xx, xu
 
 
 def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
-                  n_freq: int = 400, n_freq_margins: int = 1500) -> LoopAnalysis:
+                  n_freq_margins: int = 1500) -> LoopAnalysis:
     """Linearise the cascade law (its CasADi function, by exact Jacobians) on ``plant``'s ZOH
     cascade model while it believes ``model``; the design's gains and ``[design.cascade]``.
 
     A second route to the closed loop beside the whole-graph linearisation of
     :mod:`eha_design.verify.closed_loop`: here the plant is the exact ZOH of the linear cascade
-    (no RK4, no limits), which is what the default design is tuned on.
+    (no RK4, no limits), which is what the default design is tuned on. Ms and the margins are
+    :func:`eha_design.controller.margins.margins_from_loop`'s on ``n_freq_margins`` points per
+    four decades.
     """
     kb = design.cascade
     cm_ctrl = cascade_model(model, design)
@@ -576,30 +589,52 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     n = A.shape[0]
     ev = np.linalg.eigvals(A)
     ev = ev[np.abs(ev - 1.0) > 1e-9]  # the plant's constant disturbances (not controllable)
+    rho = float(np.max(np.abs(ev)))
     Ts = design.sample_time
-    w = np.linspace(1e-3, math.pi, n_freq)
-    S = np.array([1.0 + Cu @ np.linalg.solve(np.exp(1j * wi) * np.eye(n) - A, B) for wi in w])
-    k = int(np.argmax(np.abs(S)))
     kal = _kalman_cached(model, cm_ctrl, kb)
-    # unit reference step from rest, over 10 time constants of the surface
+    # unit reference step from rest and a unit step of the plant's force disturbance (its
+    # estimate starts at 0), over at least 20 time constants of the surface, longer until the
+    # slowest closed-loop mode has decayed to STEP_RECORD_DECAY (at most STEP_RECORD_MAX)
     Br = np.zeros(n)
     Br[:NK] = cm_plant.Gamma * float(ur[0, 0])
     Br[-1] = float(ur[0, 0])
-    # and a unit step of the plant's force disturbance (its estimate starts at 0)
-    z, peak = np.zeros(n), 0.0
-    zf, load = np.zeros(n), 0.0
+    zf = np.zeros(n)
     zf[KALMAN_IDX["force"]] = 1.0
-    settle, n_peak = 0, int(10.0 / (block.omega_n * Ts)) + 1
-    for j in range(2 * n_peak):  # settling over twice as long (20 time constants)
-        z = A @ z + Br
-        if j < n_peak:
-            zf = A @ zf
-            peak = max(peak, z[KALMAN_IDX["x"]])
-            load = max(load, abs(zf[KALMAN_IDX["x"]]))
-        if abs(z[KALMAN_IDX["x"]] - 1.0) > SETTLING_BAND:
-            settle = j + 1
+    n_rec = 2 * (int(10.0 / (block.omega_n * Ts)) + 1)
+    if 0.0 < rho < 1.0:
+        n_slow = math.ceil(math.log(STEP_RECORD_DECAY) / math.log(rho))
+        n_rec = max(n_rec, min(n_slow, int(STEP_RECORD_MAX / (block.omega_n * Ts))))
+    x = KALMAN_IDX["x"]
+    y = _output_record(A, np.zeros(n), Br, x, n_rec)
+    yf = _output_record(A, zf, np.zeros(n), x, n_rec)
+    outside = np.flatnonzero(np.abs(y - 1.0) > SETTLING_BAND)
+    settle = int(outside[-1]) + 1 if outside.size else 0
+    peak = float(np.max(y))
+    load = float(np.max(np.abs(yf)))
     mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins)
-    return LoopAnalysis(float(np.max(np.abs(ev))), float(np.abs(S[k])), float(w[k] / Ts),
+    return LoopAnalysis(rho, float(mg.ms), float(mg.ms_frequency),
                         kal.slowest_rate, max(peak - 1.0, 0.0), float(mg.gain_margin),
-                        float(mg.delay_margin_samples), float(load), settle * Ts,
+                        float(mg.delay_margin_samples), load, settle * Ts,
                         float(mg.delayed_spectral_radius))
+
+
+def _output_record(A, z0, b, idx: int, n: int, block: int = 256) -> np.ndarray:
+    """``z_k[idx]`` for ``k = 1..n`` of ``z_{k+1} = A z_k + b`` from ``z0``, in blocks of
+    ``block`` samples: ``z_{m+j}[idx] = (A^j)[idx] z_m + sum_{i<j} (A^i b)[idx]``, one
+    matrix-vector product per block instead of one per sample."""
+    m = max(min(block, n), 1)
+    rows = np.empty((m + 1, A.shape[0]))
+    rows[0] = np.eye(A.shape[0])[idx]
+    for j in range(m):
+        rows[j + 1] = rows[j] @ A
+    forced = np.cumsum(rows[:-1] @ b)
+    Am = np.linalg.matrix_power(A, m)
+    bm = np.zeros_like(z0, dtype=float)
+    for _ in range(m):
+        bm = A @ bm + b
+    out = np.empty(((n + m - 1) // m) * m)
+    z = np.asarray(z0, dtype=float)
+    for start in range(0, n, m):
+        out[start:start + m] = rows[1:] @ z + forced
+        z = Am @ z + bm
+    return out[:n]

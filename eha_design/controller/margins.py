@@ -104,14 +104,19 @@ def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
 
     ``S_i(z) = 1 + C (zI - A)^-1 B``, ``L(z) = -C (zI - (A - B C))^-1 B``. Gain margin: the
     smallest ``1 / |L|`` over the phase crossings where ``|L| < 1`` (inf if none); phase margin
-    and delay margin over every gain crossover.
+    and delay margin over every gain crossover. The frequencies are those of
+    :func:`_frequency_grid` (``n_freq`` points per four decades, down to below the slowest
+    closed-loop pole, with every pole's frequency); Ms is the largest of the
+    :data:`PEAK_CANDIDATES` highest local maxima of ``|S|`` on it, each refined by
+    golden-section search (a sharp low-frequency peak between two points of a linear grid was
+    missed by 3x: docs/controllers.md).
     """
     A, B, C = np.asarray(A, float), np.asarray(B, float).ravel(), np.asarray(C, float).ravel()
     eig = np.linalg.eigvals(A)
     rho = float(np.max(np.abs(eig))) if eig.size else 0.0
     A_ol = A - np.outer(B, C)
     wN = math.pi / Ts
-    w = np.logspace(math.log10(1e-4 * wN), math.log10(wN), n_freq)
+    w = _frequency_grid(eig, Ts, n_freq)
 
     def L(wv):
         wv = np.atleast_1d(np.asarray(wv, dtype=float))
@@ -123,13 +128,7 @@ def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
 
     with np.errstate(all="ignore"):
         Lw, Sw = L(w), S(w)
-    # Ms: the grid's peak refined by golden-section search between its neighbours.
-    k = int(np.nanargmax(np.abs(Sw)))
-    lo, hi = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
-    ms_w = _golden_max(lambda x: float(np.abs(S(x))[0]), lo, hi)
-    ms = max(float(np.abs(S(ms_w))[0]), float(np.abs(Sw[k])))
-    if float(np.abs(Sw[k])) > ms - 1e-15:
-        ms_w = float(w[k]) if float(np.abs(Sw[k])) >= float(np.abs(S(ms_w))[0]) else ms_w
+    ms, ms_w = _peak(lambda x: float(np.abs(S(x))[0]), w, np.abs(Sw))
     # Gain crossovers |L| = 1 and phase crossovers Im L = 0 with Re L < 0.
     mag = np.abs(Lw) - 1.0
     cross = _roots(lambda x: float(np.abs(L(x))[0]) - 1.0, w, mag)
@@ -187,6 +186,59 @@ def delayed_spectral_radius(A, B, C) -> float:
     ev = np.linalg.eigvals(Ad)
     ev = ev[np.abs(ev - 1.0) > 1e-9]
     return float(np.max(np.abs(ev))) if ev.size else 0.0
+
+
+#: Grid points per decade of :func:`margins_from_loop`'s default grid, relative to ``n_freq``:
+#: ``n_freq`` points span the four decades below the Nyquist frequency.
+GRID_DECADES = 4.0
+#: The grid reaches down to this fraction of the slowest closed-loop pole's natural frequency
+#: when that is lower than ``1e-4`` of the Nyquist frequency: a real pole near ``z = 1`` peaks
+#: ``|S|`` at ``omega -> 0``, and there ``|S|`` is within ``0.5 x`` this squared of its peak.
+GRID_BELOW_SLOWEST_POLE = 0.01
+#: Local maxima of ``|S|`` on the grid refined by golden-section search (largest first).
+PEAK_CANDIDATES = 4
+
+
+def _frequency_grid(eig, Ts: float, n_freq: int) -> np.ndarray:
+    """The frequencies [rad/s] :func:`margins_from_loop` evaluates the loop at: logarithmic
+    from ``min(1e-4, GRID_BELOW_SLOWEST_POLE x the slowest closed-loop pole's natural
+    frequency / (pi / Ts))`` of the Nyquist frequency ``pi / Ts`` up to it, ``n_freq`` points
+    per :data:`GRID_DECADES` decades, with the damped and the natural frequency of every
+    closed-loop pole added (a pole of damping ``zeta`` peaks ``|S|`` in a band of relative
+    width about ``zeta`` around its frequency, narrower than a fixed grid's step when the pole
+    is lightly damped). Poles within ``1e-9`` of ``z = 1`` (constant disturbance states, not
+    reached from the input) and at ``z = 0`` are left out."""
+    wN = math.pi / Ts
+    z = np.asarray(eig, dtype=complex)
+    z = z[(np.abs(z - 1.0) > 1e-9) & (np.abs(z) > 0)]
+    s = np.log(z) / Ts
+    lo = 1e-4 * wN
+    if s.size:
+        lo = min(lo, max(GRID_BELOW_SLOWEST_POLE * float(np.min(np.abs(s))), 1e-9 * wN))
+    decades = math.log10(wN / lo)
+    n = max(int(math.ceil(n_freq * decades / GRID_DECADES)), n_freq, 2)
+    poles = np.concatenate([np.abs(s.imag), np.abs(s)])
+    poles = poles[(poles > lo) & (poles < wN)]
+    return np.unique(np.concatenate([np.logspace(math.log10(lo), math.log10(wN), n), poles]))
+
+
+def _peak(fun, w, vals) -> tuple[float, float]:
+    """``(max, argmax)`` of ``fun`` over ``[w[0], w[-1]]`` from its values ``vals`` on the grid
+    ``w``: the :data:`PEAK_CANDIDATES` largest local maxima of the grid, each refined by
+    golden-section search between its neighbours."""
+    v = np.where(np.isfinite(vals), vals, -np.inf)
+    pad = np.concatenate([[-np.inf], v, [-np.inf]])
+    local = np.flatnonzero((pad[1:-1] >= pad[:-2]) & (pad[1:-1] >= pad[2:]) & np.isfinite(v))
+    if not local.size:
+        return math.nan, math.nan
+    best, best_w = -math.inf, math.nan
+    for k in local[np.argsort(v[local])[::-1][:PEAK_CANDIDATES]]:
+        lo, hi = float(w[max(k - 1, 0)]), float(w[min(k + 1, w.size - 1)])
+        x = _golden_max(fun, lo, hi)
+        for xv, fv in ((float(w[k]), float(v[k])), (x, fun(x))):
+            if fv > best:
+                best, best_w = fv, xv
+    return best, best_w
 
 
 def _roots(fun, w, vals) -> list[float]:

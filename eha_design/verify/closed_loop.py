@@ -297,8 +297,10 @@ def _unused_states(A, B, C, labels) -> tuple[list[int], list[tuple[int, str, flo
 def loop_margins(lin: LoopLinearisation, n_freq: int = 4000) -> LoopMargins:
     """Eigenvalues, Ms and the margins of ``lin`` (see the module docstring).
 
-    The frequency grid is logarithmic over ``[1e-4, 1] * pi / Ts`` (``n_freq`` points); each
-    crossing (``|L| = 1``, ``Im L = 0``) and the peak of ``|S_i|`` are refined by bisection /
+    The frequency grid is logarithmic over ``[1e-4, 1] * pi / Ts`` (``n_freq`` points), reaching
+    below the slowest closed-loop pole when that is slower, with every pole's frequency added
+    (:func:`eha_design.controller.margins.margins_from_loop`); each crossing (``|L| = 1``,
+    ``Im L = 0``) and the highest local maxima of ``|S_i|`` are refined by bisection /
     golden-section search on the exact response to 1e-10 relative in frequency.
     """
     A, B, C, Ts = lin.A, lin.B.ravel(), lin.C.ravel(), lin.sample_time
