@@ -478,9 +478,10 @@ def _within_sensitivity(loop: LoopTuning, make, limit: float = POSITION_MS_MAX,
     """``loop`` if its sensitivity peak is at most ``limit``; else the same loop re-tuned at
     the highest crossover whose peak is at most 0.95 ``limit`` (geometric bisection, ``steps``
     halvings of the log-interval from 1 % of the first crossover to it: 3.7 % at 7), the
-    relaxation recorded in its notes. The 5 % keep the result inside the limit of the check,
-    whose peak comes from its own linearisation of the closed loop (it agreed with this one to
-    0.01 % on a crane model: 4.3675 against 4.368)."""
+    relaxation recorded in its notes (if even 1 % of the crossover does not get there, ``loop``
+    is returned with that in its notes, and the check fails its Ms). The 5 % keep the result
+    inside the limit of the check, whose peak comes from its own linearisation of the closed
+    loop (it agreed with this one to 0.01 % on a crane model: 4.3675 against 4.368)."""
     ms, w_ms = sensitivity_peak(loop.open_loop)
     if ms <= limit:
         return loop
@@ -498,7 +499,11 @@ def _within_sensitivity(loop: LoopTuning, make, limit: float = POSITION_MS_MAX,
 
     best = trial(lo)
     if best is None:
-        raise DesignError(msg + f"; no crossover down to {lo:.4g} rad/s keeps Ms <= {ms_max:g}")
+        # kept as it is: a design the check then fails on its Ms, rather than no design (the
+        # paper's printed parameters, where the piston barely moves: |L| ~ 1 over two decades)
+        return dataclasses.replace(loop, notes=loop.notes + (
+            f"{msg}; no crossover down to {lo:.4g} rad/s keeps Ms <= {ms_max:g}: kept at "
+            f"{loop.crossover_rad_s:.4g} rad/s (the check fails its Ms)",))
     for _ in range(steps):
         mid = math.sqrt(lo * hi)
         cand = trial(mid)
