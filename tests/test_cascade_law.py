@@ -576,7 +576,9 @@ def slow_loop():
     """A high-inertia, current-limited EHA (tests/data/high_inertia_current_limited_eha.toml)
     with the cell its default design took while loop_analysis read Ms on a 400-point linear
     grid (horizon 3, move weight 1.5, disturbance rate omega_n): a closed-loop pair at 0.53
-    rad/s, damping 0.16, slower than the surface (omega_n = 3.87 rad/s)."""
+    rad/s, damping 0.16, slower than the surface (omega_n = 3.87 rad/s, the braking bound
+    ``e a_brake / v_travel`` its default had before the speed limit of
+    ``tuning.defaults.braking_tradeoff``; pinned here)."""
     from dataclasses import replace
     from pathlib import Path
 
@@ -585,9 +587,13 @@ def slow_loop():
 
     m = load_model(Path(__file__).parent / "data" / "high_inertia_current_limited_eha.toml")
     d = design_for(m)
-    return m, d.replace(cascade=replace(d.cascade, horizon=3, move_weight=1.5,
-                                        residual_damping=0.0,
-                                        disturbance_rate=d.dvsmc.omega_n))
+    wn = 3.86538
+    phi = wn**2 * 0.25 * m.cylinder.stroke
+    return m, d.replace(
+        dvsmc=replace(d.dvsmc, omega_n=wn, phi=phi, epsilon=3 * wn * phi),
+        smc=replace(d.smc, omega_n=wn, phi=phi, epsilon=3 * wn * phi),
+        cascade=replace(d.cascade, horizon=3, move_weight=1.5, residual_damping=0.0,
+                        disturbance_rate=wn, speed_limit=0.0))
 
 
 def test_loop_analysis_ms_is_the_peak_of_a_dense_grid(slow_loop, monkeypatch):

@@ -96,25 +96,90 @@ def test_the_critically_damped_surface_peaks_at_omega_n_v_over_e():
         assert sol.t[decel.argmax()] == pytest.approx(1 / w, rel=1e-3)
 
 
+HIGH_INERTIA = Path(__file__).parent / "data" / "high_inertia_current_limited_eha.toml"
+
+
 @pytest.mark.parametrize("name", ["wang2021", "compact_eha", "industrial_press_100kn",
-                                  str(HEAVY_PRESS)])
+                                  str(HEAVY_PRESS), str(HIGH_INERTIA)])
 def test_the_surface_never_asks_more_deceleration_than_the_current_gives(name):
     """The default omega_n keeps the peak deceleration ``omega_n v / e`` of its surface, at the
-    speed the bus sustains, within what the current limit gives; on the shipped models the
-    bound does not bind, on the heavy press it is the one that sets omega_n (truth: the
-    derivation tested above, and the other bounds, which give the press 28.55 rad/s)."""
+    fastest speed the law may travel (the bus's, or the law's speed limit), within what the
+    current limit gives; on the shipped models the bound does not bind, on the heavy press it
+    sets omega_n (truth: the derivation tested above, and the other bounds, which give the
+    press 28.55 rad/s). On the high-inertia EHA the law's speed limit holds it instead, and
+    omega_n is the quarter-stroke step's optimum ``sqrt(c k / s)`` (8.29 rad/s, above
+    ``k / v_travel`` = 3.87 rad/s: ``tuning.defaults.braking_tradeoff``)."""
     import math
 
-    from eha_design.tuning.defaults import braking_acceleration, travel_speed
+    from eha_design.tuning.defaults import (
+        SURFACE_SETTLING_PRODUCT,
+        braking_acceleration,
+        travel_speed,
+    )
 
     model = load_model(name)
-    wn = design_for(model).dvsmc.omega_n
-    bound = math.e * braking_acceleration(model) / travel_speed(model)
-    assert wn <= bound * (1 + 1e-6)
+    design = design_for(model)
+    wn, k = design.dvsmc.omega_n, math.e * braking_acceleration(model)
+    r = model.pump.displacement / model.cylinder.area
+    cap = design.cascade.speed_limit
+    v = travel_speed(model) if cap == 0 else min(travel_speed(model), r * cap)
+    assert wn * v <= k * (1 + 1e-5)
     if name == str(HEAVY_PRESS):
-        assert wn == pytest.approx(bound, rel=1e-6)
+        assert wn == pytest.approx(k / v, rel=1e-6) and cap == 0
+    elif name == str(HIGH_INERTIA):
+        s = 0.25 * model.cylinder.stroke
+        assert wn == pytest.approx(math.sqrt(SURFACE_SETTLING_PRODUCT * k / s), rel=1e-5)
+        assert wn > 2 * k / travel_speed(model) and wn * v == pytest.approx(k, rel=1e-5)
     else:
-        assert wn < 0.97 * bound
+        assert wn < 0.97 * k / v and cap == 0
+
+
+def test_the_settling_product_is_the_critically_damped_one_percent_time():
+    """``SURFACE_SETTLING_PRODUCT`` solves ``(1 + x) exp(-x) = 0.01``: the critically damped
+    surface from rest at ``e = 1`` is within 1 % after ``x / omega_n``."""
+    import math
+
+    from eha_design.tuning.defaults import SURFACE_SETTLING_PRODUCT as c
+
+    assert (1 + c) * math.exp(-c) == pytest.approx(0.01, rel=1e-4)
+
+
+def test_a_high_inertia_current_limited_eha_settles_within_the_bench_horizons():
+    """The high-inertia EHA of tests/data (8e-3 kg m^2 on a 20 A drive, braking at 0.286
+    m/s^2) on the runs of benchmarks/scenarios.py: the 5 % step within its 1.77 s horizon and
+    the load step's recovery, and a 50 % retraction (the load aiding the motion, braking
+    against it at the current limit) without overshoot. With ``omega_n = k / v_travel`` = 3.87
+    rad/s and no speed limit the 5 % step was 2.2 % short at 1.77 s (settling at 2.05 s) and
+    the load step had not recovered (1.63 s after it, horizon 1.57 s); with 8.29 rad/s and the
+    speed command at 234 rad/s: on target (0.03 %), settled at 1.07 s, recovered at 0.70 s,
+    the retraction at 1.75 s with no overshoot (the PID's overshoots 22 %)."""
+    import sys
+
+    import numpy as np
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from scenarios import scenarios
+
+    from eha_design.sim.metrics import settling_time_last_entry
+
+    model = load_model(HIGH_INERTIA)
+    design = design_for(model)
+    runs = {sc.name: sc for sc in scenarios(model, design)}
+    sc = runs["step5%"]
+    res = simulate(model, "dvsmc", sc.reference, sc.duration, design)
+    m = res.metrics(step=True, ss_window_s=0.0)
+    assert abs(res.x[-1] - sc.target) <= 0.005 * sc.target, (res.x[-1] - sc.target) / sc.target
+    assert m.settling_time_s < sc.duration and m.overshoot_pct <= 0.5
+    sc = runs["load+50%"]
+    res = simulate(model, "dvsmc", sc.reference, sc.duration, design, **sc.options)
+    peak = float(np.max(np.abs(res.x[res.time >= sc.t_event] - sc.target)))
+    rec = settling_time_last_entry(res.time, res.x, sc.target, band=0.1, step=peak,
+                                   t_step=sc.t_event)
+    assert rec < sc.duration - sc.t_event - 0.2
+    s = 0.5 * model.cylinder.stroke
+    res = simulate(model, "dvsmc", s, duration=6.0, design=design, x0=model.cylinder.stroke)
+    m = res.metrics(step=True, ss_window_s=0.0)
+    assert m.overshoot_pct <= 0.01 and abs(res.x[-1] - s) < 1e-3 * s
 
 
 def test_a_press_whose_motor_inertia_dominates_settles_without_overshoot():

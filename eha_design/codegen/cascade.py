@@ -139,11 +139,12 @@ def cascade_ports() -> tuple[tuple[Port, ...], tuple[Port, ...]]:
     return ins, outs
 
 
-def _limits(model) -> tuple[float, float]:
-    """(speed limit [rad/s], current limit [A]) as the simulation applies them
-    (:func:`eha_design.sim.run._aux` without an explicit speed limit)."""
-    m = model.motor
-    return m.bus_voltage / m.back_emf_constant, m.current_limit
+def _limits(model, design) -> tuple[float, float]:
+    """(speed limit [rad/s], current limit [A]) as the simulation applies them to the cascade
+    law (:func:`eha_design.controller.design.law_speed_limit`: without an explicit speed limit)."""
+    from ..controller.design import law_speed_limit
+
+    return float(law_speed_limit(model, design, "dvsmc")), model.motor.current_limit
 
 
 def cascade_functions(model, design) -> list[CascadeExport]:
@@ -169,7 +170,7 @@ def cascade_functions(model, design) -> list[CascadeExport]:
     filtered = design.feedback_filter_hz > 0
     horizon = design.cascade.horizon
     data = np.asarray(cascade_data(model, design, filtered=filtered), dtype=float)
-    lim = _limits(model)
+    lim = _limits(model, design)
     ins, outs = cascade_ports()
     layout = {k: {"offset": off, "shape": list(shape)}
               for k, (off, shape) in data_layout(horizon).items()}
@@ -269,7 +270,7 @@ def _input_scales(model, design) -> tuple[np.ndarray, np.ndarray]:
     kf[KALMAN_LABELS.index("force")] = model.load.force + ff
     stroke, speed = model.cylinder.stroke, model.ratings.speed
     wn = design.dvsmc.omega_n
-    w_lim, i_lim = _limits(model)
+    w_lim, i_lim = _limits(model, design)
     pos = kf[KALMAN_LABELS.index("filter_y" if design.feedback_filter_hz > 0 else "x")]
     rest = np.array([kf[0], 0, 0, 0, pos, kf[3], kf[4], *kf, kf[3]])
     scale = np.array([stroke / 2, speed, speed * wn, speed * wn ** 2, stroke / 2, w_lim, i_lim,

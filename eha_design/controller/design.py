@@ -64,12 +64,15 @@ from ..validate import expression as _expr
 if TYPE_CHECKING:
     import sympy as sp
 
+    from ..model.params import Model
+
 __all__ = [
     "ANTI_WINDUP",
     "OBSERVER_VARIANTS",
     "REACHING_LAWS",
     "bandwidth_gains",
     "Design",
+    "law_speed_limit",
     "design_from_dict",
     "DVSMCGains",
     "load_design",
@@ -237,6 +240,9 @@ class CascadeGains(_Block):
     the decay rate of the slowest estimation-error mode, reached by weighting the disturbance
     random walks (:func:`eha_design.controller.cascade_design.kalman_design`). The noise levels
     are standard deviations of the measurements: position [m], motor speed [rad/s], current [A].
+    ``speed_limit`` [rad/s]: the largest motor-speed command of the cascade law (0: the
+    drive's, the bus voltage over Ke): the speed from which its surface can brake at the
+    current limit (:func:`eha_design.tuning.defaults.default_cascade_gains`).
     """
 
     _section = "cascade"
@@ -247,9 +253,13 @@ class CascadeGains(_Block):
     horizon: float = _num("samples", default=3.0)
     move_weight: float = _num("-", positive=False, default=0.0)
     residual_damping: float = _num("-", positive=False, default=0.0)
+    speed_limit: float = _num("rad/s", positive=False, default=0.0)
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not self.speed_limit >= 0:
+            raise DesignError("design.cascade.speed_limit must be >= 0 rad/s (0: the drive's "
+                              f"bus-voltage speed); received {self.speed_limit!r}")
         if not 0 <= self.residual_damping < 1:
             raise DesignError("design.cascade.residual_damping must be in [0, 1) (a damping "
                               f"ratio); received {self.residual_damping!r}")
@@ -470,3 +480,20 @@ def bandwidth_gains(omega0: Any) -> list[sp.Expr]:
     """
     w0 = _expr("omega0", omega0, True)
     return [4 * w0, 6 * w0**2, 4 * w0**3, w0**4]
+
+
+def law_speed_limit(model: Model, design: Design, controller: str,
+                    law: str | None = None) -> float:
+    """The speed-command limit [rad/s] of ``controller`` without an explicit ``speed_limit``:
+    the bus voltage over Ke, or for the cascade SMC / DV-SMC (``law``, default the design's)
+    the smaller ``design.cascade.speed_limit`` when it is set (> 0)."""
+    m = model.motor
+    wlim = m.bus_voltage / m.back_emf_constant
+    kb = design.cascade
+    law = design.law if law is None else law
+    if (controller in ("smc", "dvsmc") and law == "cascade" and kb is not None
+            and kb.speed_limit > 0):
+        import numpy as np  # a ModelArrays' bus voltage is an array
+
+        return np.minimum(wlim, kb.speed_limit)
+    return wlim

@@ -71,7 +71,7 @@ import casadi as ca
 import numpy as np
 
 from ..choices import Backend, Controller
-from ..controller.design import Design
+from ..controller.design import Design, law_speed_limit
 from ..controller.numeric import controller_coefficients, model_coefficients
 from ..controller.numeric import gain_vector as _law_gains
 from ..diskcache import cached
@@ -503,7 +503,8 @@ class Prepared:
                       lambda: engine.compiled(self.step(True), self.eso_zoh()))
 
 
-def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction) -> np.ndarray:
+def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction,
+         controller: str = "pid", law: str | None = None) -> np.ndarray:
     m = model.motor
     fr = dict(friction or {})
     unknown = set(fr) - {"coulomb", "static", "stribeck_velocity", "regularisation_velocity"}
@@ -520,7 +521,8 @@ def _aux(model: Model, design: Design, speed_limit, speed_rate_limit, friction) 
     if not (vs > 0 and veps > 0):
         raise ParameterError(f"friction velocities must be > 0 m/s; received stribeck_velocity="
                              f"{vs!r}, regularisation_velocity={veps!r}")
-    wlim = m.bus_voltage / m.back_emf_constant if speed_limit is None else float(speed_limit)
+    wlim = law_speed_limit(model, design, controller, law) if speed_limit is None else \
+        float(speed_limit)
     if not np.all(wlim > 0):
         raise ParameterError(f"speed_limit must be > 0 rad/s; received {speed_limit!r}")
     rate = math.inf if speed_rate_limit is None else float(speed_rate_limit)
@@ -682,7 +684,7 @@ def _compute_plant_inputs(model: Model, controller: str, design: Design, F_L0: f
     graph.Structure(controller, **structure)  # validates
     xc0 = initial_state(model, controller, design, x0=x0, F_L0=F_L0, cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
-    aux = _aux(model, design, speed_limit, speed_rate_limit, friction)
+    aux = _aux(model, design, speed_limit, speed_rate_limit, friction, controller, law)
     _check_friction(model, aux, design.sample_time / structure["n_sub"], friction)
     gains = gain_vector(design, controller, cm, law=law, cascade_data=cascade_data)
     return structure, p, cm, xc0, aux, gains
@@ -755,7 +757,8 @@ def prepare_variant(prep: Prepared, model: Model) -> Prepared:
     xc0 = initial_state(model, prep.controller, design, x0=o["x0"], F_L0=fl[..., 0],
                         cm=prep.cm, plant_state=o["plant_state"],
                         observer_input=o["observer_input"])
-    aux = _aux(model, design, o["speed_limit"], o["speed_rate_limit"], o["friction"])
+    aux = _aux(model, design, o["speed_limit"], o["speed_rate_limit"], o["friction"],
+               prep.controller, prep.structure["law"])
     _check_friction(model, aux, prep.sample_time / prep.structure["n_sub"], o["friction"])
     return replace(prep, xc0=xc0, F_L=fl, p=parameter_vector(model), aux=aux)
 

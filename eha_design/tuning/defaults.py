@@ -33,7 +33,8 @@ if TYPE_CHECKING:
 
 __all__ = ["CASCADE_DELAY_MARGIN_TARGET", "CASCADE_DELAY_PRODUCT", "CASCADE_HORIZONS",
            "CASCADE_HYDRAULIC_FRACTION", "CASCADE_LOAD_TOLERANCE", "CASCADE_MS_TARGET",
-           "CASCADE_RESIDUAL_DAMPING", "CONTROLLER_MODE_FRACTION",
+           "CASCADE_RESIDUAL_DAMPING", "CONTROLLER_MODE_FRACTION", "SURFACE_SETTLING_PRODUCT",
+           "braking_tradeoff",
            "controller_time_scale", "default_cascade_gains", "default_controller_model",
            "default_design", "default_outer_gains", "default_targets", "design_from_tuning",
            "fastest_model_mode", "loop_delay", "paper_design", "robustness", "POSITION_MIN_PM",
@@ -147,7 +148,8 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       :func:`loop_delay`; the law models it, but its prediction is only as good as the model,
       and the product ``omega_n * delay`` sets how much a model error costs), at most
       ``CASCADE_HYDRAULIC_FRACTION`` of the hydraulic natural frequency, at most the
-      speed-loop crossover divided by 5, and at most ``e a_brake / v_travel``
+      speed-loop crossover divided by 5, and at most ``e a_brake / v_travel`` unless the law's
+      speed command is limited instead (:func:`braking_tradeoff`)
       (:func:`braking_acceleration`, :func:`travel_speed`): on a critically damped surface
       ``e'' + 2 omega_n e' + omega_n^2 e = 0`` entered at the travel speed ``v`` (``e = 2 v /
       omega_n``, ``e' = -v``, ``e'' = 0``) the error is ``(2 v / omega_n + v t) exp(-omega_n t)``
@@ -200,10 +202,8 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     bounds = [CASCADE_DELAY_PRODUCT / delay, speed_crossover / 5.0]
     if math.isfinite(wh) and wh > 0:
         bounds.append(CASCADE_HYDRAULIC_FRACTION * wh)
-    a_brake, v_travel = braking_acceleration(model), travel_speed(model)
-    if a_brake > 0 and v_travel > 0:
-        bounds.append(math.e * a_brake / v_travel)
-    omega_n = _round(min(bounds))
+    omega_n, speed_limit = braking_tradeoff(model, min(bounds))
+    omega_n = _round(omega_n)
     phi = _round(omega_n**2 * 0.25 * stroke)
     nz = noise_levels(model, None)
     out = {"omega_n": omega_n, "phi": phi, "epsilon": _round(3.0 * omega_n * phi),
@@ -212,7 +212,8 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
            "disturbance_rate": _round(CASCADE_DISTURBANCE_FACTORS[0] * omega_n),
            "move_weight": CASCADE_MOVE_WEIGHTS[0], "horizon": CASCADE_HORIZONS[0],
            "position_noise": nz[0],
-           "speed_noise": nz[1], "current_noise": nz[2], "loop_delay": delay, "ms": math.nan}
+           "speed_noise": nz[1], "current_noise": nz[2], "loop_delay": delay, "ms": math.nan,
+           "speed_limit": speed_limit}
     if base is None:
         return out
     found = []
@@ -251,6 +252,41 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     if not pool:
         return out
     return max(pool, key=lambda f: f["margin"])["trial"]
+
+
+def braking_tradeoff(model: Model, omega_n: float) -> tuple[float, float]:
+    """The surface bandwidth [rad/s] and the law's speed-command limit [rad/s, 0: none] of a
+    model whose current limit brakes slowly, from ``omega_n`` the other bounds allow.
+
+    The surface entered at the piston speed ``v`` asks ``omega_n v / e`` of deceleration
+    (:func:`default_cascade_gains`), so the braking acceleration ``a_brake`` fixes the product
+    ``omega_n v <= k = e a_brake``. Where ``omega_n v_travel <= k`` (every shipped model)
+    nothing changes: ``(omega_n, 0)``. Otherwise the bandwidth and the travel speed are traded
+    on a step of a quarter of the stroke (``s``, the scale of the boundary layer
+    ``phi``): it takes about ``s / v + c / omega_n`` (travel, then the critically damped
+    surface's settling into 1 %, ``c`` = :data:`SURFACE_SETTLING_PRODUCT`), which with
+    ``v = min(v_travel, k / omega_n)`` is least at ``omega_n = max(k / v_travel,
+    sqrt(c k / s))``, at most the ``omega_n`` given. The law's speed command is then limited to
+    the motor speed of the piston speed ``k / omega_n`` (``A / Dp`` times it) when that is below
+    ``v_travel``. Only raising ``omega_n`` above ``k / v_travel`` (the former bound) needs the
+    limit: the high-inertia EHA of ``tests/data`` (8e-3 kg m^2 on a 20 A drive, ``a_brake``
+    0.286 m/s^2) had ``omega_n`` 3.87 rad/s from ``k / v_travel`` and its steps settled in
+    about 2 s whatever their size; with 8.29 rad/s and the command at 234 rad/s (94 mm/s) its
+    5 % step settles in about 1 s (docs/controllers.md). The heavy press of ``tests/data``
+    keeps ``k / v_travel`` (15.8 rad/s, above its ``sqrt(c k / s)`` of 7.9 rad/s).
+    """
+    a_brake, v_travel = braking_acceleration(model), travel_speed(model)
+    if not (a_brake > 0 and v_travel > 0):
+        return omega_n, 0.0
+    k = math.e * a_brake
+    if omega_n * v_travel <= k:
+        return omega_n, 0.0
+    s = 0.25 * model.cylinder.stroke
+    omega_n = max(k / v_travel, min(omega_n, math.sqrt(SURFACE_SETTLING_PRODUCT * k / s)))
+    v_cap = k / omega_n
+    if v_cap >= v_travel:
+        return omega_n, 0.0
+    return omega_n, _round(v_cap * model.cylinder.area / model.pump.displacement)
 
 
 def _holding(model: Model) -> tuple[float, float]:
@@ -327,7 +363,8 @@ def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
                              position_noise=g["position_noise"], speed_noise=g["speed_noise"],
                              current_noise=g["current_noise"], move_weight=g["move_weight"],
                              horizon=g.get("horizon", CASCADE_HORIZONS[0]),
-                             residual_damping=g.get("residual_damping", 0.0)))
+                             residual_damping=g.get("residual_damping", 0.0),
+                             speed_limit=g.get("speed_limit", 0.0)))
 
 
 #: The grid of the default design: prediction horizons N [samples], move penalties lambda [-]
@@ -381,6 +418,9 @@ CASCADE_DELAY_PRODUCT = 0.6
 #: current loop (its reference at the limit for 45 ms, the current lagging it), overshot by
 #: 0.75 %; with 0.8 by none, settling in 0.174 s against the PID's 0.254 s.
 CASCADE_FAR_DAMPING = 0.8
+#: The critically damped surface's 1 % settling time in units of ``1 / omega_n``: the root of
+#: ``(1 + x) exp(-x) = 0.01`` (:func:`braking_tradeoff`).
+SURFACE_SETTLING_PRODUCT = 6.6384
 #: Largest default omega_n as a fraction of the hydraulic natural frequency.
 CASCADE_HYDRAULIC_FRACTION = 0.25
 
@@ -626,7 +666,9 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
                f"rate {cg['disturbance_rate']:g} 1/s, linear-loop Ms {cg['ms']:.3g}, delay "
                f"margin {cg.get('delay_margin', math.nan):.3g} samples"
                + (f", modes damped below {cg['residual_damping']:g} residualised"
-                  if cg.get("residual_damping") else ""))
+                  if cg.get("residual_damping") else "")
+               + (f", speed command at most {cg['speed_limit']:g} rad/s (braking)"
+                  if cg.get("speed_limit") else ""))
 
 
 #: Default designs computed in this process, keyed by the model's values (content, not
