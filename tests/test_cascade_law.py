@@ -3,6 +3,7 @@ Kalman filter, each against an independent truth (hand derivation, an ODE solver
 linearisation, python-control's estimator design)."""
 
 import math
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -351,7 +352,10 @@ def test_check_reports_and_judges_the_kalman_error_poles(model, design):
     assert not row.passed and row.value < design.dvsmc.omega_n and "decay rates" in row.detail
 
 
-@pytest.mark.parametrize("name", ["wang2021", "industrial_press_100kn"])
+STIFF_CLAMP = str(Path(__file__).parent / "data" / "stiff_clamp_eha.toml")
+
+
+@pytest.mark.parametrize("name", ["wang2021", "industrial_press_100kn", STIFF_CLAMP])
 def test_design_margins_agree_with_the_check(name):
     """The default design reads Ms and the delay margin off the exact ZOH model of the linear
     cascade (loop_analysis); the check reads them off the whole RK4 graph linearised at
@@ -533,6 +537,52 @@ def test_residualised_mode_is_not_predicted(rig):
         scale = np.max(np.abs(a_full))
         assert scale > 0
         assert np.max(np.abs(a_res)) <= 1e-9 * scale
+
+
+def test_a_mode_above_the_nyquist_rate_is_judged_by_its_own_damping():
+    """The stiff clamp of tests/data: its hydraulic mode (the derived natural frequency 4574
+    rad/s, 7.3 times the 628 rad/s Nyquist rate, damping 0.04 in the cascade) shows over one
+    sample at an alias, ln(z)/Ts = 490 rad/s with damping 0.38: above the 0.1 of the
+    residualisation rule, so it used to be left in the prediction, where its acceleration
+    ((4576 / 28.9)^2 times that of the surface's motion per metre) kept |L| near 1 at -175 deg
+    from 20 to 500 rad/s on every cell (Ms 5.0 at best, delay margin 0.16 samples). The
+    mode's own root of A (independent truth: the derived hydraulic frequency) is what is
+    judged now; its samples are the eigenvalues residualised."""
+    from eha_design.controller.cascade_design import continuous_root, residual_modes
+    from eha_design.model.derived import derived_quantities
+    from eha_design.model.params import load_model
+
+    m = load_model(STIFF_CLAMP)
+    d = default_design(m)
+    cmod = cascade_model(m, d)
+    modes = residual_modes(cmod, 0.1)
+    assert len(modes) == 2  # one conjugate pair
+    wh = derived_quantities(m).hydraulic_natural_frequency_rad_s
+    for z, _, _ in modes:
+        s = continuous_root(cmod, z)
+        assert abs(np.exp(s * cmod.Ts) - z) < 1e-9
+        assert abs(s) == pytest.approx(wh, rel=0.01) and -s.real / abs(s) < 0.1
+        alias = np.log(z) / cmod.Ts
+        assert abs(alias) < math.pi / cmod.Ts < abs(s) and -alias.real / abs(alias) > 0.3
+    # the default then takes the residualised law (its grid without it had no robust cell)
+    assert d.cascade.residual_damping > 0
+
+
+def test_the_whole_model_is_kept_where_it_has_robust_cells():
+    """aerospace_fcs_20kn has a residual mode too (3479 rad/s, damping 0.064, above the
+    Nyquist rate), but its grid with the whole model has robust cells: the default keeps the
+    exact ZOH prediction (N = 3, lambda = 0.8, kd = 1: the cell it took before modes above the
+    Nyquist rate were judged by their own damping) and does not residualise."""
+    from eha_design.controller.cascade_design import residual_modes
+    from eha_design.model.params import load_model
+    from eha_design.tuning import defaults
+
+    m = load_model("aerospace_fcs_20kn")
+    d = default_design(m)
+    assert residual_modes(cascade_model(m, d), defaults.CASCADE_RESIDUAL_DAMPING)
+    assert d.cascade.residual_damping == 0
+    assert (d.cascade.horizon, d.cascade.move_weight) == (3, 0.8)
+    assert defaults.robustness(loop_analysis(m, m, d, "dvsmc"))["robust"]
 
 
 def test_check_names_the_residualised_modes(rig, model, design):

@@ -74,9 +74,9 @@ CURRENT_NOISE_FRACTION = 0.05
 #: The Kalman states held constant by the model (random walks of the process noise).
 DISTURBANCES = ("force", "flow", "command_offset")
 
-__all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "RESIDUAL_MIN_FREQUENCY",
-           "cascade_data", "cascade_model", "controller_data", "loop_analysis", "loop_matrices",
-           "residual_modes",
+__all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "RESIDUAL_MIN_FREQUENCY", "ROOT_MATCH",
+           "cascade_data", "cascade_model", "continuous_root", "controller_data", "loop_analysis",
+           "loop_matrices", "residual_modes",
            "kalman_design", "noise_levels"]
 
 
@@ -362,19 +362,25 @@ def residual_modes(cmod: CascadeModel, damping: float) -> list[tuple[complex, np
     one sample, u = 0) with its right and left eigenvectors (``w F = z w``, ``w v = 1``), both
     members of each conjugate pair.
 
-    The damping and frequency are those of ``s = ln(z) / Ts`` (the principal branch: a mode
-    above the Nyquist rate shows at its alias).
+    The damping and frequency are those of the continuous mode ``s`` of ``cmod.A`` with
+    ``exp(s Ts) = z`` (:func:`continuous_root`), not of the principal ``ln(z) / Ts``: a mode
+    above the Nyquist rate shows at an alias whose damping ratio is the true decay rate over
+    the alias frequency, larger than its own. The stiff clamp of ``tests/data`` (hydraulic mode
+    4576 rad/s, damping 0.040, 7.3 times the 628 rad/s Nyquist rate) aliases to 490 rad/s with
+    damping 0.377; judged by the alias it was not residualised and no cell of the default's
+    grid was robust (Ms 5.0 at best, delay margin 0.16 samples; docs/controllers.md).
     """
     if not damping > 0:
         return []
     F, _ = cmod.augmented()
     ev, V = np.linalg.eig(F)
     evl, Wl = np.linalg.eig(F.T)
+    roots = np.linalg.eigvals(cmod.A)
     out = []
     for k, z in enumerate(ev):
         if abs(z.imag) <= 1e-9 * max(abs(z), 1e-300) or abs(z) == 0:
             continue
-        s = np.log(z) / cmod.Ts
+        s = continuous_root(cmod, z, roots)
         wn, zeta = abs(s), -s.real / abs(s)
         if zeta < damping and wn * cmod.Ts > RESIDUAL_MIN_FREQUENCY * math.pi:
             m = int(np.argmin(np.abs(evl - z)))
@@ -384,6 +390,25 @@ def residual_modes(cmod: CascadeModel, damping: float) -> list[tuple[complex, np
                 raise DesignError(f"residual mode at {wn:.4g} rad/s: defective eigenvector")
             out.append((complex(z), v, w / vw))
     return out
+
+
+def continuous_root(cmod: CascadeModel, z: complex, roots: np.ndarray | None = None) -> complex:
+    """The continuous mode ``s`` [1/s] of ``cmod.A`` (eigenvalues ``roots``, computed when not
+    given) whose sample ``exp(s Ts)`` is nearest ``z``, an eigenvalue of ``Phi``: the mode
+    itself, also where it lies above the Nyquist rate and ``ln(z) / Ts`` gives its alias;
+    ``ln(z) / Ts`` where no root of ``A`` samples to within :data:`ROOT_MATCH` of ``z``."""
+    roots = np.linalg.eigvals(cmod.A) if roots is None else np.asarray(roots)
+    if roots.size:
+        gap = np.abs(np.exp(roots * cmod.Ts) - z)
+        k = int(np.argmin(gap))
+        if gap[k] <= ROOT_MATCH:
+            return complex(roots[k])
+    return complex(np.log(complex(z)) / cmod.Ts)
+
+
+#: Largest ``|exp(s Ts) - z|`` at which :func:`continuous_root` takes a root ``s`` of ``A`` as
+#: the mode of the eigenvalue ``z`` of ``Phi`` (both computed in floating point) [-].
+ROOT_MATCH = 1e-6
 
 
 def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZON,

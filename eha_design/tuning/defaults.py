@@ -189,9 +189,12 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       most robust (largest ``min(DM / DM_target, Ms_target / Ms)`` among the stable, not
       overshooting ones): the closed-loop check then fails it and names the margin. Where the
       cascade model has a fast oscillatory mode damped below :data:`CASCADE_RESIDUAL_DAMPING`
-      (:func:`eha_design.controller.cascade_design.residual_modes`), every cell is also tried
-      with that mode residualised in the law's prediction. docs/controllers.md has the
-      measured tables. No pole of the observer is slower than ``min(kd) * omega_n``.
+      (:func:`eha_design.controller.cascade_design.residual_modes`, judged by the continuous
+      mode, also above the Nyquist rate) and no cell of the grid is robust, every cell is tried
+      again with that mode residualised in the law's prediction (the residualised prediction
+      approximates the exact ZOH model: it is taken only where the exact one leaves no robust
+      cell). docs/controllers.md has the measured tables. No pole of the observer is slower
+      than ``min(kd) * omega_n``.
     """
     from ..controller.cascade_design import loop_analysis, noise_levels
     from ..model.derived import derived_quantities
@@ -223,20 +226,25 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     residuals = [0.0]
     if residual_modes(cascade_model(model, _with_cascade(base, out)), CASCADE_RESIDUAL_DAMPING):
         residuals.append(CASCADE_RESIDUAL_DAMPING)
-    for residual, horizon, lam, kd in itertools.product(
-            residuals, CASCADE_HORIZONS, CASCADE_MOVE_WEIGHTS, CASCADE_DISTURBANCE_FACTORS):
-        trial = {**out, "horizon": horizon, "move_weight": lam,
-                 "residual_damping": residual,
-                 "disturbance_rate": _round(kd * omega_n)}
-        try:
-            la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
-        except DesignError:
-            continue
-        cell = robustness(la)
-        found.append({**cell, "trial": {**trial, "ms": la.ms, "delay_margin": cell["dm"],
-                                        "load_deviation": la.load_deviation,
-                                        "step_settling": la.step_settling_s},
-                      "load": la.load_deviation, "settle": la.step_settling_s})
+    for residual in residuals:
+        # the law with its whole model first; residualised only where that has no robust cell
+        # (the residualised prediction is an approximation of the exact ZOH model)
+        for horizon, lam, kd in itertools.product(CASCADE_HORIZONS, CASCADE_MOVE_WEIGHTS,
+                                                  CASCADE_DISTURBANCE_FACTORS):
+            trial = {**out, "horizon": horizon, "move_weight": lam,
+                     "residual_damping": residual,
+                     "disturbance_rate": _round(kd * omega_n)}
+            try:
+                la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
+            except DesignError:
+                continue
+            cell = robustness(la)
+            found.append({**cell, "trial": {**trial, "ms": la.ms, "delay_margin": cell["dm"],
+                                            "load_deviation": la.load_deviation,
+                                            "step_settling": la.step_settling_s},
+                          "load": la.load_deviation, "settle": la.step_settling_s})
+        if any(f["robust"] for f in found):
+            break
     robust = [f for f in found if f["robust"]]
     if robust:
         # the shortest robust horizon: the law holds u over the horizon, so a longer one lags
@@ -391,8 +399,11 @@ CASCADE_DELAY_MARGIN_TARGET = 1.2
 #: Damping ratio below which a fast oscillatory mode of the cascade model (above
 #: ``cascade_design.RESIDUAL_MIN_FREQUENCY`` of the Nyquist rate) may be residualised in the
 #: law's prediction (``CascadeGains.residual_damping``): the grid tries it where such a mode
-#: exists. The hydraulic mode of lightly_damped_test_rig (336 rad/s, damping 0.036 in the
-#: cascade) is one; the shipped models' other modes are damped above 0.1 or slower.
+#: exists and no cell is robust without it. The hydraulic mode of lightly_damped_test_rig
+#: (336 rad/s, damping 0.036 in the cascade) is one, that of the stiff clamp of tests/data
+#: (4576 rad/s, damping 0.040, above the Nyquist rate: judged by its own damping, not its
+#: alias's) another; aerospace_fcs_20kn's (3479 rad/s, 0.064) is one whose grid has robust
+#: cells without it. The shipped models' other modes are damped above 0.1 or slower.
 CASCADE_RESIDUAL_DAMPING = 0.1
 #: Robust designs whose load-step deviation is within this fraction of the smallest count as
 #: rejecting load equally well; among them the one whose linear step settles first is taken

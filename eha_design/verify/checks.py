@@ -36,7 +36,12 @@ import numpy as np
 import sympy as sp
 
 from ..controller import laws as L
-from ..controller.cascade_design import cascade_model, kalman_design, residual_modes
+from ..controller.cascade_design import (
+    cascade_model,
+    continuous_root,
+    kalman_design,
+    residual_modes,
+)
 from ..controller.observer import (
     LG,
     bandwidth_L,
@@ -266,7 +271,8 @@ def _kalman_checks(model, design) -> list[CheckResult]:
     if kb.residual_damping > 0:
         # which modes the law's prediction leaves to the plant's own damping (information)
         modes = residual_modes(cmod, kb.residual_damping)
-        s = [np.log(z) / cmod.Ts for z, _, _ in modes if z.imag > 0]
+        # the continuous modes (a mode above the Nyquist rate, not its alias)
+        s = [continuous_root(cmod, z) for z, _, _ in modes if z.imag > 0]
         text = "; ".join(f"{abs(x):.4g} rad/s, damping {-x.real / abs(x):.3g}" for x in s)
         rows.append(CheckResult(
             f"cascade law: modes damped below {kb.residual_damping:g} residualised", len(s), True,
