@@ -222,5 +222,5 @@ def test_a_model_stating_its_rate_gets_the_default_design_of_that_rate(tmp_path)
 
     # a longer hold and a slower filter: the surface is designed on a longer loop delay
     assert delay_ms(d) > 1.5 * delay_ms(default_design(model))
-    with pytest.raises(DesignError, match="sample_time must be a finite number > 0"):
+    with pytest.raises(DesignError, match="default_design: sample_time must be > 0 s"):
         default_design(model, -0.01)

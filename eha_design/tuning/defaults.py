@@ -27,6 +27,7 @@ from ..diskcache import cached
 from ..errors import DesignError
 from ..model.numeric import equilibrium
 from ..model.params import Model
+from ..validate import number
 
 if TYPE_CHECKING:
     from .cascade import CascadeTargets, CascadeTuning
@@ -737,13 +738,10 @@ def default_design(model: Model, sample_time: float = 0.005,
     >>> d.source.startswith("tuning.default_design v3"), d.law
     (True, 'cascade')
     """
-    for name, value, zero_ok in (("sample_time", sample_time, False),
-                                 ("feedback_filter_hz", feedback_filter_hz, True)):
-        if not (isinstance(value, int | float) and not isinstance(value, bool)
-                and math.isfinite(value) and (value > 0 or (zero_ok and value == 0))):
-            raise DesignError(f"default_design: {name} must be a finite number "
-                              f"{'>= 0' if zero_ok else '> 0'}; received {value!r}")
-    rate = (float(sample_time), float(feedback_filter_hz))
+    rate = (number("default_design: sample_time", sample_time, unit="s", positive=True,
+                   error=DesignError),
+            number("default_design: feedback_filter_hz", feedback_filter_hz, unit="Hz",
+                   nonneg=True, error=DesignError))
     key = _model_key(model) + (rate,)
     if key not in _DEFAULT_CACHE:
         # on disk too: tuning takes seconds and every command-line call would redo it
