@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LoopMargins", "delayed_spectral_radius", "margins_from_loop"]
+__all__ = ["LoopMargins", "delayed_spectral_radius", "margins_from_loop", "refined_peak"]
 
 
 @dataclass
@@ -128,7 +128,7 @@ def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
 
     with np.errstate(all="ignore"):
         Lw, Sw = L(w), S(w)
-    ms, ms_w = _peak(lambda x: float(np.abs(S(x))[0]), w, np.abs(Sw))
+    ms, ms_w = refined_peak(lambda x: float(np.abs(S(x))[0]), w, np.abs(Sw))
     # Gain crossovers |L| = 1 and phase crossovers Im L = 0 with Re L < 0.
     mag = np.abs(Lw) - 1.0
     cross = _roots(lambda x: float(np.abs(L(x))[0]) - 1.0, w, mag)
@@ -222,7 +222,7 @@ def _frequency_grid(eig, Ts: float, n_freq: int) -> np.ndarray:
     return np.unique(np.concatenate([np.logspace(math.log10(lo), math.log10(wN), n), poles]))
 
 
-def _peak(fun, w, vals) -> tuple[float, float]:
+def refined_peak(fun, w, vals) -> tuple[float, float]:
     """``(max, argmax)`` of ``fun`` over ``[w[0], w[-1]]`` from its values ``vals`` on the grid
     ``w``: the :data:`PEAK_CANDIDATES` largest local maxima of the grid, each refined by
     golden-section search between its neighbours."""

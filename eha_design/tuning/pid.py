@@ -41,6 +41,7 @@ import control
 import numpy as np
 
 from ..controller.design import PIDGains
+from ..controller.margins import refined_peak
 from ..errors import DesignError
 
 __all__ = [
@@ -186,9 +187,10 @@ def sensitivity_peak(open_loop, w_min: float | None = None, w_max: float | None 
     A logarithmic grid of ``per_decade`` points a decade from ``w_min`` to ``w_max``
     (defaults: a hundredth of the slowest nonzero pole or zero of ``L`` and a hundred times
     the fastest, at most the Nyquist frequency of a discrete loop), its gain crossovers
-    added (where ``|1 + L| = 2 sin(PM/2)``), then twice a 41-point grid between the
-    neighbours of the largest value. At 400 a decade the spacing is 0.58 % of the frequency:
-    a resonance of damping 0.003 or more is seen on its flank.
+    added (where ``|1 + L| = 2 sin(PM/2)``), its highest local maxima refined by
+    :func:`eha_design.controller.margins.refined_peak` (the check's). At 400 a decade the
+    spacing is 0.58 % of the frequency: a resonance of damping 0.003 or more is seen on its
+    flank.
 
     Examples
     --------
@@ -217,13 +219,8 @@ def sensitivity_peak(open_loop, w_min: float | None = None, w_max: float | None 
     wgc = wgc[np.isfinite(wgc) & (wgc > w_min) & (wgc < w_max)]
     w = np.sort(np.r_[w, wgc])
     with np.errstate(all="ignore"):
-        mag = np.abs(1.0 / (1.0 + f(w)))
-        for _ in range(2):
-            k = int(np.nanargmax(mag))
-            w = np.linspace(w[max(k - 1, 0)], w[min(k + 1, w.size - 1)], 41)
-            mag = np.abs(1.0 / (1.0 + f(w)))
-    k = int(np.nanargmax(mag))
-    return float(mag[k]), float(w[k])
+        return refined_peak(lambda x: float(np.abs(1.0 / (1.0 + f(np.array([x]))))[0]), w,
+                            np.abs(1.0 / (1.0 + f(w))))
 
 
 def _with_delay(plant, sample_time: float):
