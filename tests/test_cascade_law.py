@@ -568,11 +568,54 @@ def test_a_mode_above_the_nyquist_rate_is_judged_by_its_own_damping():
     assert d.cascade.residual_damping > 0
 
 
-def test_the_whole_model_is_kept_where_it_has_robust_cells():
-    """aerospace_fcs_20kn has a residual mode too (3479 rad/s, damping 0.064, above the
-    Nyquist rate), but its grid with the whole model has robust cells: the default keeps the
-    exact ZOH prediction (N = 3, lambda = 0.8, kd = 1: the cell it took before modes above the
-    Nyquist rate were judged by their own damping) and does not residualise."""
+SPRING_RIG = str(Path(__file__).parent / "data" / "spring_test_rig_eha.toml")
+
+
+def _whole_model_cell(design, horizon, move_weight, kd):
+    """``design`` with its cascade law on the whole model at the grid cell given."""
+    import dataclasses
+
+    return design.replace(cascade=dataclasses.replace(
+        design.cascade, residual_damping=0.0, horizon=horizon, move_weight=move_weight,
+        disturbance_rate=kd * design.dvsmc.omega_n))
+
+
+def test_a_mode_above_the_nyquist_rate_is_residualised_first():
+    """The spring test rig of tests/data: hydraulic mode 2304 rad/s, 3.7 times the 628 rad/s
+    Nyquist rate. Its grid with the whole model has robust cells on the linear loop; the one
+    the default took before (N = 3, lambda = 0.6, kd = 1: Ms 1.23, delay margin 4.7 samples,
+    no linear overshoot) overshot the 50 % step by 4.3 % in the simulator (truth: the
+    nonlinear closed loop, the current limit active; the command ran between the limits at
+    the Nyquist rate for 60 ms). The default now residualises a mode above the Nyquist rate
+    first: the same step without overshoot (measured 2e-10 %), on target."""
+    from eha_design.model.params import load_model
+    from eha_design.sim.run import simulate
+    from eha_design.tuning import defaults
+
+    m = load_model(SPRING_RIG)
+    d = default_design(m)
+    assert d.cascade.residual_damping == defaults.CASCADE_RESIDUAL_DAMPING
+    whole = _whole_model_cell(d, 3, 0.6, 1.0)
+    assert defaults.robustness(loop_analysis(m, m, whole, "dvsmc"))["robust"]
+    step = 0.5 * m.cylinder.stroke
+    # the bench's criterion (benchmarks/bench_controllers.py): overshoot <= 0.5 %, on target
+    # within 0.5 %, settled (last entry into +-1 %) well inside the run
+    res = simulate(m, "dvsmc", step, duration=1.0, design=d)
+    met = res.metrics()
+    assert met.overshoot_m <= 0.005 * step, met.overshoot_m / step
+    assert abs(res.x[-1] - step) <= 0.005 * step and met.settling_time_s < 0.5
+    # the witness: the whole-model cell, robust by every linear criterion, is not
+    # (measured 4.3 %; a margin of 4x over the 0.5 % criterion)
+    met_whole = simulate(m, "dvsmc", step, duration=1.0, design=whole).metrics()
+    assert met_whole.overshoot_m > 0.02 * step, met_whole.overshoot_m / step
+
+
+def test_aerospace_residualises_its_mode_above_the_nyquist_rate():
+    """aerospace_fcs_20kn's hydraulic mode (3471 rad/s, damping 0.064, 5.5 times the Nyquist
+    rate) is residualised by the default although its grid with the whole model has robust
+    cells (the cell N = 3, lambda = 0.8, kd = 1 it took before: Ms 1.32, delay margin 2.86
+    samples). Measured with bench_controllers.py: load step 0.0676 against 0.0863 mm, the 5 %
+    step 0.168 against 0.136 s (docs/controllers.md)."""
     from eha_design.controller.cascade_design import residual_modes
     from eha_design.model.params import load_model
     from eha_design.tuning import defaults
@@ -580,9 +623,10 @@ def test_the_whole_model_is_kept_where_it_has_robust_cells():
     m = load_model("aerospace_fcs_20kn")
     d = default_design(m)
     assert residual_modes(cascade_model(m, d), defaults.CASCADE_RESIDUAL_DAMPING)
-    assert d.cascade.residual_damping == 0
-    assert (d.cascade.horizon, d.cascade.move_weight) == (3, 0.8)
+    assert d.cascade.residual_damping == defaults.CASCADE_RESIDUAL_DAMPING
     assert defaults.robustness(loop_analysis(m, m, d, "dvsmc"))["robust"]
+    whole = _whole_model_cell(d, 3, 0.8, 1.0)
+    assert defaults.robustness(loop_analysis(m, m, whole, "dvsmc"))["robust"]
 
 
 def test_check_names_the_residualised_modes(rig, model, design):

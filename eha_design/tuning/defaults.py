@@ -191,11 +191,20 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       overshooting ones): the closed-loop check then fails it and names the margin. Where the
       cascade model has a fast oscillatory mode damped below :data:`CASCADE_RESIDUAL_DAMPING`
       (:func:`eha_design.controller.cascade_design.residual_modes`, judged by the continuous
-      mode, also above the Nyquist rate) and no cell of the grid is robust, every cell is tried
-      again with that mode residualised in the law's prediction (the residualised prediction
-      approximates the exact ZOH model: it is taken only where the exact one leaves no robust
-      cell). docs/controllers.md has the measured tables. No pole of the observer is slower
-      than ``min(kd) * omega_n``.
+      mode, also above the Nyquist rate), the grid is tried twice: with the law's whole model
+      and with that mode residualised in its prediction. Below the Nyquist rate the whole
+      model comes first (the residualised prediction approximates the exact ZOH model) and
+      the residualised grid is taken only where the whole one has no robust cell. A mode
+      above the Nyquist rate (its continuous damped frequency above ``pi / Ts``) is
+      residualised first, and the whole model is taken only where that grid has no robust
+      cell: a held command per sample cannot act on an oscillation it samples less than
+      twice a period, and the linear loop does not show what predicting its alias costs on
+      a large step. On a 4 mm spring test rig (tests/data/spring_test_rig_eha.toml, mode
+      2304 rad/s, 3.7 times the Nyquist rate) the whole-model cell passed every linear
+      criterion, yet its 50 % step ran between the current limits at the Nyquist rate for
+      60 ms (its acceleration estimate off by up to 8 m/s^2) and overshot 4.3 %; residualised,
+      0 % and a load step 5.2 times smaller. docs/controllers.md has the measured tables. No
+      pole of the observer is slower than ``min(kd) * omega_n``.
     """
     from ..controller.cascade_design import loop_analysis, noise_levels
     from ..model.derived import derived_quantities
@@ -222,14 +231,20 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
         return out
     found = []
     # residualising lightly damped fast modes is tried only where the model has one
-    from ..controller.cascade_design import cascade_model, residual_modes
+    from ..controller.cascade_design import cascade_model, continuous_root, residual_modes
 
     residuals = [0.0]
-    if residual_modes(cascade_model(model, _with_cascade(base, out)), CASCADE_RESIDUAL_DAMPING):
+    cmod = cascade_model(model, _with_cascade(base, out))
+    modes = residual_modes(cmod, CASCADE_RESIDUAL_DAMPING)
+    if modes:
         residuals.append(CASCADE_RESIDUAL_DAMPING)
+        if any(abs(continuous_root(cmod, z).imag) * cmod.Ts > math.pi for z, _, _ in modes):
+            # a mode above the Nyquist rate: residualised first (docstring)
+            residuals.reverse()
     for residual in residuals:
-        # the law with its whole model first; residualised only where that has no robust cell
-        # (the residualised prediction is an approximation of the exact ZOH model)
+        # the first grid whose cells include a robust one is taken: below the Nyquist rate the
+        # law with its whole model first (the residualised prediction approximates the exact
+        # ZOH model), above it the residualised law first
         for horizon, lam, kd in itertools.product(CASCADE_HORIZONS, CASCADE_MOVE_WEIGHTS,
                                                   CASCADE_DISTURBANCE_FACTORS):
             trial = {**out, "horizon": horizon, "move_weight": lam,
@@ -400,21 +415,23 @@ CASCADE_DELAY_MARGIN_TARGET = 1.2
 #: Damping ratio below which a fast oscillatory mode of the cascade model (above
 #: ``cascade_design.RESIDUAL_MIN_FREQUENCY`` of the Nyquist rate) may be residualised in the
 #: law's prediction (``CascadeGains.residual_damping``): the grid tries it where such a mode
-#: exists and no cell is robust without it. The hydraulic mode of lightly_damped_test_rig
-#: (336 rad/s, damping 0.036 in the cascade) is one, that of the stiff clamp of tests/data
-#: (4576 rad/s, damping 0.040, above the Nyquist rate: judged by its own damping, not its
-#: alias's) another; aerospace_fcs_20kn's (3479 rad/s, 0.064) is one whose grid has robust
-#: cells without it. The shipped models' other modes are damped above 0.1 or slower.
+#: exists, first where the mode lies above the Nyquist rate, else only where no cell is robust
+#: without it (:func:`default_cascade_gains`). The hydraulic mode of lightly_damped_test_rig
+#: (336 rad/s, damping 0.036 in the cascade) is one below the Nyquist rate; those of the stiff
+#: clamp and the spring test rig of tests/data (4576 and 2304 rad/s, damping 0.040 and 0.08,
+#: judged by their own damping, not their aliases') and of aerospace_fcs_20kn (3479 rad/s,
+#: 0.064) lie above it. The shipped models' other modes are damped above 0.1 or slower.
 CASCADE_RESIDUAL_DAMPING = 0.1
 #: Robust designs whose load-step deviation is within this fraction of the smallest count as
 #: rejecting load equally well; among them the one whose linear step settles first is taken
 #: (then the smaller load deviation, then the smaller Ms). The move penalty trades the two: on
-#: aerospace_fcs_20kn (N = 3) the robust lambda = 0.3 / 0.6 / 0.8 settle the linear step in
-#: 165 / 150 / 135 ms and deviate 67.8 / 67.5 / 69.2 um per 2 kN
-#: (``python benchmarks/bench_cascade_grid.py aerospace_fcs_20kn``). The former rule (within
-#: 2 % of the best, then the smallest Ms) took lambda = 0.6: its 5 % step settled in 0.153 s
-#: and the +50 % load step peaked at 0.0843 mm; this one takes 0.8: 0.140 s and 0.0863 mm (the
-#: PID: 0.187 s, 0.0939 mm; ``benchmarks/bench_controllers.py``).
+#: aerospace_fcs_20kn (N = 3, whole model) the robust lambda = 0.3 / 0.6 / 0.8 settle the
+#: linear step in 165 / 150 / 135 ms and deviate 67.8 / 67.5 / 69.2 um per 2 kN
+#: (``python benchmarks/bench_cascade_grid.py aerospace_fcs_20kn``, fourth session). The former
+#: rule (within 2 % of the best, then the smallest Ms) took lambda = 0.6: its 5 % step settled
+#: in 0.153 s and the +50 % load step peaked at 0.0843 mm; this one took 0.8: 0.140 s and
+#: 0.0863 mm (the PID: 0.187 s, 0.0939 mm; ``benchmarks/bench_controllers.py``). Since the
+#: ninth session its mode is residualised (:data:`CASCADE_RESIDUAL_DAMPING`).
 CASCADE_LOAD_TOLERANCE = 0.15
 #: Largest overshoot of the linear loop's step response the default design accepts [-]. The
 #: linear overshoot predicts the nonlinear one: wang2021's lambda = 0.8 cell (0.043 % linear)
