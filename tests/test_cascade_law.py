@@ -610,6 +610,43 @@ def test_a_mode_above_the_nyquist_rate_is_residualised_first():
     assert met_whole.overshoot_m > 0.02 * step, met_whole.overshoot_m / step
 
 
+def test_a_mode_just_above_the_nyquist_rate_leaves_the_load_step_to_the_oil():
+    """aerospace_fcs_20kn at 1 kHz with a 200 Hz filter: its hydraulic mode (3479 rad/s,
+    damping 0.064) lies just above the 3142 rad/s Nyquist rate and shows at 0.89 of it. The
+    whole-model cell the default took before (N 3, lambda 0.3, kd 2) was stable with one more
+    sample by a hair (spectral radius 0.9975; the check's graph 1.0055: its delayed 5 % step
+    never settled), and its +50 % load step drove the current to the limit, deviating
+    0.396 mm against the PID's 0.0757 mm (a helper's analysis, docs/controllers.md). With the
+    mode residualised first (N 3, lambda 0.8, kd 1). Truths, nonlinear runs: the current
+    limit is not reached after the step; the DV-SMC's load-step peak is at most the PID's (the
+    bench's goal; measured 0.0512 mm); it is the chosen cell's linear prediction within 10 %
+    (off its limits the loop is linear up to the model's friction and its linearisation at
+    rest; measured within 0.02 %, before 75 % above); and the check's 5 % step with one more
+    sample of delay settles and is still."""
+    from eha_design.model.params import load_model
+    from eha_design.sim.references import Step
+    from eha_design.sim.run import simulate
+    from eha_design.verify import closed_loop as cl
+
+    model = load_model("aerospace_fcs_20kn")
+    design = default_design(model, 0.001, 200.0)
+    assert design.cascade.residual_damping > 0
+    hold, fl, t1 = 0.5 * model.cylinder.stroke, model.load.force, 0.1
+    load = Step(1.5 * fl, t1, fl)
+    peak = {}
+    for c in ("pid", "dvsmc"):
+        res = simulate(model, c, hold, 0.3, design, x0=hold, load=load)
+        after = res.time >= t1
+        peak[c] = float(np.max(np.abs(res.x[after] - hold)))
+        assert not res.flags["current_limited"][after].any(), c
+    assert peak["dvsmc"] <= peak["pid"], peak
+    la = loop_analysis(model, model, design, "dvsmc")
+    assert peak["dvsmc"] == pytest.approx(0.5 * fl * la.load_deviation, rel=0.1)
+    delay = (("one more sample of delay", 1.0, 1),)
+    run = cl.perturbed_runs(model, design, "dvsmc", fractions=(0.05,), cases=delay)[0]
+    assert run.settling_time_s <= run.duration_s and run.still
+
+
 def test_aerospace_residualises_its_mode_above_the_nyquist_rate():
     """aerospace_fcs_20kn's hydraulic mode (3471 rad/s, damping 0.064, 5.5 times the Nyquist
     rate) is residualised by the default although its grid with the whole model has robust
