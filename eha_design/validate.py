@@ -100,7 +100,9 @@ class CheckedFields:
 
     At construction every such field is checked by :func:`number` (> 0 if ``positive``, else
     >= 0) and stored as a float; :meth:`_where` names it in the message, :attr:`_error` is the
-    class raised, :attr:`_magnitude` an optional range of magnitudes.
+    class raised, :attr:`_magnitude` an optional range of magnitudes. A field's optional
+    ``"hint"`` metadata is appended to the message of a value it refuses (what the sign means
+    and what to do instead).
     """
 
     _section = ""
@@ -116,9 +118,14 @@ class CheckedFields:
             if "unit" not in f.metadata:
                 continue
             positive = f.metadata["positive"]
-            value = number(self._where(f.name), getattr(self, f.name), unit=f.metadata["unit"],
-                           positive=positive, nonneg=not positive,
-                           magnitude=self._magnitude, error=self._error)
+            try:
+                value = number(self._where(f.name), getattr(self, f.name),
+                               unit=f.metadata["unit"], positive=positive, nonneg=not positive,
+                               magnitude=self._magnitude, error=self._error)
+            except self._error as exc:
+                if not f.metadata.get("hint"):
+                    raise
+                raise self._error(f"{exc} ({f.metadata['hint']})") from None
             object.__setattr__(self, f.name, value)
 
 

@@ -173,6 +173,21 @@ def test_negative_where_zero_is_allowed(tmp_path, raw, key):
     assert load_model(write(tmp_path, raw, "ok.toml")).value(key) == 0.0
 
 
+def test_an_aiding_load_is_refused_with_the_reason_and_the_way_out(tmp_path, raw):
+    """A pulling (overrunning) load, load.force < 0: the message says what the sign means and
+    that the axis can be mirrored; other fields' messages carry no hint."""
+    raw["load"]["force"] = -15000.0
+    with pytest.raises(ParameterError, match=file_and(
+            write(tmp_path, raw), "load.force must be >= 0", "opposing extension",
+            "mirror the axis")):
+        load_model(write(tmp_path, raw))
+    raw["load"]["force"] = 1000.0
+    raw["cylinder"]["leakage"] = -1e-12
+    with pytest.raises(ParameterError) as err:
+        load_model(write(tmp_path, raw, "leak.toml"))
+    assert "cylinder.leakage must be >= 0" in str(err.value) and "mirror" not in str(err.value)
+
+
 @pytest.mark.parametrize("section", ["motor", "pump", "cylinder", "load", "ratings"])
 def test_missing_section(tmp_path, raw, section):
     del raw[section]

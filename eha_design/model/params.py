@@ -69,9 +69,11 @@ MAX_NAME_CHARS = 200
 MAX_SOURCE_CHARS = 10_000
 
 
-def _field(unit: str, doc: str, *, positive: bool = True, default: float | None = None):
-    """A dataclass field carrying its unit, description and sign requirement."""
-    meta = {"unit": unit, "doc": doc, "positive": positive}
+def _field(unit: str, doc: str, *, positive: bool = True, default: float | None = None,
+           hint: str = ""):
+    """A dataclass field carrying its unit, description and sign requirement (``hint``: added
+    to the message of a value refused, :class:`eha_design.validate.CheckedFields`)."""
+    meta = {"unit": unit, "doc": doc, "positive": positive, "hint": hint}
     if default is None:
         return field(metadata=meta)
     return field(default=default, metadata=meta)
@@ -128,6 +130,13 @@ class Cylinder(_Section):
     bulk_modulus: float = _field("Pa", "effective bulk modulus beta_e")
 
 
+#: Why ``load.force < 0`` is refused: the model and its defaults (holding current, braking,
+#: the load steps of the scenarios) take the constant load as opposing extension.
+AIDING_LOAD_HINT = ("the load is taken as opposing extension; an aiding, overrunning load is "
+                    "not modelled: with no elastic load, enter its magnitude and mirror the "
+                    "axis, extension for retraction")
+
+
 @dataclass(frozen=True)
 class Load(_Section):
     """Moving mass and the external load."""
@@ -136,7 +145,7 @@ class Load(_Section):
     mass: float = _field("kg", "mass of cylinder and load M")
     stiffness: float = _field("N/m", "elastic load coefficient Ks", positive=False)
     force: float = _field("N", "external load force FL (positive opposes extension)",
-                          positive=False)
+                          positive=False, hint=AIDING_LOAD_HINT)
     static_friction: float = _field("N", "static friction force Ff", positive=False)
 
 
