@@ -15,6 +15,7 @@ from scipy.integrate import solve_ivp
 
 from eha_design.controller import laws
 from eha_design.controller.cascade_design import (
+    RESIDUAL_MIN_FREQUENCY,
     cascade_data,
     cascade_model,
     kalman_design,
@@ -645,6 +646,34 @@ def test_a_mode_just_above_the_nyquist_rate_leaves_the_load_step_to_the_oil():
     delay = (("one more sample of delay", 1.0, 1),)
     run = cl.perturbed_runs(model, design, "dvsmc", fractions=(0.05,), cases=delay)[0]
     assert run.settling_time_s <= run.duration_s and run.still
+
+
+def test_a_mode_a_decade_above_the_surface_is_residualised_at_a_high_sample_rate():
+    """aerospace_fcs_20kn with a 4 kHz controller and a 400 Hz filter: its 3471 rad/s mode is
+    then 0.28 of the Nyquist rate, below RESIDUAL_MIN_FREQUENCY (0.3), and with that rule alone
+    no cell of the grid was robust (Ms 1.97-3.46, delay margin 0.57-1.08 samples; the default
+    took N 8, lambda 1.5: Ms 2.19). A mode more than CASCADE_RESIDUAL_BANDWIDTH_RATIO omega_n
+    above the surface is eligible too: the default is robust (measured Ms 1.25, delay margin
+    21.6 samples), and (truth: the simulator) its 5 % step settles on target without
+    overshoot."""
+    from eha_design.model.params import load_model
+    from eha_design.sim.run import simulate
+    from eha_design.tuning import defaults
+
+    m = load_model("aerospace_fcs_20kn")
+    d = default_design(m, 2.5e-4, 400.0)
+    kb = d.cascade
+    nyquist_fraction = RESIDUAL_MIN_FREQUENCY * math.pi / d.sample_time
+    assert kb.residual_damping > 0
+    assert kb.residual_frequency == pytest.approx(
+        defaults.CASCADE_RESIDUAL_BANDWIDTH_RATIO * d.dvsmc.omega_n, rel=1e-4)
+    assert kb.residual_frequency < 3471.0 < nyquist_fraction  # rad/s
+    assert defaults.robustness(loop_analysis(m, m, d, "dvsmc"))["robust"]
+    step = 0.05 * m.cylinder.stroke
+    res = simulate(m, "dvsmc", step, duration=0.5, design=d)
+    met = res.metrics()
+    assert met.overshoot_m <= 0.005 * step and abs(res.x[-1] - step) <= 0.005 * step
+    assert met.settling_time_s < 0.3
 
 
 def test_aerospace_residualises_its_mode_above_the_nyquist_rate():

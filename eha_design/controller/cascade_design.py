@@ -354,11 +354,14 @@ def _rates_used(cmod, z, rates, used):
 RESIDUAL_MIN_FREQUENCY = 0.3
 
 
-def residual_modes(cmod: CascadeModel, damping: float) -> list[tuple[complex, np.ndarray,
-                                                                      np.ndarray]]:
+def residual_modes(cmod: CascadeModel, damping: float, min_frequency: float = 0.0
+                   ) -> list[tuple[complex, np.ndarray, np.ndarray]]:
     """The oscillatory modes of the model over one sample whose damping ratio is below
     ``damping`` and whose frequency is above :data:`RESIDUAL_MIN_FREQUENCY` of the Nyquist
-    rate: ``[(z, v, w)]``, the eigenvalue of ``F = [[Phi, gamma0], [0, 1]]`` (``[X; 1]`` over
+    rate, or above ``min_frequency`` [rad/s] where that is positive and lower (a mode far
+    above the surface's bandwidth, at a high sample rate: ``CascadeGains.residual_frequency``,
+    :func:`eha_design.tuning.defaults.default_cascade_gains`): ``[(z, v, w)]``,
+    the eigenvalue of ``F = [[Phi, gamma0], [0, 1]]`` (``[X; 1]`` over
     one sample, u = 0) with its right and left eigenvectors (``w F = z w``, ``w v = 1``), both
     members of each conjugate pair.
 
@@ -382,7 +385,10 @@ def residual_modes(cmod: CascadeModel, damping: float) -> list[tuple[complex, np
             continue
         s = continuous_root(cmod, z, roots)
         wn, zeta = abs(s), -s.real / abs(s)
-        if zeta < damping and wn * cmod.Ts > RESIDUAL_MIN_FREQUENCY * math.pi:
+        threshold = RESIDUAL_MIN_FREQUENCY * math.pi / cmod.Ts
+        if min_frequency > 0:
+            threshold = min(threshold, min_frequency)
+        if zeta < damping and wn > threshold:
             m = int(np.argmin(np.abs(evl - z)))
             v, w = V[:, k], Wl[:, m]
             vw = w @ v
@@ -412,7 +418,8 @@ ROOT_MATCH = 1e-6
 
 
 def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZON,
-                    residual_damping: float = 0.0) -> np.ndarray:
+                    residual_damping: float = 0.0, residual_frequency: float = 0.0
+                    ) -> np.ndarray:
     """The data vector of the graph's cascade controller (layout :func:`data_layout`).
 
     With ``residual_damping > 0`` the modes of :func:`residual_modes` are *residualised* in the
@@ -438,7 +445,7 @@ def controller_data(cmod: CascadeModel, kal: KalmanDesign, horizon: int = HORIZO
     put("Gamma", cmod.Gamma)
     put("M", kal.M)
     pred = cmod.prediction(horizon)
-    modes = residual_modes(cmod, residual_damping)
+    modes = residual_modes(cmod, residual_damping, residual_frequency)
     if modes:
         T, G = pred[0][0], cmod.augmented()[1]
         proj = np.eye(NK + 1) - sum(np.real(np.outer(v, w)) for _, v, w in modes)
@@ -467,7 +474,8 @@ def cascade_data(model, design, controller: str = "dvsmc", *, filtered: bool | N
     if kb is None:
         raise DesignError("the cascade law needs a [design.cascade] block")
     cmod = cascade_model(model, design, filtered=filtered)
-    key = (*_kalman_key(model, cmod, kb), kb.horizon, kb.residual_damping)
+    key = (*_kalman_key(model, cmod, kb), kb.horizon, kb.residual_damping,
+           kb.residual_frequency)
     return _data_cached(key, cmod, model, kb).copy()
 
 
@@ -479,7 +487,7 @@ def _data_cached(key, cmod, model, kb):
         if len(_DATA) > 256:
             _DATA.clear()
         _DATA[key] = controller_data(cmod, _kalman_cached(model, cmod, kb), kb.horizon,
-                                     kb.residual_damping)
+                                     kb.residual_damping, kb.residual_frequency)
     return _DATA[key]
 
 

@@ -234,7 +234,8 @@ class CascadeGains(_Block):
     ``horizon``: samples over which the predicted surface is fitted; ``move_weight`` [-]: the
     dimensionless move penalty lambda; ``residual_damping`` [-]: oscillatory modes of the
     controller's model damped less than this ratio (and faster than
-    :data:`eha_design.controller.cascade_design.RESIDUAL_MIN_FREQUENCY` of the Nyquist rate)
+    :data:`eha_design.controller.cascade_design.RESIDUAL_MIN_FREQUENCY` of the Nyquist rate,
+    or than ``residual_frequency`` [rad/s] where that is lower; 0: the Nyquist fraction only)
     are residualised in the law's prediction (0: none;
     :func:`eha_design.controller.cascade_design.residual_modes`). ``disturbance_rate`` [1/s]:
     the decay rate of the slowest estimation-error mode, reached by weighting the disturbance
@@ -254,6 +255,7 @@ class CascadeGains(_Block):
     move_weight: float = _num("-", positive=False, default=0.0)
     residual_damping: float = _num("-", positive=False, default=0.0)
     speed_limit: float = _num("rad/s", positive=False, default=0.0)
+    residual_frequency: float = _num("rad/s", positive=False, default=0.0)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -231,11 +231,21 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
         return out
     found = []
     # residualising lightly damped fast modes is tried only where the model has one
-    from ..controller.cascade_design import cascade_model, continuous_root, residual_modes
+    from ..controller.cascade_design import (
+        RESIDUAL_MIN_FREQUENCY,
+        cascade_model,
+        continuous_root,
+        residual_modes,
+    )
 
     residuals = [0.0]
     cmod = cascade_model(model, _with_cascade(base, out))
-    modes = residual_modes(cmod, CASCADE_RESIDUAL_DAMPING)
+    # a mode a decade above the surface may be residualised at any rate (where the Nyquist
+    # fraction would exclude it, at a high sample rate; 0: that fraction alone)
+    fast = CASCADE_RESIDUAL_BANDWIDTH_RATIO * omega_n
+    residual_frequency = _round(fast) if fast < RESIDUAL_MIN_FREQUENCY * math.pi / cmod.Ts \
+        else 0.0
+    modes = residual_modes(cmod, CASCADE_RESIDUAL_DAMPING, residual_frequency)
     if modes:
         residuals.append(CASCADE_RESIDUAL_DAMPING)
         if any(abs(continuous_root(cmod, z).imag) * cmod.Ts > math.pi for z, _, _ in modes):
@@ -249,6 +259,7 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
                                                   CASCADE_DISTURBANCE_FACTORS):
             trial = {**out, "horizon": horizon, "move_weight": lam,
                      "residual_damping": residual,
+                     "residual_frequency": residual_frequency if residual else 0.0,
                      "disturbance_rate": _round(kd * omega_n)}
             try:
                 la = loop_analysis(model, model, _with_cascade(base, trial), "dvsmc")
@@ -388,7 +399,8 @@ def _with_cascade(design: Design, g: dict[str, Any]) -> Design:
                              current_noise=g["current_noise"], move_weight=g["move_weight"],
                              horizon=g.get("horizon", CASCADE_HORIZONS[0]),
                              residual_damping=g.get("residual_damping", 0.0),
-                             speed_limit=g.get("speed_limit", 0.0)))
+                             speed_limit=g.get("speed_limit", 0.0),
+                             residual_frequency=g.get("residual_frequency", 0.0)))
 
 
 #: The grid of the default design: prediction horizons N [samples], move penalties lambda [-]
@@ -422,6 +434,14 @@ CASCADE_DELAY_MARGIN_TARGET = 1.2
 #: judged by their own damping, not their aliases') and of aerospace_fcs_20kn (3479 rad/s,
 #: 0.064) lie above it. The shipped models' other modes are damped above 0.1 or slower.
 CASCADE_RESIDUAL_DAMPING = 0.1
+#: A mode more than this many times the surface bandwidth ``omega_n`` above it may be
+#: residualised even below :data:`eha_design.controller.cascade_design.RESIDUAL_MIN_FREQUENCY`
+#: of the Nyquist rate (``CascadeGains.residual_frequency``): the surface cannot follow it,
+#: whatever the sample rate. At the 200 Hz of the shipped models the Nyquist fraction (188
+#: rad/s) is the lower of the two; aerospace_fcs_20kn with a 4 kHz controller has its 3471
+#: rad/s mode at 0.28 of the Nyquist rate, and with the Nyquist fraction alone no cell of its
+#: grid was robust (Ms 1.97-3.46, delay margin 0.57-1.08 samples; docs/controllers.md).
+CASCADE_RESIDUAL_BANDWIDTH_RATIO = 10.0
 #: Robust designs whose load-step deviation is within this fraction of the smallest count as
 #: rejecting load equally well; among them the one whose linear step settles first is taken
 #: (then the smaller load deviation, then the smaller Ms). The move penalty trades the two: on

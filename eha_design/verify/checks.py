@@ -270,7 +270,7 @@ def _kalman_checks(model, design) -> list[CheckResult]:
     rows = []
     if kb.residual_damping > 0:
         # which modes the law's prediction leaves to the plant's own damping (information)
-        modes = residual_modes(cmod, kb.residual_damping)
+        modes = residual_modes(cmod, kb.residual_damping, kb.residual_frequency)
         # the continuous modes (a mode above the Nyquist rate, not its alias)
         s = [continuous_root(cmod, z) for z, _, _ in modes if z.imag > 0]
         text = "; ".join(f"{abs(x):.4g} rad/s, damping {-x.real / abs(x):.3g}" for x in s)
