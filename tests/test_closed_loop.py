@@ -162,7 +162,9 @@ def test_delay_and_gain_margins_predict_the_eigenvalues_of_the_perturbed_loop(pi
     # independent truth: the eigenvalues of the loop with the delay / gain actually inserted
     mg = cl.loop_margins(pid_lin)
     A, B, C = pid_lin.A, pid_lin.B, pid_lin.C
-    d = int(math.floor(mg.delay_margin_samples))
+    # whole samples: the continuous number is exact for them (the delay margin itself is the
+    # fractional one, tests/test_delay_margin.py)
+    d = int(math.floor(mg.continuous_delay_margin_s / mg.sample_time))
     rho = [np.max(np.abs(np.linalg.eigvals(_with_delay(A, B, C, k)))) for k in (d, d + 1)]
     assert rho[0] < 1 < rho[1]
     A_ol = A - B @ C
@@ -378,7 +380,7 @@ def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wr
         disturbance_rate=2.0 * default.dvsmc.omega_n))
     delay = (("one more sample of delay", 1.0, 1),)
     la = loop_analysis(model, model, fast)
-    assert la.delay_margin_samples > 1.2 and la.delayed_spectral_radius > 1.0
+    assert la.continuous_delay_margin_samples > 1.2 and la.delayed_spectral_radius > 1.0
     assert not robustness(la)["robust"]
     run = cl.perturbed_runs(model, fast, "dvsmc", fractions=(0.05,), cases=delay)[0]
     assert not (run.settling_time_s <= run.duration_s and run.still)

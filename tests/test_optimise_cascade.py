@@ -90,7 +90,7 @@ def test_loop_rows_agree_with_two_independent_linearisations(model, design, prob
     assert ms[0] == pytest.approx(mg.ms, rel=0.02)
     # The delayed-loop rows: a plant-input delay equal to the check's delay margin puts the
     # rotated Nyquist curve on -1, so |S| there must blow up, and not with half of it.
-    dm = mg.delay_margin_samples
+    dm = mg.continuous_delay_margin_s / mg.sample_time  # the continuous number, by definition
     data = problem.base_gains[slice(*problem._data_slice)]
     from eha_design.controller import laws
     from eha_design.optimise.cascade import _law_jacobian

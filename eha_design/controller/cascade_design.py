@@ -54,7 +54,7 @@ from .cascade_law import (
     data_layout,
     data_size,
 )
-from .margins import margins_from_loop
+from .margins import margins_from_loop, split_zoh
 from .zoh import zoh
 
 #: Default standard deviation of the measured current, as a fraction of the current limit [-]:
@@ -547,6 +547,9 @@ class LoopAnalysis:
     #: Spectral radius with one more sample of delay at the held command [-]
     #: (:func:`eha_design.controller.margins.delayed_spectral_radius`).
     delayed_spectral_radius: float = math.nan
+    #: The continuous-delay number ``PM / omega_c`` [samples] the delay margin was before it
+    #: became the exact loop's (:func:`eha_design.controller.margins.exact_delay_margin`).
+    continuous_delay_margin_samples: float = math.nan
 
 
 @lru_cache(maxsize=32)
@@ -595,7 +598,8 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     :mod:`eha_design.verify.closed_loop`: here the plant is the exact ZOH of the linear cascade
     (no RK4, no limits), which is what the default design is tuned on. Ms and the margins are
     :func:`eha_design.controller.margins.margins_from_loop`'s on ``n_freq_margins`` points per
-    four decades.
+    four decades; the delay margin is that of the exact loop with a fractional extra delay
+    (:func:`eha_design.controller.margins.exact_delay_margin` on this ZOH model's split).
     """
     kb = design.cascade
     cm_ctrl = cascade_model(model, design)
@@ -636,11 +640,16 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     settle = int(outside[-1]) + 1 if outside.size else 0
     peak = float(np.max(y))
     load = float(np.max(np.abs(yf)))
-    mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins)
+    # the delay margin of the exact sampled loop with the held command split by the delay
+    # (controller.margins.exact_delay_margin), not the continuous delay at a crossover
+    mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins,
+                           delay_split=split_zoh(cm_plant.A, cm_plant.B, Ts),
+                           plant_index=np.arange(NK))
     return LoopAnalysis(rho, float(mg.ms), float(mg.ms_frequency),
                         kal.slowest_rate, max(peak - 1.0, 0.0), float(mg.gain_margin),
                         float(mg.delay_margin_samples), load, settle * Ts,
-                        float(mg.delayed_spectral_radius))
+                        float(mg.delayed_spectral_radius),
+                        float(mg.continuous_delay_margin_s / Ts))
 
 
 def _output_record(A, z0, b, idx: int, n: int, block: int = 256) -> np.ndarray:

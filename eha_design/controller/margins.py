@@ -1,9 +1,9 @@
 """Margins of a sampled linear loop broken at one input: Ms, gain, phase and delay margins.
 
-Pure NumPy on the matrices of a closed discrete loop, below both the default design
-(:mod:`eha_design.tuning.defaults`, which chooses the cascade law's gains by them) and the
-closed-loop check (:mod:`eha_design.verify.closed_loop`, which judges a design by them), so that
-the two read the same numbers. Frequencies in rad/s, delays in s.
+Pure NumPy (and SciPy's ``expm``) on the matrices of a closed discrete loop, below both the
+default design (:mod:`eha_design.tuning.defaults`, which chooses the cascade law's gains by
+them) and the closed-loop check (:mod:`eha_design.verify.closed_loop`, which judges a design by
+them), so that the two read the same numbers. Frequencies in rad/s, delays in s.
 
 Examples
 --------
@@ -20,7 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LoopMargins", "delayed_spectral_radius", "margins_from_loop", "refined_peak"]
+__all__ = ["DELAY_SCAN_MAX", "DELAY_SCAN_STEP", "LoopMargins", "delayed_loop",
+           "delayed_spectral_radius", "exact_delay_margin", "margins_from_loop", "refined_peak",
+           "split_zoh"]
 
 
 @dataclass
@@ -43,11 +45,13 @@ class LoopMargins:
     sample_time: float
     #: Spectral radius of the loop with one more whole sample of delay at the broken input
     #: (the plant receives the previous sample's command), constant modes at 1 left out. The
-    #: delay margin is the continuous delay at a gain crossover that puts ``L`` at -1; for a
-    #: sampled loop whose gain at the Nyquist frequency is large it can promise a sample the
-    #: loop does not tolerate (an elastic-load EHA with its hydraulic mode at 0.96 of the
-    #: Nyquist rate: delay margin 1.35 samples, this radius 1.03; docs/controllers.md).
+    #: continuous delay margin (the delay at a gain crossover that puts ``L`` at -1) can
+    #: promise a sample the loop does not tolerate (an elastic-load EHA with its hydraulic
+    #: mode at 0.96 of the Nyquist rate: 1.35 samples, this radius 1.03; docs/controllers.md).
     delayed_spectral_radius: float = math.nan
+    #: The continuous-delay number ``min_c PM_c / omega_c`` [s] (``delay_margin_s`` is it
+    #: unless the loop's plant was given to :func:`margins_from_loop`, then the exact one).
+    continuous_delay_margin_s: float = math.nan
 
     @property
     def stable(self) -> bool:
@@ -74,6 +78,8 @@ class LoopMargins:
                 "delay_margin_s": num(self.delay_margin_s),
                 "delay_margin_samples": num(self.delay_margin_samples),
                 "delay_margin_frequency_rad_s": num(self.delay_margin_frequency),
+                "continuous_delay_margin_samples": num(self.continuous_delay_margin_s
+                                                       / self.sample_time),
                 "gain_crossovers_rad_s": [num(w) for w in self.crossovers],
                 "slowest_controller_pole_abs": num(self.slowest_controller_pole),
                 "slowest_controller_pole_time_constant_s": num(
@@ -99,7 +105,9 @@ def _freq_response(A, B, C, D, z):
 
 
 def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
-                      controller_block: list[int] | None = None) -> LoopMargins:
+                      controller_block: list[int] | None = None,
+                      delay_split=None, plant_index=None,
+                      delay_step: float | None = None) -> LoopMargins:
     """Margins of the closed loop ``x+ = A x + B du``, ``u* = C x`` broken at ``du``.
 
     ``S_i(z) = 1 + C (zI - A)^-1 B``, ``L(z) = -C (zI - (A - B C))^-1 B``. Gain margin: the
@@ -110,6 +118,16 @@ def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
     :data:`PEAK_CANDIDATES` highest local maxima of ``|S|`` on it, each refined by
     golden-section search (a sharp low-frequency peak between two points of a linear grid was
     missed by 3x: docs/controllers.md).
+
+    With ``delay_split`` (``f -> (Gamma_cur, Gamma_prev)`` of the plant states
+    ``plant_index``, :func:`split_zoh`) the delay margin is :func:`exact_delay_margin`'s, the
+    smallest extra plant-input delay at which the exact sampled loop is unstable; the
+    continuous number is kept in ``continuous_delay_margin_s``. ``delay_step`` [samples]: the
+    split's resolution (the scan's step, no bisection), None: any fraction. The continuous delay
+    ``e^{-j omega tau}`` on the sampled ``L`` is exact only for whole samples: a fraction of a
+    sample moves part of the held command into the next sample, which changes the sampled
+    plant (a zero at ``-f / (1 - f)`` for a fast inner loop), not only its phase
+    (tests/data/large_slow_press.toml: continuous 1.63 samples, exact 0.12).
     """
     A, B, C = np.asarray(A, float), np.asarray(B, float).ravel(), np.asarray(C, float).ravel()
     eig = np.linalg.eigvals(A)
@@ -161,10 +179,18 @@ def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
     # integral action (a pole at exactly 1 in the controller) is closed by the loop: not slow
     ctrl_dyn = ctrl[np.abs(ctrl - 1) > 1e-12]
     slow = float(np.max(np.abs(ctrl_dyn))) if ctrl_dyn.size else math.nan
+    dm_cont = dm
+    if delay_split is not None and _radius_and_angle(A)[0] < 1:
+        dm_samples, dm_w = (exact_delay_margin(A, B, C, delay_split, plant_index)
+                            if delay_step is None else
+                            exact_delay_margin(A, B, C, delay_split, plant_index,
+                                               step=delay_step, bisect=False))
+        dm_w = dm_w / Ts
+        dm = dm_samples * Ts
     return LoopMargins(rho, eig, ms, float(ms_w), gm, gm_w, math.degrees(pm_best)
                        if math.isfinite(pm_best) else math.inf, pm_w, dm, dm_w,
                        [float(x) for x in cross], ctrl, slow, float(Ts),
-                       delayed_spectral_radius(A, B, C))
+                       delayed_spectral_radius(A, B, C), dm_cont)
 
 
 def delayed_spectral_radius(A, B, C) -> float:
@@ -186,6 +212,105 @@ def delayed_spectral_radius(A, B, C) -> float:
     ev = np.linalg.eigvals(Ad)
     ev = ev[np.abs(ev - 1.0) > 1e-9]
     return float(np.max(np.abs(ev))) if ev.size else 0.0
+
+
+def split_zoh(Ac, Bc, Ts: float):
+    """``f -> (Gamma_cur, Gamma_prev)``: the exact ZOH of ``x' = Ac x + Bc v`` over one sample
+    ``Ts`` when the held input reaches the plant ``f`` of a sample late (``0 <= f < 1``):
+    ``x_{k+1} = Phi x_k + Gamma_cur u_k + Gamma_prev u_{k-1}``, ``Gamma_cur = int_0^{(1-f)Ts}
+    e^{Ac s} ds Bc``, ``Gamma_prev = e^{Ac (1-f) Ts} int_0^{f Ts} e^{Ac s} ds Bc`` (Astrom &
+    Wittenmark, Computer-Controlled Systems, sec. 2.3, "time delay", there ``Gamma_0`` and
+    ``Gamma_1``)."""
+    from scipy.linalg import expm
+
+    Ac, Bc = np.asarray(Ac, float), np.asarray(Bc, float).ravel()
+    n = Ac.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = Ac, Bc
+
+    def split(f: float):
+        late = expm(M * ((1.0 - f) * Ts))
+        early = expm(M * (f * Ts))
+        return late[:n, n], late[:n, :n] @ early[:n, n]
+
+    return split
+
+
+def delayed_loop(A, B, C, d: float, split, plant_index=None) -> np.ndarray:
+    """The closed loop ``x+ = A x + B du``, ``u* = C x`` with ``d = m + f`` more samples of
+    delay at ``du`` (``m`` whole, ``0 <= f < 1``): the plant states ``plant_index`` (default
+    those ``B`` reaches) are fed ``Gamma_cur u_{k-m} + Gamma_prev u_{k-m-1}`` of ``split(f)``
+    (:func:`split_zoh`) instead of ``B u_k``; the state is ``x`` and ``u_{k-1} .. u_{k-m-1}``.
+    At ``d = 1`` it is :func:`delayed_spectral_radius`'s loop (with one redundant state)."""
+    A, B, C = np.asarray(A, float), np.asarray(B, float).ravel(), np.asarray(C, float).ravel()
+    n = A.shape[0]
+    ix = np.flatnonzero(B != 0) if plant_index is None else np.asarray(plant_index)
+    m = int(math.floor(d + 1e-12))
+    f = max(d - m, 0.0)
+    g_cur, g_prev = split(f)
+    nb = m + 1
+    Ad = np.zeros((n + nb, n + nb))
+    Ad[:n, :n] = A - np.outer(B, C)
+    u_now = np.zeros(n + nb)
+    u_now[:n] = C
+
+    def past(j):  # the row giving u_{k-j}
+        if j == 0:
+            return u_now
+        r = np.zeros(n + nb)
+        r[n + j - 1] = 1.0
+        return r
+
+    Ad[ix, :] += np.outer(g_cur, past(m)) + np.outer(g_prev, past(m + 1))
+    Ad[n, :] = u_now
+    for j in range(1, nb):
+        Ad[n + j, n + j - 1] = 1.0
+    return Ad
+
+
+def _radius_and_angle(M) -> tuple[float, float]:
+    ev = np.linalg.eigvals(M)
+    ev = ev[np.abs(ev - 1.0) > 1e-9]  # constant disturbance states, as the loop's own radius
+    if not ev.size:
+        return 0.0, math.nan
+    k = int(np.argmax(np.abs(ev)))
+    return float(np.abs(ev[k])), float(abs(np.angle(ev[k])))
+
+
+#: :func:`exact_delay_margin` scans the extra delay up to this many samples ...
+DELAY_SCAN_MAX = 4.0
+#: ... in steps of this many samples, then bisects the first unstable step to 1e-3 samples.
+#: The spectral radius of the delayed loop varies over tenths of a sample on the shipped
+#: designs (docs/controllers.md); an unstable window narrower than a step could be missed.
+DELAY_SCAN_STEP = 0.05
+
+
+def exact_delay_margin(A, B, C, split, plant_index=None, *, d_max: float = DELAY_SCAN_MAX,
+                       step: float = DELAY_SCAN_STEP, bisect: bool = True
+                       ) -> tuple[float, float]:
+    """``(d, theta)``: the smallest extra delay ``d`` [samples] at the plant input at which the
+    exact sampled loop (:func:`delayed_loop`) has spectral radius ``>= 1``, and the angle
+    [rad/sample] of its eigenvalue there; ``(d_max, nan)`` if it is stable up to ``d_max``
+    (a lower bound). Scan in ``step``, then bisection to 1e-3 samples (``bisect``; else the
+    last stable step: a lower bound within ``step``)."""
+    def rho(d):
+        return _radius_and_angle(delayed_loop(A, B, C, d, split, plant_index))
+
+    prev = 0.0
+    for k in range(1, int(math.floor(d_max / step + 1e-9)) + 1):
+        d = k * step
+        r, _ = rho(float(d))
+        if r >= 1.0:
+            lo, hi = prev, float(d)
+            while bisect and hi - lo > 1e-3:
+                mid = 0.5 * (lo + hi)
+                if rho(mid)[0] >= 1.0:
+                    hi = mid
+                else:
+                    lo = mid
+            return lo, rho(hi)[1]
+        prev = float(d)
+    return float(d_max), math.nan
 
 
 #: Grid points per decade of :func:`margins_from_loop`'s default grid, relative to ``n_freq``:

@@ -177,14 +177,16 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       overshoots at most :data:`CASCADE_LINEAR_OVERSHOOT`, its Ms is at most
       :data:`CASCADE_MS_TARGET`, its delay margin at least
       :data:`CASCADE_DELAY_MARGIN_TARGET` samples and it stays stable with one more whole sample
-      of delay (``LoopAnalysis.delayed_spectral_radius < 1``: the delay margin, a continuous
-      delay at a gain crossover, promised 1.35 samples on an elastic-load EHA whose loop is
-      unstable with one) (targets inside the closed-loop check's limits
-      Ms <= 2 and 1 sample, so that a design chosen on the exact linear model passes the check's
-      RK4 graph too). Among the robust ones the default takes the shortest horizon (the law
-      holds ``u`` over its horizon, so a longer one lags a moving reference), then among those
-      whose load rejection (the peak deviation after a force step) is within
-      :data:`CASCADE_LOAD_TOLERANCE` of the best the one whose linear step settles first
+      of delay (``LoopAnalysis.delayed_spectral_radius < 1``; the delay margin is the exact
+      sampled loop's with a fractional extra delay, ``controller.margins.exact_delay_margin``:
+      the continuous delay at a gain crossover promised 1.35 samples on an elastic-load EHA
+      whose loop is unstable with one, 1.63 on a press unstable from 0.14) (targets inside
+      the closed-loop check's limits Ms <= 2 and 1 sample, so that a design chosen on the
+      exact linear model passes the check's RK4 graph too). Among the robust ones the
+      default takes the shortest horizon (the law holds ``u`` over its horizon, so a longer
+      one lags a moving reference), then among those whose load rejection (the peak
+      deviation after a force step) is within :data:`CASCADE_LOAD_TOLERANCE` of the best the
+      one whose linear step settles first
       (``LoopAnalysis.step_settling_s``), then the smaller deviation, then the smaller Ms.
       When none is robust it takes the
       most robust (largest ``min(DM / DM_target, Ms_target / Ms)`` among the stable, not

@@ -19,9 +19,13 @@ holds for any controller the graph builds.
    and hold themselves (memory the structure does not use, e.g. the PID terms of an SMC loop)
    are removed first; they are listed in the result.
 2. :func:`loop_margins`: spectral radius of ``A``, the peak ``Ms = max |S_i|`` over
-   ``0 < omega <= pi / Ts``, gain margin(s) at the phase crossings of ``L``, phase margin and
-   delay margin ``min_c PM_c / omega_c`` over every gain crossover (a delay ``tau`` turns
-   ``L`` into ``L e^{-j omega tau}``), and the slowest pole of the controller's own dynamics
+   ``0 < omega <= pi / Ts``, gain margin(s) at the phase crossings of ``L``, phase margin,
+   the delay margin: the smallest extra plant-input delay at which the graph's own loop is
+   unstable, the held command split on the RK4 substeps (the previous command for the first
+   ``j`` of ``n_sub``; :func:`eha_design.controller.margins.exact_delay_margin`, resolved to
+   ``1 / n_sub`` samples, a lower bound within that; the continuous ``min_c PM_c / omega_c``,
+   exact only for whole samples, promised 1.63 samples to a press unstable from 0.14, is kept
+   as ``continuous_delay_margin_s``), and the slowest pole of the controller's own dynamics
    with the loop broken and the plant held (for an observer-based law: the observer's error
    poles; the ESO update is ``zh+ = Phi zh + Gamma [y, u]``, so that block is ``Phi``).
 3. :func:`verification_runs`: nonlinear runs of stroke-relative steps (default 5/15/50 % of the
@@ -160,6 +164,11 @@ class LoopLinearisation:
     kept: list[int]
     removed: list[tuple[int, str, float]]
     labels: list[str]
+    #: ``(R, S, plant, n_sub)``: one RK4 substep of the plant-side states ``plant`` (reduced
+    #: indices) with the held command ``u`` fixed, ``c+ = R c + S u``, at the equilibrium (the
+    #: graph integrates a sample as ``n_sub`` of them); None where the graph has discrete drive
+    #: loops or the substep does not reproduce the sample (:func:`_plant_substep`).
+    plant_substep: tuple | None = None
 
 
 # --------------------------------------------------------------------------- linearisation
@@ -245,8 +254,89 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
         [f"xc[{k}]" for k in range(n)]
     kept, removed = _unused_states(A, B.ravel(), C.ravel(), labels)
     ix = np.array(kept)
-    return LoopLinearisation(controller, prep.sample_time, position, x, resid,
-                             A[np.ix_(ix, ix)], B[ix, :], C[:, ix], kept, removed, labels)
+    Ar, Br, Cr = A[np.ix_(ix, ix)], B[ix, :], C[:, ix]
+    sub = _plant_substep(prep, x, position, ix, Ar, Br, Cr,
+                         _applied_command(step, prep, x, position), options)
+    return LoopLinearisation(controller, prep.sample_time, position, x, resid, Ar, Br, Cr,
+                             kept, removed, labels, sub)
+
+
+def _applied_command(step, prep, x, position) -> float:
+    """The command the plant is fed at ``x`` (``u_star`` out of the step, ``du_star = 0``)."""
+    out = step(**_inputs(step, prep, x, 0.0, position))["out"]
+    return float(np.asarray(out[graph.OUT["u_star"]]).ravel()[0])
+
+
+def _plant_substep(prep, x, position, ix, A, B, C, u_eq, options):
+    """One RK4 substep of the plant side of the loop, for the exact fractional-delay margin.
+
+    The graph's step with one substep of ``Ts / n_sub`` (``build_step(n_sub=1)``), linearised
+    at the same state with ``du_star`` chosen so that the plant is fed the equilibrium's
+    command ``u_eq``: its Jacobians with the command fixed are the substep ``c+ = R c + S u``
+    of the plant-side states (those ``B`` reaches and all they read, the complement of
+    :func:`_controller_block`). Returned only if ``R^n_sub`` and ``sum R^i S`` reproduce the
+    sample's own plant block to 1e-8 relative (``Phi`` in the 2-norm of its balanced
+    coordinates) (None otherwise: the check falls back to the
+    continuous delay margin, and says so)."""
+    st = dict(prep.structure)
+    n_sub = int(st.get("n_sub", 10))
+    if options or st.get("speed_updates") or st.get("current_updates"):
+        return None
+    st["n_sub"] = 1
+    try:
+        sub = graph.build_step(prep.controller, sample_time=prep.sample_time / n_sub,
+                               loop_input=True, **st)
+    except (DesignError, AttributeError):
+        return None
+    n = sub.size1_in("xc")
+    xs, du = ca.SX.sym("xc", n), ca.SX.sym("du")
+    r = sub(**_inputs(sub, prep, xs, du, position))
+    u_sub = r["out"][graph.OUT["u_star"]]
+    fun = ca.Function("substep_lin", [xs, du], [ca.jacobian(r["xc_next"], xs),
+                                               ca.jacobian(r["xc_next"], du),
+                                               ca.jacobian(u_sub, xs), u_sub])
+    with np.errstate(all="ignore"):
+        u_h = float(np.asarray(fun(x, 0.0)[3]).ravel()[0])
+        Jx, Ju, Jc, _ = (np.asarray(v, dtype=float) for v in fun(x, u_eq - u_h))
+    if not (np.isfinite(Jx).all() and np.isfinite(Ju).all() and np.isfinite(Jc).all()):
+        return None
+    Jx = Jx - Ju @ Jc  # the substep's own controller taken out: the command held fixed
+    blk = set(_controller_block_of(A, B.ravel(), C.ravel()))
+    plant = np.array([k for k in range(A.shape[0]) if k not in blk])
+    full = ix[plant]
+    R = Jx[np.ix_(full, full)]
+    S = Ju[full, 0]
+    # the sample's own plant block with the command fixed
+    A_ol = A - np.outer(B.ravel(), C.ravel())
+    Phi, Gam = A_ol[np.ix_(plant, plant)], B.ravel()[plant]
+    Rn = np.linalg.matrix_power(R, n_sub)
+    Sn = sum(np.linalg.matrix_power(R, i) @ S for i in range(n_sub))
+    # normwise in the balanced coordinates of Phi (its states span 1e-2..1e7; entries that
+    # are rounding of 0 or of a feedback term taken out differ between the two)
+    from scipy.linalg import matrix_balance
+
+    _, (sc, _) = matrix_balance(Phi, permute=False, separate=True)
+    Pb, Rb = Phi / sc[:, None] * sc[None, :], Rn / sc[:, None] * sc[None, :]
+    if not (np.linalg.norm(Rb - Pb, 2) <= 1e-8 * np.linalg.norm(Pb, 2)
+            and np.max(np.abs(Sn - Gam)) <= 1e-8 * np.max(np.abs(Gam))):
+        return None
+    return R, S, plant, n_sub
+
+
+def substep_split(R, S, n_sub: int):
+    """``f -> (Gamma_cur, Gamma_prev)`` (as :func:`eha_design.controller.margins.split_zoh`)
+    of the graph's RK4 plant: the first ``j = f n_sub`` substeps integrate the previous
+    command, the rest the current one; ``f`` a multiple of ``1 / n_sub``."""
+    def split(f: float):
+        j = int(round(f * n_sub))
+        if abs(j - f * n_sub) > 1e-6:
+            raise DesignError(f"a delay of {f} samples is not a whole number of the graph's "
+                              f"{n_sub} substeps")
+        def gam(k):
+            return sum((np.linalg.matrix_power(R, i) @ S for i in range(k)),
+                       np.zeros_like(S))
+        return gam(n_sub - j), np.linalg.matrix_power(R, n_sub - j) @ gam(j)
+    return split
 
 
 def _equilibrium(f: ca.Function, x: np.ndarray, iters: int = 40) -> tuple[np.ndarray, float]:
@@ -304,18 +394,31 @@ def loop_margins(lin: LoopLinearisation, n_freq: int = 4000) -> LoopMargins:
     golden-section search on the exact response to 1e-10 relative in frequency.
     """
     A, B, C, Ts = lin.A, lin.B.ravel(), lin.C.ravel(), lin.sample_time
-    return margins_from_loop(A, B, C, Ts, n_freq=n_freq, controller_block=_controller_block(lin))
+    split = plant = None
+    if lin.plant_substep is not None:
+        # the delay margin of the graph's own loop with a fractional extra delay, resolved to
+        # its substeps (controller.margins.exact_delay_margin), not the continuous number
+        R, S, plant, n_sub = lin.plant_substep
+        split = substep_split(R, S, n_sub)
+    return margins_from_loop(A, B, C, Ts, n_freq=n_freq, controller_block=_controller_block(lin),
+                             delay_split=split, plant_index=plant,
+                             delay_step=None if split is None else 1.0 / lin.plant_substep[3])
 
 
 def _controller_block(lin: LoopLinearisation) -> list[int]:
     """Reduced indices of the controller's own states: with the loop broken, the states the
     plant input does not reach in one sample and that the plant side never reads."""
-    BC = np.outer(lin.B.ravel(), lin.C.ravel())
-    A_ol = lin.A - BC
+    return _controller_block_of(lin.A, lin.B.ravel(), lin.C.ravel())
+
+
+def _controller_block_of(A, B, C) -> list[int]:
+    """:func:`_controller_block` of the matrices."""
+    BC = np.outer(B, C)
+    A_ol = A - BC
     # an entry that only cancelled the feedback path (rounding) is no dependency
     A_ol[np.abs(A_ol) <= 1e-9 * np.abs(BC)] = 0.0
     n = A_ol.shape[0]
-    plant = set(np.flatnonzero(lin.B.ravel() != 0).tolist())
+    plant = set(np.flatnonzero(B != 0).tolist())
     # Everything the plant-side states depend on is plant side (closure).
     grow = True
     while grow:
@@ -583,10 +686,12 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
                 f"{tag}: delay margin >= {limits.delay_margin_samples:g} sample(s)",
                 mg.delay_margin_s, mg.stable and mg.delay_margin_s >= dm_lim,
                 f"delay margin {mg.delay_margin_s:.4g} s = {mg.delay_margin_samples:.4g} "
-                f"samples at {mg.delay_margin_frequency:.4g} rad/s; limit {dm_lim:.4g} s"))
-            # the delay margin is a continuous delay at a gain crossover; a whole sample more
-            # is tested directly (it can fail where the margin passes: the loop's gain at the
-            # Nyquist frequency, controller.margins.LoopMargins.delayed_spectral_radius).
+                f"samples (the exact loop with the delay split on the RK4 substeps; "
+                f"continuous number {mg.continuous_delay_margin_s / Ts:.4g}); "
+                f"limit {dm_lim:.4g} s"))
+            # the delay margin is the exact loop's with the delay split on the substeps (the
+            # continuous number at a gain crossover promised samples the loop did not
+            # tolerate); a whole sample more is also tested directly.
             # Advisory: the required verdict on that sample is the nonlinear run below (on an
             # optimised paper-law design of compact_eha this radius is 1.07 while the run
             # with the extra sample settles; on the elastic-load EHA both fail)
