@@ -571,6 +571,20 @@ def test_a_mode_above_the_nyquist_rate_is_judged_by_its_own_damping():
 SPRING_RIG = str(Path(__file__).parent / "data" / "spring_test_rig_eha.toml")
 
 
+def _robust_only_by_the_continuous_delay_margin(m, design, below):
+    """The cell met every robustness target with the continuous delay margin (``PM /
+    omega_c``), but its exact fractional-delay margin is below ``below`` samples (measured:
+    spring rig 0.099, continuous 4.71; aerospace 0.468, continuous 2.86): no longer robust."""
+    from eha_design.tuning import defaults
+
+    la = loop_analysis(m, m, design, "dvsmc")
+    assert la.spectral_radius < 1 and la.ms <= defaults.CASCADE_MS_TARGET
+    assert la.delayed_spectral_radius < 1
+    assert la.continuous_delay_margin_samples >= defaults.CASCADE_DELAY_MARGIN_TARGET
+    assert la.delay_margin_samples < below
+    assert not defaults.robustness(la)["robust"]
+
+
 def _whole_model_cell(design, horizon, move_weight, kd):
     """``design`` with its cascade law on the whole model at the grid cell given."""
     import dataclasses
@@ -587,7 +601,9 @@ def test_a_mode_above_the_nyquist_rate_is_residualised_first():
     no linear overshoot) overshot the 50 % step by 4.3 % in the simulator (truth: the
     nonlinear closed loop, the current limit active; the command ran between the limits at
     the Nyquist rate for 60 ms). The default now residualises a mode above the Nyquist rate
-    first: the same step without overshoot (measured 2e-10 %), on target."""
+    first: the same step without overshoot (measured 2e-10 %), on target. (That cell was
+    robust only by the continuous delay margin: its exact fractional-delay margin is 0.099
+    samples.)"""
     from eha_design.model.params import load_model
     from eha_design.sim.run import simulate
     from eha_design.tuning import defaults
@@ -596,7 +612,7 @@ def test_a_mode_above_the_nyquist_rate_is_residualised_first():
     d = default_design(m)
     assert d.cascade.residual_damping == defaults.CASCADE_RESIDUAL_DAMPING
     whole = _whole_model_cell(d, 3, 0.6, 1.0)
-    assert defaults.robustness(loop_analysis(m, m, whole, "dvsmc"))["robust"]
+    _robust_only_by_the_continuous_delay_margin(m, whole, 0.2)
     step = 0.5 * m.cylinder.stroke
     # the bench's criterion (benchmarks/bench_controllers.py): overshoot <= 0.5 %, on target
     # within 0.5 %, settled (last entry into +-1 %) well inside the run
@@ -663,7 +679,7 @@ def test_aerospace_residualises_its_mode_above_the_nyquist_rate():
     assert d.cascade.residual_damping == defaults.CASCADE_RESIDUAL_DAMPING
     assert defaults.robustness(loop_analysis(m, m, d, "dvsmc"))["robust"]
     whole = _whole_model_cell(d, 3, 0.8, 1.0)
-    assert defaults.robustness(loop_analysis(m, m, whole, "dvsmc"))["robust"]
+    _robust_only_by_the_continuous_delay_margin(m, whole, 0.6)
 
 
 def test_check_names_the_residualised_modes(rig, model, design):

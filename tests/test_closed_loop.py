@@ -368,7 +368,8 @@ def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wr
     margin of 1.35 samples, yet with one more whole sample it is unstable (an eigenvalue near
     z = -1.03), and the nonlinear run with that sample, the check's own, never settles
     (truth). The check's new (advisory) row reports it and the default design no longer takes it;
-    the default's loop is stable with the extra sample, and its run settles."""
+    the default's loop is stable with the extra sample, and its run settles (its exact
+    fractional-delay margin is below one sample all the same)."""
     from eha_design.controller.cascade_design import loop_analysis
     from eha_design.tuning.defaults import robustness
 
@@ -388,6 +389,11 @@ def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wr
     row = next(r for r in rows if "one more sample of delay" in r.name)
     assert not row.passed and row.value > 1.0 and not row.required
     la0 = loop_analysis(model, model, default)
-    assert la0.delayed_spectral_radius < 1.0 and robustness(la0)["robust"]
+    # stable with the whole sample; but by the exact fractional-delay margin no cell of its
+    # grid is robust (the default's: 0.72 samples, continuous number 3.56; unstable between,
+    # tests/test_delay_margin.py), so the default is the most robust cell and check fails it
+    assert la0.delayed_spectral_radius < 1.0
+    assert la0.delay_margin_samples < 1.0 < la0.continuous_delay_margin_samples
+    assert not robustness(la0)["robust"]
     run0 = cl.perturbed_runs(model, default, "dvsmc", fractions=(0.05,), cases=delay)[0]
     assert run0.settling_time_s <= run0.duration_s and run0.still

@@ -302,7 +302,9 @@ def _plant_substep(prep, x, position, ix, A, B, C, u_eq, options):
         return None
     Jx = Jx - Ju @ Jc  # the substep's own controller taken out: the command held fixed
     blk = set(_controller_block_of(A, B.ravel(), C.ravel()))
-    plant = np.array([k for k in range(A.shape[0]) if k not in blk])
+    plant = np.array([k for k in range(A.shape[0]) if k not in blk], dtype=int)
+    if not plant.size:  # the plant input reaches no state (a degenerate loop)
+        return None
     full = ix[plant]
     R = Jx[np.ix_(full, full)]
     S = Ju[full, 0]
@@ -686,9 +688,12 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
                 f"{tag}: delay margin >= {limits.delay_margin_samples:g} sample(s)",
                 mg.delay_margin_s, mg.stable and mg.delay_margin_s >= dm_lim,
                 f"delay margin {mg.delay_margin_s:.4g} s = {mg.delay_margin_samples:.4g} "
-                f"samples (the exact loop with the delay split on the RK4 substeps; "
-                f"continuous number {mg.continuous_delay_margin_s / Ts:.4g}); "
-                f"limit {dm_lim:.4g} s"))
+                + (f"samples (the exact loop with the delay split on the RK4 substeps; "
+                   f"continuous number {mg.continuous_delay_margin_s / Ts:.4g}); "
+                   if lin.plant_substep is not None else
+                   "samples (the continuous number PM / omega_c: this graph's substeps do not "
+                   "reproduce its sample, no exact split); ")
+                + f"limit {dm_lim:.4g} s"))
             # the delay margin is the exact loop's with the delay split on the substeps (the
             # continuous number at a gain crossover promised samples the loop did not
             # tolerate); a whole sample more is also tested directly.
