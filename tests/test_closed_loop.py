@@ -162,7 +162,9 @@ def test_delay_and_gain_margins_predict_the_eigenvalues_of_the_perturbed_loop(pi
     # independent truth: the eigenvalues of the loop with the delay / gain actually inserted
     mg = cl.loop_margins(pid_lin)
     A, B, C = pid_lin.A, pid_lin.B, pid_lin.C
-    d = int(math.floor(mg.delay_margin_samples))
+    # whole samples: the continuous number is exact for them (the delay margin itself is the
+    # fractional one, tests/test_delay_margin.py)
+    d = int(math.floor(mg.continuous_delay_margin_s / mg.sample_time))
     rho = [np.max(np.abs(np.linalg.eigvals(_with_delay(A, B, C, k)))) for k in (d, d + 1)]
     assert rho[0] < 1 < rho[1]
     A_ol = A - B @ C
@@ -366,7 +368,8 @@ def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wr
     margin of 1.35 samples, yet with one more whole sample it is unstable (an eigenvalue near
     z = -1.03), and the nonlinear run with that sample, the check's own, never settles
     (truth). The check's new (advisory) row reports it and the default design no longer takes it;
-    the default's loop is stable with the extra sample, and its run settles."""
+    the default's loop is stable with the extra sample, and its run settles (its exact
+    fractional-delay margin is below one sample all the same)."""
     from eha_design.controller.cascade_design import loop_analysis
     from eha_design.tuning.defaults import robustness
 
@@ -378,7 +381,7 @@ def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wr
         disturbance_rate=2.0 * default.dvsmc.omega_n))
     delay = (("one more sample of delay", 1.0, 1),)
     la = loop_analysis(model, model, fast)
-    assert la.delay_margin_samples > 1.2 and la.delayed_spectral_radius > 1.0
+    assert la.continuous_delay_margin_samples > 1.2 and la.delayed_spectral_radius > 1.0
     assert not robustness(la)["robust"]
     run = cl.perturbed_runs(model, fast, "dvsmc", fractions=(0.05,), cases=delay)[0]
     assert not (run.settling_time_s <= run.duration_s and run.still)
@@ -386,6 +389,11 @@ def test_a_whole_sample_of_delay_is_tested_where_the_delay_margin_promises_it_wr
     row = next(r for r in rows if "one more sample of delay" in r.name)
     assert not row.passed and row.value > 1.0 and not row.required
     la0 = loop_analysis(model, model, default)
-    assert la0.delayed_spectral_radius < 1.0 and robustness(la0)["robust"]
+    # stable with the whole sample; but by the exact fractional-delay margin no cell of its
+    # grid is robust (the default's: 0.72 samples, continuous number 3.56; unstable between,
+    # tests/test_delay_margin.py), so the default is the most robust cell and check fails it
+    assert la0.delayed_spectral_radius < 1.0
+    assert la0.delay_margin_samples < 1.0 < la0.continuous_delay_margin_samples
+    assert not robustness(la0)["robust"]
     run0 = cl.perturbed_runs(model, default, "dvsmc", fractions=(0.05,), cases=delay)[0]
     assert run0.settling_time_s <= run0.duration_s and run0.still
