@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 
+from eha_design.controller.margins import DELAY_SCAN_MAX
 from eha_design.model.params import MODELS_DIR, load_model
 from eha_design.tuning.resolve import design_for
 from eha_design.verify.checks import check_all, failures
@@ -62,9 +63,14 @@ def main(argv=None) -> int:
             verdict = "pass" if not failed else "FAIL (" + ", ".join(what) + ")"
             passed[c] += not failed
 
+            dm = lin.get("delay_margin_samples")
+            # the exact margin is scanned up to DELAY_SCAN_MAX samples: at it, a lower bound
+            dm_text = (f"≥ {DELAY_SCAN_MAX:g}" if isinstance(dm, (int, float))
+                       and dm >= DELAY_SCAN_MAX - 1e-9 else _num(lin, "delay_margin_samples",
+                                                                 ".2f"))
             print(f"| {name} | {label} | {_num(lin, 'spectral_radius', '.4f')} | "
                   f"{_num(lin, 'ms', '.2f')} | {_num(lin, 'gain_margin', '.2f')} | "
-                  f"{_num(lin, 'delay_margin_samples', '.2f')} | {verdict} |")
+                  f"{dm_text} | {verdict} |")
     print(f"models={len(names)} " + " ".join(f"pass_{c}={n}" for c, n in passed.items()))
     return 0
 
