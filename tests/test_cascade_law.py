@@ -621,8 +621,8 @@ def test_a_mode_above_the_nyquist_rate_is_residualised_first():
     met = res.metrics()
     assert met.overshoot_m <= 0.005 * step, met.overshoot_m / step
     assert abs(res.x[-1] - step) <= 0.005 * step and met.settling_time_s < 0.5
-    # the witness: the whole-model cell, robust by every linear criterion, is not
-    # (measured 4.3 %; a margin of 4x over the 0.5 % criterion)
+    # the witness: the whole-model cell, robust by every linear criterion but the exact
+    # delay margin, is not (measured 4.3 %; a margin of 4x over the 0.5 % criterion)
     met_whole = simulate(m, "dvsmc", step, duration=1.0, design=whole).metrics()
     assert met_whole.overshoot_m > 0.02 * step, met_whole.overshoot_m / step
 

@@ -200,10 +200,10 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
       above the Nyquist rate (its continuous damped frequency above ``pi / Ts``) is
       residualised first, and the whole model is taken only where that grid has no robust
       cell: a held command per sample cannot act on an oscillation it samples less than
-      twice a period, and the linear loop does not show what predicting its alias costs on
-      a large step. On a 4 mm spring test rig (tests/data/spring_test_rig_eha.toml, mode
+      twice a period. On a 4 mm spring test rig (tests/data/spring_test_rig_eha.toml, mode
       2304 rad/s, 3.7 times the Nyquist rate) the whole-model cell passed every linear
-      criterion, yet its 50 % step ran between the current limits at the Nyquist rate for
+      criterion with the continuous delay margin (its exact fractional-delay margin is 0.099
+      samples), and its 50 % step ran between the current limits at the Nyquist rate for
       60 ms (its acceleration estimate off by up to 8 m/s^2) and overshot 4.3 %; residualised,
       0 % and a load step 5.2 times smaller. docs/controllers.md has the measured tables. No
       pole of the observer is slower than ``min(kd) * omega_n``.
