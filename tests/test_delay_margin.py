@@ -129,8 +129,15 @@ def _rk4_growth(cm, ctrl, d, samples=3000, n=200):
 
 @pytest.fixture(scope="module")
 def press():
+    # the press's whole-model cell (its default until the same session residualised its
+    # 163.5 rad/s mode, 10.4 omega_n above the surface: tests/test_cascade_law.py)
+    import dataclasses
+
     model = load_model("tests/data/large_slow_press.toml")
-    design = design_for(model)
+    d = design_for(model)
+    design = d.replace(cascade=dataclasses.replace(
+        d.cascade, residual_damping=0.0, residual_frequency=0.0, horizon=5, move_weight=1.5,
+        disturbance_rate=d.dvsmc.omega_n))
     return model, design, cd.loop_analysis(model, model, design, "dvsmc")
 
 
