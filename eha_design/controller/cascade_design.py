@@ -76,7 +76,7 @@ DISTURBANCES = ("force", "flow", "command_offset")
 
 __all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "RESIDUAL_MIN_FREQUENCY", "ROOT_MATCH",
            "cascade_data", "cascade_model", "continuous_root", "controller_data", "loop_analysis",
-           "loop_matrices", "residual_modes",
+           "loop_matrices", "residual_modes", "residual_threshold",
            "kalman_design", "noise_levels"]
 
 
@@ -379,15 +379,13 @@ def residual_modes(cmod: CascadeModel, damping: float, min_frequency: float = 0.
     ev, V = np.linalg.eig(F)
     evl, Wl = np.linalg.eig(F.T)
     roots = np.linalg.eigvals(cmod.A)
+    threshold = residual_threshold(cmod.Ts, min_frequency)
     out = []
     for k, z in enumerate(ev):
         if abs(z.imag) <= 1e-9 * max(abs(z), 1e-300) or abs(z) == 0:
             continue
         s = continuous_root(cmod, z, roots)
         wn, zeta = abs(s), -s.real / abs(s)
-        threshold = RESIDUAL_MIN_FREQUENCY * math.pi / cmod.Ts
-        if min_frequency > 0:
-            threshold = min(threshold, min_frequency)
         if zeta < damping and wn > threshold:
             m = int(np.argmin(np.abs(evl - z)))
             v, w = V[:, k], Wl[:, m]
@@ -396,6 +394,14 @@ def residual_modes(cmod: CascadeModel, damping: float, min_frequency: float = 0.
                 raise DesignError(f"residual mode at {wn:.4g} rad/s: defective eigenvector")
             out.append((complex(z), v, w / vw))
     return out
+
+
+def residual_threshold(Ts: float, min_frequency: float = 0.0) -> float:
+    """The frequency [rad/s] above which :func:`residual_modes` counts a mode:
+    :data:`RESIDUAL_MIN_FREQUENCY` of the Nyquist rate ``pi / Ts``, or ``min_frequency`` where
+    that is positive and lower."""
+    threshold = RESIDUAL_MIN_FREQUENCY * math.pi / Ts
+    return min(threshold, min_frequency) if min_frequency > 0 else threshold
 
 
 def continuous_root(cmod: CascadeModel, z: complex, roots: np.ndarray | None = None) -> complex:

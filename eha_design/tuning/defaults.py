@@ -234,10 +234,10 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     found = []
     # residualising lightly damped fast modes is tried only where the model has one
     from ..controller.cascade_design import (
-        RESIDUAL_MIN_FREQUENCY,
         cascade_model,
         continuous_root,
         residual_modes,
+        residual_threshold,
     )
 
     residuals = [0.0]
@@ -245,12 +245,13 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     # a mode a decade above the surface may be residualised at any rate (where the Nyquist
     # fraction would exclude it, at a high sample rate; 0: that fraction alone)
     fast = CASCADE_RESIDUAL_BANDWIDTH_RATIO * omega_n
-    residual_frequency = _round(fast) if fast < RESIDUAL_MIN_FREQUENCY * math.pi / cmod.Ts \
-        else 0.0
+    residual_frequency = _round(fast) if fast < residual_threshold(cmod.Ts) else 0.0
     modes = residual_modes(cmod, CASCADE_RESIDUAL_DAMPING, residual_frequency)
     if modes:
         residuals.append(CASCADE_RESIDUAL_DAMPING)
-        if any(abs(continuous_root(cmod, z).imag) * cmod.Ts > math.pi for z, _, _ in modes):
+        roots = np.linalg.eigvals(cmod.A)
+        if any(abs(continuous_root(cmod, z, roots).imag) * cmod.Ts > math.pi
+               for z, _, _ in modes):
             # a mode above the Nyquist rate: residualised first (docstring)
             residuals.reverse()
     for residual in residuals:

@@ -272,7 +272,8 @@ def _kalman_checks(model, design) -> list[CheckResult]:
         # which modes the law's prediction leaves to the plant's own damping (information)
         modes = residual_modes(cmod, kb.residual_damping, kb.residual_frequency)
         # the continuous modes (a mode above the Nyquist rate, not its alias)
-        s = [continuous_root(cmod, z) for z, _, _ in modes if z.imag > 0]
+        roots = np.linalg.eigvals(cmod.A)
+        s = [continuous_root(cmod, z, roots) for z, _, _ in modes if z.imag > 0]
         text = "; ".join(f"{abs(x):.4g} rad/s, damping {-x.real / abs(x):.3g}" for x in s)
         rows.append(CheckResult(
             f"cascade law: modes damped below {kb.residual_damping:g} residualised", len(s), True,
