@@ -220,18 +220,43 @@ def split_zoh(Ac, Bc, Ts: float):
     ``x_{k+1} = Phi x_k + Gamma_cur u_k + Gamma_prev u_{k-1}``, ``Gamma_cur = int_0^{(1-f)Ts}
     e^{Ac s} ds Bc``, ``Gamma_prev = e^{Ac (1-f) Ts} int_0^{f Ts} e^{Ac s} ds Bc`` (Astrom &
     Wittenmark, Computer-Controlled Systems, sec. 2.3, "time delay", there ``Gamma_0`` and
-    ``Gamma_1``)."""
+    ``Gamma_1``).
+
+    The split of each ``f`` is computed once per plant and kept (the default design's grid
+    scans the same fractions on the same plant for every cell; read-only arrays)."""
+    Ac, Bc = np.asarray(Ac, float), np.asarray(Bc, float).ravel()
+    key = (Ac.shape, Ac.tobytes(), Bc.tobytes(), float(Ts))
+    if key not in _SPLITS:
+        if len(_SPLITS) > _SPLITS_MAX:
+            _SPLITS.clear()
+        _SPLITS[key] = _split_function(Ac, Bc, float(Ts))
+    return _SPLITS[key]
+
+
+#: :func:`split_zoh`'s functions by plant content (cleared when it holds more than the bound).
+_SPLITS: dict = {}
+_SPLITS_MAX = 64
+
+
+def _split_function(Ac, Bc, Ts: float):
     from scipy.linalg import expm
 
-    Ac, Bc = np.asarray(Ac, float), np.asarray(Bc, float).ravel()
     n = Ac.shape[0]
     M = np.zeros((n + 1, n + 1))
     M[:n, :n], M[:n, n] = Ac, Bc
+    memo: dict = {}
 
     def split(f: float):
-        late = expm(M * ((1.0 - f) * Ts))
-        early = expm(M * (f * Ts))
-        return late[:n, n], late[:n, :n] @ early[:n, n]
+        f = float(f)
+        if f not in memo:
+            if len(memo) > _SPLITS_MAX * 64:
+                memo.clear()
+            late = expm(M * ((1.0 - f) * Ts))
+            early = expm(M * (f * Ts))
+            g_cur, g_prev = late[:n, n], late[:n, :n] @ early[:n, n]
+            g_cur.flags.writeable = g_prev.flags.writeable = False
+            memo[f] = (g_cur, g_prev)
+        return memo[f]
 
     return split
 
