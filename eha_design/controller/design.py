@@ -5,6 +5,7 @@ A design file (or a model file's ``[design]`` section) looks like::
     [design]
     sample_time = 0.005          # s, outer loop (position controller and ESO), 200 Hz
     feedback_filter_hz = 40.0    # Hz, 2nd-order Butterworth on the measured position; 0: none
+    computation_delay = 0.0      # s, sample instant to command applied, 0..sample_time
 
     [design.dvsmc]               # damping-variable SMC (docs/equations.md §3)
     omega_n = 15.0               # rad/s
@@ -291,6 +292,14 @@ class Design:
     sample_time: float = 0.005
     feedback_filter_hz: float = 40.0
     source: str = ""
+    #: Time [s] from the sample instant to the moment the new command reaches the drive, in
+    #: ``[0, sample_time]``: the controller's computation (and output) delay. Over each sample
+    #: the drive then receives the previous command for this long and the new one for the
+    #: rest (the exact ZOH split, Astrom & Wittenmark sec. 2.3). The simulation applies it,
+    #: and the cascade law, its Kalman filter and the check's margins are designed and
+    #: measured on the loop with it (docs/controllers.md, "The computation delay"). 0: the
+    #: command acts at the sample instant, as the paper assumes.
+    computation_delay: float = 0.0
     #: Time scale k in (0, 1] of the controller's model of the plant: the SMC/DV-SMC law and
     #: the model-assisted ESO use g3*k^2, A1*k^3, A2*k^2, A3*k (a copy of the plant slowed by
     #: k; 1: the plant itself). See eha_design.tuning.defaults.controller_time_scale.
@@ -323,6 +332,13 @@ class Design:
                                                   unit=unit, positive=positive,
                                                   nonneg=not positive, error=DesignError))
         object.__setattr__(self, "controller_time_scale", k)
+        tau = number("design.computation_delay", self.computation_delay, unit="s",
+                     nonneg=True, error=DesignError)
+        if tau > self.sample_time:
+            raise DesignError(f"design.computation_delay must be at most the sample time "
+                              f"{self.sample_time:g} s (a controller that takes longer is "
+                              f"slower than its own rate); received {tau!r} s")
+        object.__setattr__(self, "computation_delay", tau)
         nyquist = 0.5 / self.sample_time
         if self.feedback_filter_hz >= nyquist:
             raise DesignError(f"design.feedback_filter_hz must be below the Nyquist frequency "
@@ -337,6 +353,8 @@ class Design:
                                "feedback_filter_hz": self.feedback_filter_hz,
                                "controller_time_scale": self.controller_time_scale,
                                "law": self.law}
+        if self.computation_delay:
+            out["computation_delay"] = self.computation_delay
         if self.source:
             out["source"] = self.source
         for name in ("dvsmc", "smc", "observer", "position_loop", "speed_loop", "current_loop"):
@@ -450,7 +468,8 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
             cascade_block = CascadeGains(**kw)
         except TypeError as exc:
             raise DesignError(f"design.cascade: {exc}") from None
-    top = {"sample_time", "feedback_filter_hz", "source", "controller_time_scale", "law"}
+    top = {"sample_time", "feedback_filter_hz", "source", "controller_time_scale", "law",
+           "computation_delay"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise DesignError(f"unknown key design.{str(unknown[0])[:60]!r}; known top-level keys: "
@@ -459,7 +478,7 @@ def design_from_dict(data: Mapping[str, Any], base: Design | None = None) -> Des
     if base is not None:
         kwargs = {"sample_time": base.sample_time, "feedback_filter_hz": base.feedback_filter_hz,
                   "source": base.source, "controller_time_scale": base.controller_time_scale,
-                  "law": base.law, **kwargs}
+                  "law": base.law, "computation_delay": base.computation_delay, **kwargs}
     return Design(**blocks, **kwargs, cascade=cascade_block)
 
 

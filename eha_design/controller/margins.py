@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DELAY_SCAN_MAX", "DELAY_SCAN_STEP", "LoopMargins", "delayed_loop",
+__all__ = ["DELAY_SCAN_MAX", "DELAY_SCAN_STEP", "LoopMargins", "delayed_break", "delayed_loop",
            "delayed_spectral_radius", "exact_delay_margin", "margins_from_loop", "refined_peak",
            "split_zoh"]
 
@@ -107,7 +107,8 @@ def _freq_response(A, B, C, D, z):
 def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
                       controller_block: list[int] | None = None,
                       delay_split=None, plant_index=None,
-                      delay_step: float | None = None) -> LoopMargins:
+                      delay_step: float | None = None, delay_base: float = 0.0,
+                      undelayed=None) -> LoopMargins:
     """Margins of the closed loop ``x+ = A x + B du``, ``u* = C x`` broken at ``du``.
 
     ``S_i(z) = 1 + C (zI - A)^-1 B``, ``L(z) = -C (zI - (A - B C))^-1 B``. Gain margin: the
@@ -128,6 +129,11 @@ def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
     sample moves part of the held command into the next sample, which changes the sampled
     plant (a zero at ``-f / (1 - f)`` for a fast inner loop), not only its phase
     (tests/data/large_slow_press.toml: continuous 1.63 samples, exact 0.12).
+
+    ``delay_base`` [samples] > 0: ``(A, B, C)`` is a loop with that delay in it
+    (:func:`delayed_break`, a computation delay the controller knows) and ``undelayed`` the
+    same loop without it; the delay margin is the extra delay beyond ``delay_base``
+    (:func:`exact_delay_margin` with ``base``).
     """
     A, B, C = np.asarray(A, float), np.asarray(B, float).ravel(), np.asarray(C, float).ravel()
     eig = np.linalg.eigvals(A)
@@ -180,11 +186,16 @@ def margins_from_loop(A, B, C, Ts: float, *, n_freq: int = 4000,
     ctrl_dyn = ctrl[np.abs(ctrl - 1) > 1e-12]
     slow = float(np.max(np.abs(ctrl_dyn))) if ctrl_dyn.size else math.nan
     dm_cont = dm
+    if delay_base and undelayed is None:
+        raise ValueError("margins_from_loop: delay_base needs the undelayed loop")
     if delay_split is not None and _radius_and_angle(A)[0] < 1:
-        dm_samples, dm_w = (exact_delay_margin(A, B, C, delay_split, plant_index)
+        loop = (A, B, C) if not delay_base else undelayed
+        dm_samples, dm_w = (exact_delay_margin(*loop, delay_split, plant_index,
+                                               base=delay_base)
                             if delay_step is None else
-                            exact_delay_margin(A, B, C, delay_split, plant_index,
-                                               step=delay_step, bisect=False))
+                            exact_delay_margin(*loop, delay_split, plant_index,
+                                               step=delay_step, bisect=False,
+                                               base=delay_base))
         dm_w = dm_w / Ts
         dm = dm_samples * Ts
     return LoopMargins(rho, eig, ms, float(ms_w), gm, gm_w, math.degrees(pm_best)
@@ -293,6 +304,30 @@ def delayed_loop(A, B, C, d: float, split, plant_index=None) -> np.ndarray:
     return Ad
 
 
+def delayed_break(A, B, C, d: float, split, plant_index=None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(Ad, Bd, Cd)``: :func:`delayed_loop`'s loop with ``d`` samples of delay at the plant
+    input, broken at the command *before* the delay: ``du`` adds to the command ``c_k = C x +
+    du_k``, which the plant receives ``d`` samples later (split as in :func:`delayed_loop`) and
+    the memory of past commands holds; the output is the controller's ``u_k = C x``. So
+    ``S = 1 + Cd (zI - Ad)^-1 Bd`` is the input sensitivity of the loop with the delay in it
+    (a computation delay the design knows): at ``d = 0`` the loop ``(A, B, C)`` itself, up to
+    one memory state nothing reads."""
+    Ad = delayed_loop(A, B, C, d, split, plant_index)
+    B = np.asarray(B, float).ravel()
+    n = np.asarray(A).shape[0]
+    ix = np.flatnonzero(B != 0) if plant_index is None else np.asarray(plant_index)
+    m = int(math.floor(d + 1e-12))
+    g_cur, _ = split(max(d - m, 0.0))
+    Bd = np.zeros(Ad.shape[0])
+    Bd[n] = 1.0                      # the memory of the command sent
+    if m == 0:
+        Bd[ix] += g_cur              # the part of this sample the command reaches the plant
+    Cd = np.zeros(Ad.shape[0])
+    Cd[:n] = np.asarray(C, float).ravel()
+    return Ad, Bd, Cd
+
+
 def _radius_and_angle(M) -> tuple[float, float]:
     ev = np.linalg.eigvals(M)
     ev = ev[np.abs(ev - 1.0) > 1e-9]  # constant disturbance states, as the loop's own radius
@@ -311,15 +346,24 @@ DELAY_SCAN_STEP = 0.05
 
 
 def exact_delay_margin(A, B, C, split, plant_index=None, *, d_max: float = DELAY_SCAN_MAX,
-                       step: float = DELAY_SCAN_STEP, bisect: bool = True
+                       step: float = DELAY_SCAN_STEP, bisect: bool = True, base: float = 0.0
                        ) -> tuple[float, float]:
     """``(d, theta)``: the smallest extra delay ``d`` [samples] at the plant input at which the
     exact sampled loop (:func:`delayed_loop`) has spectral radius ``>= 1``, and the angle
     [rad/sample] of its eigenvalue there; ``(d_max, nan)`` if it is stable up to ``d_max``
     (a lower bound). Scan in ``step``, then bisection to 1e-3 samples (``bisect``; else the
-    last stable step: a lower bound within ``step``)."""
+    last stable step: a lower bound within ``step``).
+
+    ``base`` [samples]: a delay the loop already has (a computation delay the controller was
+    designed for; ``(A, B, C)`` is then the loop *without* it): the margin is the extra delay
+    beyond ``base``, the loop at ``base + d`` (with ``bisect=False``, ``base`` should be a
+    multiple of ``step`` where the split is resolved to it)."""
+    base = float(base)
+    if not (math.isfinite(base) and base >= 0):
+        raise ValueError(f"base delay must be >= 0 samples; received {base!r}")
+
     def rho(d):
-        return _radius_and_angle(delayed_loop(A, B, C, d, split, plant_index))
+        return _radius_and_angle(delayed_loop(A, B, C, base + d, split, plant_index))
 
     prev = 0.0
     for k in range(1, int(math.floor(d_max / step + 1e-9)) + 1):

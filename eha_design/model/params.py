@@ -62,7 +62,8 @@ DEFAULT_MODEL = "wang2021"
 #: double precision (1e18^8 = 1e144 is still finite, 1e300^2 is not).
 MAGNITUDE_RANGE = (1e-18, 1e18)
 #: Top-level keys of ``[design]`` that are values, not blocks (see eha_design.design).
-_DESIGN_SCALARS = ("sample_time", "feedback_filter_hz", "source", "controller_time_scale")
+_DESIGN_SCALARS = ("sample_time", "feedback_filter_hz", "source", "controller_time_scale",
+                   "computation_delay")
 #: Longest ``[meta] name`` [characters]: a short label for reports, plots and file headers.
 MAX_NAME_CHARS = 200
 #: Longest ``[meta] source`` or ``sources`` text [characters].

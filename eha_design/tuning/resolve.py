@@ -39,5 +39,6 @@ def _at_own_rate(model, complete) -> Design:
     """``complete(base)`` with ``base`` the default design at the rate the result states
     (the first pass, on the 200 Hz default, also validates the section)."""
     first = complete(default_design(model))
-    base = default_design(model, first.sample_time, first.feedback_filter_hz)
+    base = default_design(model, first.sample_time, first.feedback_filter_hz,
+                          first.computation_delay)
     return first if base is default_design(model) else complete(base)
