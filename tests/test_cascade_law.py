@@ -25,6 +25,7 @@ from eha_design.controller.cascade_design import (
 from eha_design.controller.cascade_law import (
     KALMAN_IDX,
     MOVE_WEIGHT,
+    N_ESTIMATED,
     NK,
     U_PREV,
     U,
@@ -221,12 +222,16 @@ def test_zoh_matches_integration(model, design):
     cm = cascade_model(model, design)
     rng = np.random.default_rng(4)
     X0 = rng.normal(size=NK) * np.array([0.05, 0.1, 1e6, 100, 5, 5, 50, 0.05, 0.1, 5e3, 1e-6,
-                                         30])
+                                         30, 0])
     u = 250.0
     sol = solve_ivp(lambda _t, x: cm.A @ x + cm.B * u + cm.c0, (0, cm.Ts), X0, rtol=1e-11,
                     atol=1e-14, method="Radau")
-    np.testing.assert_allclose(cm.Phi @ X0 + cm.Gamma * u + cm.gamma0, sol.y[:, -1],
+    # the flow on the estimated states (the previous command is set by the sample map: it
+    # becomes u, which the flow does not move)
+    ne = N_ESTIMATED
+    np.testing.assert_allclose((cm.Phi @ X0 + cm.Gamma * u + cm.gamma0)[:ne], sol.y[:ne, -1],
                                rtol=1e-7, atol=1e-9 * np.abs(sol.y[:, -1]).max())
+    assert (cm.Phi @ X0 + cm.Gamma * u)[KALMAN_IDX["previous_command"]] == u
 
 
 def test_kalman_gain_against_python_control(model, design):
@@ -237,9 +242,13 @@ def test_kalman_gain_against_python_control(model, design):
     kb = design.cascade
     kal = kalman_design(model, cm, kb.disturbance_rate,
                         (kb.position_noise, kb.speed_noise, kb.current_noise))
-    _, P, _ = control.dlqe(cm.Phi, np.eye(NK), cm.C, kal.Q, kal.R)
-    M = P @ cm.C.T @ np.linalg.inv(cm.C @ P @ cm.C.T + kal.R)
-    np.testing.assert_allclose(kal.M, M, rtol=1e-6, atol=1e-9 * np.abs(M).max())
+    # on the estimated states (the previous command is known: its gain row is 0)
+    ne = N_ESTIMATED
+    Phi, C = cm.Phi[:ne, :ne], cm.C[:, :ne]
+    _, P, _ = control.dlqe(Phi, np.eye(ne), C, kal.Q, kal.R)
+    M = P @ C.T @ np.linalg.inv(C @ P @ C.T + kal.R)
+    np.testing.assert_allclose(kal.M[:ne], M, rtol=1e-6, atol=1e-9 * np.abs(M).max())
+    assert not kal.M[ne:].any()
     assert np.max(np.abs(kal.error_poles)) < 1
 
 
@@ -274,7 +283,7 @@ def test_limits_inside_the_law(model, design):
     checked = start_above = 0
     for _ in range(200):
         xp = rng.normal(size=NK) * np.array([0.02, 0.1, 2e6, 200, 5, 5, 50, 0.02, 0.1, 3e3,
-                                              1e-7, 30])
+                                              1e-7, 30, 200])
         ref = [rng.uniform(0, 0.1), 0, 0, 0]
         u, _, xh = f(ref, np.asarray(cm.C @ xp), xp, rng.normal() * 200, data,
                      [g.omega_n, g.xi_min, g.xi_max, g.delta, g.epsilon, g.phi, g.k_exp],
@@ -450,7 +459,8 @@ def _equilibrium(cmod, dist, x):
     disturbance states ``dist`` and the position ``x`` given (the position is an integrator:
     any value is an equilibrium): the other drive states and the held command ``u`` that
     balances the flows, solved by least squares; the residual is asserted. Returns ``(X, u)``."""
-    free = [k for k in range(9) if k != KALMAN_IDX["x"]]  # the drive states but x
+    # the drive states but x, and the memory of the held command (which equals u)
+    free = [k for k in range(9) if k != KALMAN_IDX["x"]] + [KALMAN_IDX["previous_command"]]
     X = np.zeros(NK)
     X[KALMAN_IDX["x"]] = x
     for name, val in dist.items():

@@ -70,7 +70,9 @@ _KALMAN_MEANINGS = {
     "filter_dy": "feedback filter output rate",
     "force": "disturbance: force opposing extension (load + constant friction)",
     "flow": "disturbance: unmodelled flow of the pressure equation",
-    "command_offset": "disturbance: offset of the speed command the drive receives"}
+    "command_offset": "disturbance: offset of the speed command the drive receives",
+    "previous_command": "the command sent at the sample before (known, not estimated: the "
+                        "drive receives it over the computation delay)"}
 
 
 @dataclass(frozen=True)
@@ -268,13 +270,14 @@ def _input_scales(model, design) -> tuple[np.ndarray, np.ndarray]:
     kf[KALMAN_LABELS.index("current_integral")] = op.U
     kf[KALMAN_LABELS.index("filter_y")] = op.x[0]
     kf[KALMAN_LABELS.index("force")] = model.load.force + ff
+    kf[KALMAN_LABELS.index("previous_command")] = op.x[3]
     stroke, speed = model.cylinder.stroke, model.ratings.speed
     wn = design.dvsmc.omega_n
     w_lim, i_lim = _limits(model, design)
     pos = kf[KALMAN_LABELS.index("filter_y" if design.feedback_filter_hz > 0 else "x")]
     rest = np.array([kf[0], 0, 0, 0, pos, kf[3], kf[4], *kf, kf[3]])
     scale = np.array([stroke / 2, speed, speed * wn, speed * wn ** 2, stroke / 2, w_lim, i_lim,
-                      *_scales(model), w_lim])
+                      *_scales(model), w_lim, w_lim])
     return rest, scale
 
 

@@ -11,7 +11,12 @@ against the loops closed around the plant by hand); the ZOH over one sample foll
 matrix exponential (:func:`eha_design.controller.zoh.zoh`). Three offset-free disturbance
 states complete it: the force opposing extension (load plus constant friction) [N],
 the unmodelled flow term ``Q_un`` [m^3/s] and an offset of the speed command [rad/s], all held
-constant by the model (one per measurement: see :data:`~.cascade_law.KALMAN_LABELS`).
+constant by the model (one per measurement: see :data:`~.cascade_law.KALMAN_LABELS`). A last
+state holds the command sent at the previous sample: with a computation delay ``tau``
+(``Design.computation_delay``) the drive receives it over the first ``tau`` of each sample and
+the new command over the rest, so one sample is ``X[k+1] = Phi X[k] + Gamma_prev u[k-1] +
+Gamma_cur u[k]`` (the exact split of :func:`eha_design.controller.margins.split_zoh`), and the
+law's prediction, its Kalman filter and the design's loop analysis all run on that model.
 
 :func:`kalman_design` gives the steady-state Kalman gain of that model in current-estimator form
 from stated noise levels: measurement noise of the position, the motor speed and the current,
@@ -27,7 +32,7 @@ Examples
 >>> model = load_model("wang2021")
 >>> cm = cascade_model(model, design_for(model))
 >>> cm.Phi.shape
-(12, 12)
+(13, 13)
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ from .cascade_law import (
     data_size,
 )
 from .margins import margins_from_loop, split_zoh
+from .numeric import N_ESTIMATED
 from .zoh import zoh
 
 #: Default standard deviation of the measured current, as a fraction of the current limit [-]:
@@ -84,9 +90,13 @@ __all__ = ["CascadeModel", "KalmanDesign", "LoopAnalysis", "RESIDUAL_MIN_FREQUEN
 class CascadeModel:
     """The linear cascade over one sample (see the module docstring).
 
-    ``A, B, c0``: continuous ``X' = A X + B u + c0`` on :data:`KALMAN_LABELS`; ``Phi, Gamma,
-    gamma0``: its exact ZOH over ``Ts``; ``C`` (3 x NK): the measurements; ``acc`` (NK): the
-    acceleration row (``x'' = acc . X + acc0``).
+    ``A, B, c0``: continuous ``X' = A X + B u + c0`` on :data:`KALMAN_LABELS` (the previous
+    command's row and column are 0: the sample map, not the flow, sets it); ``Phi, Gamma,
+    gamma0``: its exact ZOH over ``Ts`` with the command reaching the drive ``delay``
+    [samples] after the sample instant (``Phi``'s last column is ``Gamma_prev``, the previous
+    command's share; ``Gamma`` is ``Gamma_cur`` and 1 into the memory of the command);
+    ``C`` (3 x NK): the measurements; ``acc`` (NK): the acceleration row (``x'' = acc . X +
+    acc0``).
     """
 
     A: np.ndarray
@@ -100,6 +110,8 @@ class CascadeModel:
     acc0: float
     Ts: float
     filtered: bool
+    #: The computation delay [samples] in [0, 1] (``Design.computation_delay / Ts``).
+    delay: float = 0.0
 
     def augmented(self) -> tuple[np.ndarray, np.ndarray]:
         """``(F, G)``: ``[X; 1]`` over one sample is ``F [X; 1] + G u``,
@@ -157,15 +169,20 @@ def cascade_model(model, design, *, filtered: bool | None = None,
     _check_design_inputs(model, design)
     Ts = float(design.sample_time if sample_time is None else sample_time)
     filt = design.feedback_filter_hz > 0 if filtered is None else bool(filtered)
+    delay = float(getattr(design, "computation_delay", 0.0)) / Ts
+    if not 0.0 <= delay <= 1.0:
+        raise DesignError(f"design.computation_delay must lie in [0, {Ts:g}] s (one sample); "
+                          f"received {delay * Ts!r} s")
     key = (tuple(model.value(k) for k in DYNAMIC_KEYS), design.speed_loop.kp, design.speed_loop.ki,
            design.current_loop.kp, design.current_loop.ki, design.feedback_filter_hz, filt, Ts,
-           model.motor.bus_voltage, model.motor.current_limit)
+           model.motor.bus_voltage, model.motor.current_limit, delay)
     return _cascade_model(key)
 
 
 @lru_cache(maxsize=256)
 def _cascade_model(key) -> CascadeModel:
-    p, kps, kis, kpc, kic, fhz, filt, Ts, _, _ = key
+    p, kps, kis, kpc, kic, fhz, filt, Ts, _, _, delay = key
+    ne = N_ESTIMATED
     wc = 2 * math.pi * max(fhz, 1e-9)
     n9 = N_DRIVE_STATES
     # the plant with its unsaturated drive (speed, current loops, filter):
@@ -175,7 +192,7 @@ def _cascade_model(key) -> CascadeModel:
     A9 = np.asarray(lin["A"], dtype=float)
     Bu, BF, BQ, c0 = (np.asarray(lin[k], dtype=float).ravel()
                       for k in ("B_u", "B_force", "B_flow", "c0"))
-    A = np.zeros((NK, NK))
+    A = np.zeros((ne, ne))
     A[:n9, :n9] = A9
     A[:n9, KALMAN_IDX["force"]] = BF
     A[:n9, KALMAN_IDX["flow"]] = BQ
@@ -185,17 +202,31 @@ def _cascade_model(key) -> CascadeModel:
         # model stays detectable
         for k in ("filter_y", "filter_dy"):
             A[KALMAN_IDX[k], KALMAN_IDX[k]] = -1.0 / Ts
-    B = np.zeros(NK)
+    B = np.zeros(ne)
     B[:n9] = Bu
-    c0v = np.zeros(NK)
+    c0v = np.zeros(ne)
     c0v[:n9] = c0
-    Phi, G = zoh(A, np.column_stack([B, c0v]), Ts)
+    Phi_e, G = zoh(A, np.column_stack([B, c0v]), Ts)
+    g_cur, g_prev = G[:, 0], np.zeros(ne)
+    if delay > 0:
+        # the exact split of the held command (Astrom & Wittenmark sec. 2.3): the previous
+        # command over the first delay * Ts, the new one over the rest
+        g_cur, g_prev = split_zoh(A, B, Ts)(delay) if delay < 1 else (np.zeros(ne), G[:, 0])
+    mem = KALMAN_IDX["previous_command"]
+    Phi = np.zeros((NK, NK))
+    Phi[:ne, :ne], Phi[:ne, mem] = Phi_e, g_prev
+    Gamma = np.zeros(NK)
+    Gamma[:ne], Gamma[mem] = g_cur, 1.0
     C = np.zeros((len(MEASUREMENTS), NK))
     C[0, KALMAN_IDX["filter_y" if filt else "x"]] = 1.0
     C[1, KALMAN_IDX["omega"]] = C[2, KALMAN_IDX["i"]] = 1.0
-    acc = A[KALMAN_IDX["v"]].copy()
-    return CascadeModel(A, B, c0v, Phi, G[:, 0], G[:, 1], C, acc, float(c0v[KALMAN_IDX["v"]]),
-                        Ts, filt)
+    acc = np.zeros(NK)
+    acc[:ne] = A[KALMAN_IDX["v"]]
+    A_full = np.zeros((NK, NK))
+    A_full[:ne, :ne] = A
+    return CascadeModel(A_full, np.append(B, 0.0), np.append(c0v, 0.0), Phi, Gamma,
+                        np.append(G[:, 1], 0.0), C, acc, float(c0v[KALMAN_IDX["v"]]), Ts, filt,
+                        float(delay))
 
 
 def noise_levels(model, design) -> tuple[float, float, float]:
@@ -221,8 +252,10 @@ def noise_levels(model, design) -> tuple[float, float, float]:
 class KalmanDesign:
     """Steady-state Kalman filter of a :class:`CascadeModel` in current-estimator form.
 
-    ``M`` (NK x 3): ``X_hat = X_bar + M (y - C X_bar)``; ``error_poles``: eigenvalues of
-    ``(I - M C) Phi`` (z-plane); ``rates`` their continuous decay rates ``-ln|z|/Ts`` [1/s];
+    ``M`` (NK x 3): ``X_hat = X_bar + M (y - C X_bar)`` (its row of the previous command is 0:
+    that state is known); ``error_poles``: eigenvalues of ``(I - M C) Phi`` on the
+    :data:`N_ESTIMATED` estimated states (z-plane); ``rates`` their continuous decay rates
+    ``-ln|z|/Ts`` [1/s];
     ``slowest_rate`` [1/s] the smallest over the states the controller uses (the filter's
     states are left out when there is no filter); ``disturbance_weight`` the dimensionless
     weight found for the disturbance random walks.
@@ -252,13 +285,16 @@ def _kalman(cmod: CascadeModel, Q: np.ndarray, R: np.ndarray):
     # scipy.linalg only when a filter is designed (command-line start-up imports this module)
     from scipy.linalg import solve_discrete_are
 
-    Phi, C = cmod.Phi, cmod.C
+    # the filter estimates the first N_ESTIMATED states; the previous command it knows (its
+    # share of the sample, Phi's last column, is a known input): the gain on it is 0
+    ne = N_ESTIMATED
+    Phi, C = cmod.Phi[:ne, :ne], cmod.C[:, :ne]
     P = solve_discrete_are(Phi.T, C.T, Q, R)
     S = C @ P @ C.T + R
     M = np.linalg.solve(S.T, (P @ C.T).T).T
-    E = (np.eye(NK) - M @ C) @ Phi
+    E = (np.eye(ne) - M @ C) @ Phi
     z = np.linalg.eigvals(E)
-    return M, z
+    return np.vstack([M, np.zeros((NK - ne, M.shape[1]))]), z
 
 
 def kalman_design(model, cmod: CascadeModel, target_rate: float,
@@ -287,11 +323,11 @@ def kalman_design(model, cmod: CascadeModel, target_rate: float,
             raise DesignError(f"design.cascade {name} noise must be > 0; received {v!r}")
     R = np.diag(np.square(noise))
     s = _scales(model)
-    used = [k for k in range(NK) if cmod.filtered or KALMAN_LABELS[k] not in ("filter_y",
-                                                                              "filter_dy")]
+    used = [k for k in range(N_ESTIMATED)
+            if cmod.filtered or KALMAN_LABELS[k] not in ("filter_y", "filter_dy")]
 
     def attempt(log_rho):
-        w = np.full(NK, plant_noise)
+        w = np.full(N_ESTIMATED, plant_noise)
         for name in DISTURBANCES:
             w[KALMAN_IDX[name]] = 10.0**log_rho
         Q = np.diag((w * s) ** 2)
@@ -614,6 +650,10 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     :func:`eha_design.controller.margins.margins_from_loop`'s on ``n_freq_margins`` points per
     four decades; the delay margin is that of the exact loop with a fractional extra delay
     (:func:`eha_design.controller.margins.exact_delay_margin` on this ZOH model's split).
+    With a computation delay (``design.computation_delay``) the plant is fed the split command
+    (:func:`cascade_model`) and the loop is broken at the command before the delay, so Ms, the
+    margins and the step records are those of the delayed loop; the delay margin is the extra
+    delay beyond it.
     """
     kb = design.cascade
     cm_ctrl = cascade_model(model, design)
@@ -656,9 +696,18 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     load = float(np.max(np.abs(yf)))
     # the delay margin of the exact sampled loop with the held command split by the delay
     # (controller.margins.exact_delay_margin), not the continuous delay at a crossover
-    mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins,
-                           delay_split=split_zoh(cm_plant.A, cm_plant.B, Ts),
-                           plant_index=np.arange(NK))
+    ne = N_ESTIMATED
+    split = split_zoh(cm_plant.A[:ne, :ne], cm_plant.B[:ne], Ts)
+    undelayed = None
+    if cm_plant.delay > 0:
+        # the margin is the extra delay beyond the computation delay the law was designed
+        # for: the same controller on the plant without it, delayed by base + d
+        cm0 = cascade_model(plant, design.replace(computation_delay=0.0))
+        undelayed = loop_matrices(cm0, cm0.C, Ju[0, :3], Ju[0, 3:3 + NK], Ju[0, -1],
+                                  Jx[:, :3], Jx[:, 3:3 + NK], Jx[:, -1])
+    mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins, delay_split=split,
+                           plant_index=np.arange(ne), delay_base=cm_plant.delay,
+                           undelayed=undelayed)
     return LoopAnalysis(rho, float(mg.ms), float(mg.ms_frequency),
                         kal.slowest_rate, max(peak - 1.0, 0.0), float(mg.gain_margin),
                         float(mg.delay_margin_samples), load, settle * Ts,

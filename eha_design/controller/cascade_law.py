@@ -121,6 +121,7 @@ from .numeric import (
     KALMAN_UNITS,
     MAX_HORIZON,
     MEASUREMENTS,
+    N_ESTIMATED,
     NK,
     PREDICTED,
     _check_horizon,
@@ -129,7 +130,8 @@ from .numeric import (
 )
 
 __all__ = ["CascadeLaw", "HORIZON", "KALMAN_IDX", "KALMAN_LABELS", "KALMAN_UNITS", "MAX_HORIZON",
-           "MEASUREMENTS", "NK", "PREDICTED", "SATURATED_CURRENT_FRACTION", "cascade_law",
+           "MEASUREMENTS", "N_ESTIMATED", "NK", "PREDICTED", "SATURATED_CURRENT_FRACTION",
+           "cascade_law",
            "controller_function",
            "data_layout", "data_size", "prediction_symbols",
            "reaching_flow", "target_symbols"]

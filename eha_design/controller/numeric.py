@@ -24,7 +24,7 @@ from ..errors import DesignError
 from ..model.numeric import parameter_vector
 
 __all__ = ["HORIZON", "KALMAN_IDX", "KALMAN_LABELS", "KALMAN_UNITS", "LAW_GAIN_NAMES",
-           "LAW_KINDS", "MAX_HORIZON", "MEASUREMENTS", "NK", "PREDICTED",
+           "LAW_KINDS", "MAX_HORIZON", "MEASUREMENTS", "NK", "N_ESTIMATED", "PREDICTED",
            "controller_coefficients", "data_layout", "data_size", "gain_vector",
            "model_coefficients"]
 
@@ -140,10 +140,20 @@ def _check_horizon(horizon) -> int:
 #: makes the estimate offset-free: at a steady state the predicted measurements then equal the
 #: measured ones for any constant model error (a gain error at the drive input included),
 #: which two disturbances cannot promise (docs/controllers.md).
+#: The last state, ``previous_command`` [rad/s], is the command sent at the previous sample:
+#: with a computation delay ``tau`` (``Design.computation_delay``) the drive still receives it
+#: over the first ``tau`` of the sample, ``X[k+1] = Phi X[k] + Gamma_prev u[k-1] + Gamma_cur
+#: u[k]`` (the exact ZOH split), so the model carries it as a state (Astrom & Wittenmark,
+#: Computer-Controlled Systems, sec. 2.3). It is known, not estimated: the filter's gain on it
+#: is 0, and without a delay nothing reads it.
 KALMAN_LABELS = ("x", "v", "dp", "omega", "i", "speed_integral", "current_integral",
-                 "filter_y", "filter_dy", "force", "flow", "command_offset")
-KALMAN_UNITS = ("m", "m/s", "Pa", "rad/s", "A", "A", "V", "m", "m/s", "N", "m^3/s", "rad/s")
+                 "filter_y", "filter_dy", "force", "flow", "command_offset", "previous_command")
+KALMAN_UNITS = ("m", "m/s", "Pa", "rad/s", "A", "A", "V", "m", "m/s", "N", "m^3/s", "rad/s",
+                "rad/s")
 NK = len(KALMAN_LABELS)
+#: The states the Kalman filter estimates: the first ``N_ESTIMATED`` (all but
+#: ``previous_command``, which it knows).
+N_ESTIMATED = NK - 1
 KALMAN_IDX = {name: k for k, name in enumerate(KALMAN_LABELS)}
 #: Measurements a drive has, in this order: position (through the feedback filter when there is
 #: one) [m], motor speed [rad/s], motor current [A].

@@ -280,6 +280,7 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
     xc[..., IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
     xc[..., IDX["previous_measurement"]] = xp[..., 0]
     xc[..., IDX["previous_u_star"]] = xp[..., 3]
+    xc[..., IDX["kf_previous_command"]] = xp[..., 3]  # the command sent before the start
     return xc
 
 

@@ -158,6 +158,10 @@ class CascadeTargets:
     position: LoopTarget = LoopTarget(20.0, 70.0, sample_time=0.005)
     feedback_filter_hz: float = 40.0
     min_separation: float = 5.0
+    #: Time [s] from the sample instant to the command reaching the drive (in ``[0,
+    #: position.sample_time]``): the position loop is tuned on the plant with the held command
+    #: split by it (:func:`eha_design.tuning.plants.position_loop_plant`).
+    computation_delay: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.position.sample_time > 0:
@@ -170,6 +174,11 @@ class CascadeTargets:
             raise DesignError(f"feedback_filter_hz must be below the Nyquist frequency "
                               f"{0.5 / self.position.sample_time:g} Hz of the position loop; "
                               f"received {self.feedback_filter_hz!r}")
+        tau = self.computation_delay
+        if not (isinstance(tau, int | float) and math.isfinite(tau)
+                and 0 <= tau <= self.position.sample_time):
+            raise DesignError(f"computation_delay must lie in [0, {self.position.sample_time:g}] "
+                              f"s (the position loop's sample time); received {tau!r}")
         if not (math.isfinite(self.min_separation) and self.min_separation >= 1):
             raise DesignError(f"min_separation must be >= 1; received {self.min_separation!r}")
 
@@ -599,7 +608,8 @@ def tune_cascade(model: Model, targets: CascadeTargets | None = None, *,
                                 speed_target, ("rad/s", "A"), lambda g: headroom_i / g.kp, adapt)
     position_target = _separated(loops["speed"], "position", targets.position, ratio, adapt)
     g_x = position_loop_plant(model, (loops["current"].gains, loops["speed"].gains),
-                              targets.position.sample_time, targets.feedback_filter_hz)
+                              targets.position.sample_time, targets.feedback_filter_hz,
+                              targets.computation_delay)
     def position_loop(target):
         return _make_loop("position", g_x, target, ("m", "rad/s"),
                           lambda g: (w_max - abs(w_hold)) / g.kp, adapt)

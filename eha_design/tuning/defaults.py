@@ -122,13 +122,15 @@ def default_outer_gains(speed_crossover: float, sample_time: float, filter_hz: f
             "delta": _round(1.0 / e_ref**2), "xi_min": 0.0, "xi_max": 1.0, "xi": 0.707}
 
 
-def loop_delay(sample_time: float, filter_hz: float, speed_crossover: float) -> float:
+def loop_delay(sample_time: float, filter_hz: float, speed_crossover: float,
+               computation_delay: float = 0.0) -> float:
     """The lag [s] between the outer command and the position it moves, at low frequency.
 
-    ``Ts/2`` of the zero-order hold, the group delay ``sqrt(2)/omega_c`` of the 2nd-order
-    Butterworth feedback filter (0 without one) and ``1/omega_c`` of the speed loop that must
-    realise the commanded motor speed. wang2021 at 200 Hz with the 40 Hz filter and its 300 rad/s
-    speed loop: 2.5 + 5.6 + 3.3 = 11.4 ms.
+    ``Ts/2`` of the zero-order hold, the computation delay ``tau`` [s] (the new command reaches
+    the drive that long after the sample), the group delay ``sqrt(2)/omega_c`` of the
+    2nd-order Butterworth feedback filter (0 without one) and ``1/omega_c`` of the speed loop
+    that must realise the commanded motor speed. wang2021 at 200 Hz with the 40 Hz filter and
+    its 300 rad/s speed loop: 2.5 + 5.6 + 3.3 = 11.4 ms.
 
     Examples
     --------
@@ -136,7 +138,7 @@ def loop_delay(sample_time: float, filter_hz: float, speed_crossover: float) -> 
     11.5
     """
     filt = math.sqrt(2.0) / (2 * math.pi * filter_hz) if filter_hz else 0.0
-    return 0.5 * sample_time + filt + 1.0 / speed_crossover
+    return 0.5 * sample_time + computation_delay + filt + 1.0 / speed_crossover
 
 
 def default_cascade_gains(model: Model, speed_crossover: float, sample_time: float,
@@ -213,7 +215,8 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
 
     stroke = model.cylinder.stroke
     wh = derived_quantities(model).hydraulic_natural_frequency_rad_s
-    delay = loop_delay(sample_time, filter_hz, speed_crossover)
+    delay = loop_delay(sample_time, filter_hz, speed_crossover,
+                       0.0 if base is None else base.computation_delay)
     bounds = [CASCADE_DELAY_PRODUCT / delay, speed_crossover / 5.0]
     if math.isfinite(wh) and wh > 0:
         bounds.append(CASCADE_HYDRAULIC_FRACTION * wh)
@@ -604,7 +607,7 @@ POSITION_STRUCTURES = ("pi2dof", "paper")
 
 
 def default_targets(model: Model, sample_time: float = 0.005, filter_hz: float = 40.0,
-                    position: str = "pi2dof") -> CascadeTargets:
+                    position: str = "pi2dof", computation_delay: float = 0.0) -> CascadeTargets:
     """Crossover targets of the three loops from the model's own limits and time scales.
 
     * Current loop: ``CURRENT_LOOP_FRACTION`` of ``kp_max / L``, the crossover at which the
@@ -614,7 +617,9 @@ def default_targets(model: Model, sample_time: float = 0.005, filter_hz: float =
       rad/s (kp a third of what the bus allows).
     * Speed loop: ``1/SPEED_LOOP_RATIO`` of it; position loop of the PID baseline:
       ``1/POSITION_LOOP_RATIO`` of the speed loop, at most ``0.5 / delay`` with the delay of
-      the zero-order hold and the feedback filter (the PI's phase budget).
+      the zero-order hold, the computation delay ``computation_delay`` [s] and the feedback
+      filter (the PI's phase budget); the position loop is tuned on the plant with that
+      computation delay in it.
     * Position controller (``position``): ``"pi2dof"`` (default), the 2-DOF PI of
       :func:`eha_design.tuning.pid.tune_pi_2dof` (integral zero at ``wc/4`` or below, as
       fast as real closed-loop poles allow; setpoint weight cancelling the slowest pole;
@@ -649,7 +654,8 @@ def default_targets(model: Model, sample_time: float = 0.005, filter_hz: float =
     wc_i = min(CURRENT_LOOP_FRACTION * headroom_u / headroom_i / m.inductance, CURRENT_LOOP_MAX)
     wc_w = wc_i / SPEED_LOOP_RATIO
     filt = math.sqrt(2.0) / (2 * math.pi * filter_hz) if filter_hz else 0.0
-    wc_x = min(wc_w / POSITION_LOOP_RATIO, 0.5 / (0.5 * sample_time + filt))
+    wc_x = min(wc_w / POSITION_LOOP_RATIO,
+               0.5 / (0.5 * sample_time + computation_delay + filt))
     base = CascadeTargets()
     return base.replace(
         current=LoopTarget(_round(wc_i), base.current.phase_margin_deg),
@@ -659,7 +665,7 @@ def default_targets(model: Model, sample_time: float = 0.005, filter_hz: float =
                   if position == "pi2dof" else
                   LoopTarget(_round(wc_x), base.position.phase_margin_deg,
                              sample_time=sample_time)),
-        feedback_filter_hz=filter_hz)
+        feedback_filter_hz=filter_hz, computation_delay=float(computation_delay))
 
 
 def _round(x: float) -> float:
@@ -703,6 +709,7 @@ def design_from_tuning(model: Model, tuning: CascadeTuning, law: str = "cascade"
         current_loop=tuning.loops["current"].gains,
         sample_time=ts,
         feedback_filter_hz=t.feedback_filter_hz,
+        computation_delay=t.computation_delay,
         controller_time_scale=k,
         source=f"tuning.default_design v3 (paper laws): {summary}; "
                f"omega0={outer['omega0']:g} rad/s, omega_n={outer['omega_n']:g} rad/s, "
@@ -729,9 +736,11 @@ _DEFAULT_CACHE: dict[tuple, Design] = {}
 MAX_CACHED_DESIGNS = 32
 
 
-def _tuned_default(model: Model, sample_time: float, filter_hz: float) -> Design:
+def _tuned_default(model: Model, sample_time: float, filter_hz: float,
+                   computation_delay: float = 0.0) -> Design:
     return design_from_tuning(model, _tuning(model, sample_time=sample_time,
-                                             filter_hz=filter_hz))
+                                             filter_hz=filter_hz,
+                                             computation_delay=computation_delay))
 
 
 def _model_key(model: Model) -> tuple:
@@ -753,18 +762,22 @@ def paper_design(model: Model) -> Design:
 
 
 def _tuning(model: Model, position: str = "pi2dof", sample_time: float = 0.005,
-            filter_hz: float = 40.0) -> CascadeTuning:
+            filter_hz: float = 40.0, computation_delay: float = 0.0) -> CascadeTuning:
     from .cascade import tune_cascade  # python-control: imported only when tuning runs
 
     return tune_cascade(model, default_targets(model, sample_time, filter_hz,
-                                               position=position), adapt=True)
+                                               position=position,
+                                               computation_delay=computation_delay),
+                        adapt=True)
 
 
 def default_design(model: Model, sample_time: float = 0.005,
-                   feedback_filter_hz: float = 40.0) -> Design:
+                   feedback_filter_hz: float = 40.0, computation_delay: float = 0.0) -> Design:
     """The tuned default design of ``model`` for a controller sampled every ``sample_time``
-    [s] on a position filtered at ``feedback_filter_hz`` [Hz] (0: none), cached per parameter
-    values and rate. The defaults are the paper's 200 Hz and 40 Hz.
+    [s] on a position filtered at ``feedback_filter_hz`` [Hz] (0: none) whose command reaches
+    the drive ``computation_delay`` [s] after the sample instant (``[0, sample_time]``), cached
+    per parameter values, rate and delay. The defaults are the paper's 200 Hz and 40 Hz, and
+    no delay.
 
     :func:`tune_cascade` on :func:`default_targets`, completed by
     :func:`default_cascade_gains`: the cascade SMC / DV-SMC with its Kalman filter. Used by
@@ -781,7 +794,12 @@ def default_design(model: Model, sample_time: float = 0.005,
     rate = (number("default_design: sample_time", sample_time, unit="s", positive=True,
                    error=DesignError),
             number("default_design: feedback_filter_hz", feedback_filter_hz, unit="Hz",
+                   nonneg=True, error=DesignError),
+            number("default_design: computation_delay", computation_delay, unit="s",
                    nonneg=True, error=DesignError))
+    if rate[2] > rate[0]:
+        raise DesignError(f"default_design: computation_delay must be at most the sample time "
+                          f"{rate[0]:g} s; received {rate[2]!r} s")
     key = _model_key(model) + (rate,)
     if key not in _DEFAULT_CACHE:
         # on disk too: tuning takes seconds and every command-line call would redo it

@@ -164,7 +164,7 @@ def feedback_filter(filter_hz: float):
 
 
 def position_loop_plant(model: Model, speed_loop: tuple[PIDGains, PIDGains], Ts: float = 0.005,
-                        filter_hz: float = 40.0):
+                        filter_hz: float = 40.0, computation_delay: float = 0.0):
     """Position-loop plant omega_ref [rad/s] -> filtered measured position [m], sampled at Ts.
 
     Parameters
@@ -177,11 +177,16 @@ def position_loop_plant(model: Model, speed_loop: tuple[PIDGains, PIDGains], Ts:
         a zero-order hold.
     filter_hz : float
         2nd-order Butterworth feedback filter [Hz] on the measured position (0: none).
+    computation_delay : float
+        Time [s] from the sample instant to the command reaching the drive, in ``[0, Ts]``:
+        the held command is split exactly (the previous one for this long, the new one for
+        the rest: :func:`eha_design.controller.margins.split_zoh`), which adds one state, the
+        previous command. 0: the plain ZOH.
 
     Returns
     -------
-    control.TransferFunction
-        Discrete (dt = Ts).
+    control.TransferFunction or control.StateSpace
+        Discrete (dt = Ts); a state-space system with a computation delay.
 
     Examples
     --------
@@ -198,6 +203,24 @@ def position_loop_plant(model: Model, speed_loop: tuple[PIDGains, PIDGains], Ts:
     current, speed = speed_loop
     closed = _siso(closed_speed_loop(model, current, speed)[_IDX["x"], 0])
     measured = control.ss(feedback_filter(filter_hz)) * closed
-    return control.sample_system(measured, Ts, method="zoh")
+    if not (isinstance(computation_delay, int | float) and 0 <= computation_delay <= Ts):
+        raise DesignError(f"computation_delay must lie in [0, Ts = {Ts:g}] s; received "
+                          f"{computation_delay!r}")
+    if not computation_delay:
+        return control.sample_system(measured, Ts, method="zoh")
+    from ..controller.margins import split_zoh
+    from ..controller.zoh import zoh
+
+    sys = control.ss(measured)
+    A, B, C = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C))
+    n, f = A.shape[0], computation_delay / Ts
+    Phi, Gam = zoh(A, B, Ts)
+    g_cur, g_prev = (split_zoh(A, B.ravel(), Ts)(f) if f < 1 else
+                     (np.zeros(n), np.asarray(Gam).ravel()))
+    Ad = np.zeros((n + 1, n + 1))
+    Ad[:n, :n], Ad[:n, n] = Phi, g_prev
+    Bd = np.append(g_cur, 1.0).reshape(-1, 1)
+    Cd = np.append(C.ravel(), 0.0).reshape(1, -1)
+    return control.ss(Ad, Bd, Cd, np.asarray(sys.D, dtype=float), Ts)
 
 
