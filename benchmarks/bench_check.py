@@ -15,11 +15,16 @@ The last line::
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-from eha_design.controller.margins import DELAY_SCAN_MAX
-from eha_design.model.params import MODELS_DIR, load_model
-from eha_design.tuning.resolve import design_for
-from eha_design.verify.checks import check_all, failures
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from scenarios import design_at_delay  # noqa: E402
+
+from eha_design.controller.margins import DELAY_SCAN_MAX  # noqa: E402
+from eha_design.model.params import MODELS_DIR, load_model  # noqa: E402
+from eha_design.verify.checks import check_all, failures  # noqa: E402
 
 CONTROLLERS = (("pid", "PID"), ("smc", "SMC (cascade law)"), ("dvsmc", "DV-SMC (cascade law)"))
 
@@ -44,6 +49,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", default=",".join(sorted(
         p.stem for p in MODELS_DIR.glob("*.toml") if p.stem != "wang2021_as_printed")))
+    ap.add_argument("--computation-delay", type=float, default=None, metavar="FRACTION",
+                    help="design for (and check) a command that reaches the drive this "
+                         "fraction of a sample after the sample instant, in [0, 1] (default: "
+                         "each model's own, 0 unless its [design] states one)")
     a = ap.parse_args(argv)
     names = a.models.split(",")
     passed = {c: 0 for c, _ in CONTROLLERS}
@@ -52,7 +61,7 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|---|")
     for name in names:
         model = load_model(name)
-        design = design_for(model)
+        design = design_at_delay(model, a.computation_delay)
         rows, data = check_all(model, design, controllers=tuple(c for c, _ in CONTROLLERS))
         for c, label in CONTROLLERS:
             tag = f"closed loop ({c})"

@@ -39,7 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from scenarios import scenarios  # noqa: E402
+from scenarios import design_at_delay, scenarios  # noqa: E402
 
 from eha_design.model.derived import plausibility  # noqa: E402
 from eha_design.model.params import MODELS_DIR, load_model  # noqa: E402
@@ -50,7 +50,6 @@ from eha_design.sim.metrics import (  # noqa: E402
 )
 from eha_design.sim.results import jsonable  # noqa: E402
 from eha_design.sim.run import simulate  # noqa: E402
-from eha_design.tuning.resolve import design_for  # noqa: E402
 
 #: "ok" thresholds (issue 10): final error and overshoot as fractions of the step.
 FINAL_ERROR_OK, OVERSHOOT_OK = 0.005, 0.005
@@ -124,6 +123,10 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", default="pid")
     ap.add_argument("--candidate", default="dvsmc")
     ap.add_argument("--json", default=None, metavar="FILE", help="write all results as JSON")
+    ap.add_argument("--computation-delay", type=float, default=None, metavar="FRACTION",
+                    help="design for (and simulate) a command that reaches the drive this "
+                         "fraction of a sample after the sample instant, in [0, 1] (default: "
+                         "each model's own, 0 unless its [design] states one)")
     args = ap.parse_args(argv)
     controllers = [c for c in args.controllers.split(",") if c]
     for c in (args.baseline, args.candidate):
@@ -144,7 +147,7 @@ def main(argv=None) -> int:
             print(f"skip {name}: no controller can reach its steps, physically: "
                   f"{bad[0].message}")
             continue
-        design = design_for(model)
+        design = design_at_delay(model, args.computation_delay)
         entry = results["models"][name] = {}
         for ctrl in controllers:
             runs = [run_scenario(model, design, ctrl, sc) for sc in scenarios(model, design)]

@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass, field
 
 from eha_design.sim.references import Sine, Step
+from eha_design.tuning.resolve import design_for
 
 #: Step heights as fractions of the stroke.
 STEP_FRACTIONS = (0.05, 0.15, 0.5)
@@ -73,3 +74,12 @@ def scenarios(model, design) -> list[Scenario]:
                         {"x0": hold, "load": Step((1 + LOAD_STEP) * fl, t1, fl)},
                         target=hold, t_event=t1))
     return out
+
+
+def design_at_delay(model, fraction: float | None):
+    """The model's design (:func:`eha_design.tuning.resolve.design_for`), or, with ``fraction``
+    [-] given, the same for a command that reaches the drive ``fraction`` of a sample after the
+    sample instant (``Design.computation_delay = fraction * sample_time``)."""
+    if fraction is None:
+        return design_for(model)
+    return design_for(model, computation_delay=float(fraction) * design_for(model).sample_time)
