@@ -37,7 +37,7 @@ import numpy as np
 
 from ..codegen import compile as cc
 from ..errors import SimulationError
-from .graph import N_CONT, N_STATE, OUT_NAMES
+from .graph import N_CONT, N_STATE, OUT_NAMES, STATE_LABELS
 
 N_OUT = len(OUT_NAMES)
 #: The step's flag outputs (adjacent in OUT_NAMES, in this order): a sample's flag is set
@@ -412,11 +412,14 @@ def rollout_function(step: ca.Function, K: int, eso_zoh: ca.Function | None = No
 
 def reference_rollout(sample: ca.Function, rhs: ca.Function, Ts: float, xc0, ref, fl, noise,
                       p, g, cm, aux, *, method: str = "LSODA", rtol: float = 1e-10,
-                      atol: float = 1e-12):
+                      atol: float = 1e-12, delay: float = 0.0):
     """The sampled loop with the continuous part integrated by ``scipy.integrate.solve_ivp``.
 
     ``sample`` and ``rhs`` are :func:`eha_design.sim.graph.build_parts`; tolerances apply to
     states scaled to order one (positions in m are scaled by 1e-3, pressures by 1e6, ...).
+    ``delay`` [s] in ``[0, Ts]``: the computation delay; over ``[0, delay)`` of each sample
+    the plant is fed the previous sample's command (``xc["previous_u_star"]``), then the new
+    one (two integrations, as the graph's ``delay_substeps``).
     Returns ``X (K, N_STATE)`` (the state after each sample).
     """
     from scipy.integrate import solve_ivp
@@ -429,19 +432,30 @@ def reference_rollout(sample: ca.Function, rhs: ca.Function, Ts: float, xc0, ref
     xc = np.asarray(xc0, dtype=float).copy()
     X = np.empty((K, N_STATE))
     f = rhs.expand() if rhs.is_a("MXFunction") else rhs
+    delay = float(delay)
+    if not 0.0 <= delay <= Ts:
+        raise SimulationError(f"reference integrator: delay must lie in [0, Ts = {Ts:g}] s; "
+                              f"received {delay!r}")
+    i_prev = STATE_LABELS.index("previous_u_star")
     for k in range(K):
         held3, disc = sample(xc, ref[k], fl[k], noise[k], p, g, cm, aux)
         held = np.concatenate([np.asarray(held3).ravel(), [fl[k], noise[k]]])
+        early = held.copy()
+        early[0] = xc[i_prev]  # the command the drive received last sample
+        c = xc[:N_CONT]
+        for (t0, t1), h in (((0.0, delay), early), ((delay, Ts), held)):
+            if t1 <= t0:
+                continue
 
-        def fun(_t, c, held=held):
-            return np.asarray(f(c, held, p, g, cm, aux)).ravel()
+            def fun(_t, c, held=h):
+                return np.asarray(f(c, held, p, g, cm, aux)).ravel()
 
-        sol = solve_ivp(fun, (0.0, Ts), xc[:N_CONT], method=method, rtol=rtol,
-                        atol=atol * scale)
-        if not sol.success:
-            raise SimulationError(f"reference integrator failed at t = {k * Ts:g} s: "
-                                  f"{sol.message}")
-        xc = np.concatenate([sol.y[:, -1], np.asarray(disc).ravel()])
+            sol = solve_ivp(fun, (t0, t1), c, method=method, rtol=rtol, atol=atol * scale)
+            if not sol.success:
+                raise SimulationError(f"reference integrator failed at t = {k * Ts + t0:g} s: "
+                                      f"{sol.message}")
+            c = sol.y[:, -1]
+        xc = np.concatenate([c, np.asarray(disc).ravel()])
         X[k] = xc
         if not np.isfinite(xc).all():
             X[k + 1:] = np.nan

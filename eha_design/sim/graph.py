@@ -185,6 +185,12 @@ class Structure:
     current_updates: int = 0
     #: Prediction horizon of the cascade law [samples].
     horizon: int = HORIZON
+    #: Computation delay in RK4 substeps (0 <= delay_substeps <= n_sub): the first
+    #: ``delay_substeps`` substeps of each sample integrate the previous sample's command
+    #: (``xc["previous_u_star"]``), the rest the new one: the exact zero-order-hold split of a
+    #: delay of ``delay_substeps / n_sub`` samples (Astrom & Wittenmark, Computer-Controlled
+    #: Systems, sec. 2.3; ``Design.computation_delay``).
+    delay_substeps: int = 0
 
     def __post_init__(self) -> None:
         check_controller(self.controller)
@@ -207,6 +213,14 @@ class Structure:
             if m and self.n_sub % m:
                 raise DesignError(f"n_sub ({self.n_sub}) must be a multiple of {name} ({m}): "
                                   f"the discrete drive loop updates on substep boundaries")
+        d = self.delay_substeps
+        if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= self.n_sub:
+            raise DesignError(f"delay_substeps must be an integer in [0, n_sub = {self.n_sub}] "
+                              f"(the computation delay in RK4 substeps); received {d!r}")
+        if d and (self.speed_updates or self.current_updates):
+            raise DesignError("a computation delay (delay_substeps > 0) is modelled with "
+                              "continuous drive loops only; speed_updates and current_updates "
+                              "must be 0 (design.speed_loop/current_loop.sample_time = 0)")
         if self.law == "cascade" and (self.speed_updates or self.current_updates):
             raise DesignError("law='cascade' models continuous drive loops; speed_updates and "
                               "current_updates must be 0")
@@ -365,7 +379,8 @@ class _Parts:
         """Controller update at t_k: (u_hold, y_k, u_obs, new discrete states, outputs).
 
         ``du_plant``: what is added to u* on the plant side (``build_step(loop_input=True)``); the
-        PID's drive anti-windup reads the drive's state for the command the drive receives.
+        PID's drive anti-windup reads the drive's state for the command the drive receives
+        (with a computation delay: for the new command, the one the integral acts through).
         """
         s = self.s
         x = xc[0:5]
@@ -448,7 +463,7 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
                observer_input: str = "omega", friction: bool = False, estimates: str = "eso",
                sample_time: float = 0.005, eso_input: bool = False, speed_updates: int = 0,
                current_updates: int = 0, loop_input: bool = False,
-               horizon: int = HORIZON) -> ca.Function:
+               horizon: int = HORIZON, delay_substeps: int = 0) -> ca.Function:
     """The closed loop over one controller sample, as an SX ``casadi.Function``.
 
     Parameters
@@ -485,6 +500,13 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
         sample (period Ts / M) on substep boundaries, its output held in between.
     horizon : int
         Prediction horizon of the cascade law [samples].
+    delay_substeps : int
+        Computation delay in RK4 substeps (``0 <= delay_substeps <= n_sub``, a delay of
+        ``delay_substeps / n_sub`` samples): the first ``delay_substeps`` substeps integrate
+        the previous sample's command ``xc["previous_u_star"]`` (what the drive received last
+        sample), the rest the new one. The outputs ``i_ref`` and ``voltage`` (at ``t_k``, the
+        first substep) are then those of the previous command. Needs continuous drive loops.
+        0 (default): the graph of no delay.
     eso_input : bool
         False (default): the ESO's exact ZOH matrices are computed inside the step from the
         gains. True: they are an extra last input ``eso_zoh[24]``
@@ -493,7 +515,9 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
         True: an extra last input ``du_star`` [rad/s] is added to the held motor-speed
         reference after the limits, on the plant side only (the controller's own memory and
         outputs keep its u*): the loop broken at the plant input, for margins
-        (:mod:`eha_design.verify.closed_loop`). False (default): no such input.
+        (:mod:`eha_design.verify.closed_loop`). With ``delay_substeps > 0`` a second extra
+        input ``du_early`` [rad/s] is added, likewise on the plant side, to the previous
+        command the first ``delay_substeps`` substeps hold. False (default): no such input.
 
     Returns
     -------
@@ -505,8 +529,9 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
         s = controller
     else:
         s = Structure(controller, law, reaching, variant, n_sub, filtered, observer_input,
-                      friction, estimates, speed_updates, current_updates, horizon)
-    controller, n_sub = s.controller, s.n_sub
+                      friction, estimates, speed_updates, current_updates, horizon,
+                      delay_substeps)
+    controller, n_sub, n_late = s.controller, s.n_sub, s.delay_substeps
     if not (math.isfinite(sample_time) and sample_time > 0):
         raise DesignError(f"sample_time must be > 0 s; received {sample_time!r}")
     parts = _Parts(s)
@@ -518,6 +543,12 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
     u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl,
                                                 du if loop_input else 0)
     held = ca.vertcat(u_hold + du if loop_input else u_hold, y, u_obs, fl, noise)
+    du_early = ca.SX.sym("du_early")
+    if n_late:
+        # the computation delay: the drive still holds the previous sample's command
+        u_prev = xc[IDX["previous_u_star"]]
+        held_early = ca.vertcat(u_prev + du_early if loop_input else u_prev, y, u_obs, fl,
+                                noise)
     c = xc[:N_PLANT_LOOP]
     v_peak = ca.SX(0)
     i_peak = ca.SX(0)
@@ -525,6 +556,7 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
     ms, mc = s.speed_updates, s.current_updates
     i_hold = U_hold = None
     for j in range(n_sub):
+        hj = held_early if j < n_late else held
         if controller != "open-loop" and (ms and j % (n_sub // ms) == 0
                                           or mc and j % (n_sub // mc) == 0):
             # Discrete drive loops: sample, update the held output and the integral term
@@ -541,14 +573,14 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
                 U_hold = _clip(a["v_c"], aux[AUX["bus_voltage"]])
                 c = ca.vertcat(c[:6], c[6] + Ts / mc * _aw(kg["current_ki"], kg["current_kp"],
                                a["e_i"], U_hold, a["v_c"]), c[7:])
-        k1, a = parts.rhs(c, held, p, g, cm, aux, False, i_hold, U_hold)
+        k1, a = parts.rhs(c, hj, p, g, cm, aux, False, i_hold, U_hold)
         if a0 is None:
             a0 = a
         v_peak = ca.fmax(v_peak, ca.fabs(a["v_c"]))
         i_peak = ca.fmax(i_peak, ca.fabs(a["v_s"]))
-        k2, _ = parts.rhs(c + h / 2 * k1, held, p, g, cm, aux, False, i_hold, U_hold)
-        k3, _ = parts.rhs(c + h / 2 * k2, held, p, g, cm, aux, False, i_hold, U_hold)
-        k4, _ = parts.rhs(c + h * k3, held, p, g, cm, aux, False, i_hold, U_hold)
+        k2, _ = parts.rhs(c + h / 2 * k1, hj, p, g, cm, aux, False, i_hold, U_hold)
+        k3, _ = parts.rhs(c + h / 2 * k2, hj, p, g, cm, aux, False, i_hold, U_hold)
+        k4, _ = parts.rhs(c + h * k3, hj, p, g, cm, aux, False, i_hold, U_hold)
         c = c + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     zh = xc[N_PLANT_LOOP:N_CONT]
     if s.uses_observer:
@@ -592,8 +624,11 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
     if loop_input:
         ins.append(du)
         names.append("du_star")
+        if n_late:
+            ins.append(du_early)
+            names.append("du_early")
     suffix = (("_cascade" if s.cascade else "") + ("_fast" if eso_input else "")
-              + ("_loop" if loop_input else ""))
+              + ("_loop" if loop_input else "") + (f"_delay{n_late}of{n_sub}" if n_late else ""))
     return ca.Function(f"eha_step_{controller.replace('-', '_')}{suffix}", ins, [nxt, out],
                        names, ["xc_next", "out"])
 

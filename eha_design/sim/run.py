@@ -87,7 +87,8 @@ from .results import BatchResult, SimResult
 
 __all__ = ["BACKENDS", "MAX_SUBSTEPS", "RK4_STABILITY_RADIUS", "RK4_STEP_BOUND",
            "EndStopWarning", "Prepared", "check_substeps", "continuous_eigenvalues",
-           "divergence_limits", "gain_vector", "initial_state", "prepare", "prepare_variant",
+           "delay_substeps", "divergence_limits", "gain_vector", "initial_state", "prepare",
+           "prepare_variant",
            "recording_end_stops", "simulate", "simulate_batch", "substeps_for"]
 
 BACKENDS = Backend.values()
@@ -280,6 +281,10 @@ def initial_state(model: Model, controller: str, design: Design, *, x0: float = 
     xc[..., IDX["kf_force"]] = (model.load.force if F_L0 is None else F_L0) + ff
     xc[..., IDX["previous_measurement"]] = xp[..., 0]
     xc[..., IDX["previous_u_star"]] = xp[..., 3]
+    if controller == "open-loop" and design.computation_delay:
+        # the open loop's command is the voltage: with a computation delay the first sample
+        # feeds the drive the holding voltage it had before t = 0
+        xc[..., IDX["previous_u_star"]] = U0
     return xc
 
 
@@ -384,7 +389,51 @@ def check_substeps(n_sub, model: Model, design: Design) -> int:
             f"|lambda| = {lam:.4g} rad/s gives |lambda| h = {lam * Ts / n_sub:.3g} > "
             f"{RK4_STABILITY_RADIUS} (h = {Ts:g} s / n_sub); n_sub must be >= {need} "
             f"(default substeps_for: {substeps_for(model, design)})")
+    if delay_substeps(int(n_sub), design) is None:
+        raise DesignError(
+            f"n_sub = {n_sub} cannot represent design.computation_delay = "
+            f"{design.computation_delay:g} s: with the sample time {design.sample_time:g} s "
+            f"it is {design.computation_delay / design.sample_time * n_sub:.6g} substeps, not a "
+            f"whole number (the graph splits the held command on its substeps); nearest "
+            f"representable delays {_nearest_delays(int(n_sub), design)}; default "
+            f"substeps_for: {substeps_for(model, design)}")
     return int(n_sub)
+
+
+#: Relative tolerance of a computation delay on the substep grid (:func:`delay_substeps`).
+DELAY_GRID_TOLERANCE = 1e-9
+
+
+def delay_substeps(n_sub: int, design: Design, sample_time: float | None = None) -> int | None:
+    """``design.computation_delay`` in RK4 substeps of ``sample_time / n_sub`` (default the
+    design's sample time): the whole number ``j`` with ``|tau n_sub / Ts - j| <= 1e-9 max(1, j)``
+    (:data:`DELAY_GRID_TOLERANCE`), 0 without a delay, None if the delay is not on the grid.
+
+    Examples
+    --------
+    >>> from eha_design.model.params import load_model
+    >>> from eha_design.tuning.resolve import design_for
+    >>> d = design_for(load_model("wang2021")).replace(computation_delay=0.0025)
+    >>> delay_substeps(10, d), delay_substeps(5, d)
+    (5, None)
+    """
+    tau = design.computation_delay
+    if not tau:
+        return 0
+    Ts = design.sample_time if sample_time is None else sample_time
+    j = tau / Ts * n_sub
+    k = round(j)
+    return int(k) if abs(j - k) <= DELAY_GRID_TOLERANCE * max(1.0, j) else None
+
+
+def _nearest_delays(n_sub: int, design: Design, sample_time: float | None = None) -> str:
+    """The two computation delays [s] nearest ``design.computation_delay`` on the grid of
+    ``n_sub`` substeps, for an error message."""
+    Ts = design.sample_time if sample_time is None else sample_time
+    j = design.computation_delay / Ts * n_sub
+    lo, hi = math.floor(j), min(math.ceil(j), n_sub)
+    return " and ".join(f"{k * Ts / n_sub:.6g} s ({k}/{n_sub} of a sample)"
+                        for k in sorted({lo, hi}))
 
 
 def substeps_for(model: Model, design: Design | None = None, sample_time: float | None = None,
@@ -395,7 +444,10 @@ def substeps_for(model: Model, design: Design | None = None, sample_time: float 
     satisfies ``|lambda_max| h <= bound``, where ``lambda_max`` is the eigenvalue of largest
     modulus of :func:`continuous_eigenvalues` (plant, speed and current PI loops and filter,
     linearised at the holding point with and without the drive limits active); then raised
-    to a multiple of the discrete drive-loop updates per sample, if any.
+    to a multiple of the discrete drive-loop updates per sample, if any, and, with a
+    computation delay (``design.computation_delay`` [s] > 0), to the smallest count (up to
+    :data:`MAX_SUBSTEPS`) on whose grid the delay lies (:func:`delay_substeps`: the graph feeds
+    the previous command to the first ``tau n_sub / Ts`` substeps).
 
     Why ``bound = 1`` (:data:`RK4_STEP_BOUND`): RK4 is stable for ``|lambda h| <=``
     :data:`RK4_STABILITY_RADIUS` (2.6) in every left-half-plane direction, so the bound keeps
@@ -429,6 +481,9 @@ def substeps_for(model: Model, design: Design | None = None, sample_time: float 
     ParameterError
         If ``bound`` or ``sample_time`` is out of range, or the rule needs more than
         :data:`MAX_SUBSTEPS` substeps (the message gives |lambda_max| and the sample time).
+    DesignError
+        If no count up to :data:`MAX_SUBSTEPS` puts ``design.computation_delay`` on its grid
+        (the message names the nearest representable delays).
 
     Examples
     --------
@@ -450,16 +505,30 @@ def substeps_for(model: Model, design: Design | None = None, sample_time: float 
                              f"RK4); received {bound!r}")
     lam = float(np.abs(continuous_eigenvalues(model, design)).max())
     n = max(1, math.ceil(lam * Ts / bound * (1 - 1e-12)))
+    step = 1  # the counts that keep the drive-loop multiples
     for loop in (design.speed_loop, design.current_loop):
         # A discrete drive loop updates M = Ts / ts times per sample, on substep boundaries.
         m_ = round(Ts / loop.sample_time) if loop.sample_time > 0 else 0
         if m_ and n % m_:
             n = m_ * math.ceil(n / m_)
+        step = math.lcm(step, m_) if m_ else step
     if n > MAX_SUBSTEPS:
         raise ParameterError(
             f"the continuous part of {model.name!r} has a mode at |lambda| = {lam:.4g} rad/s: "
             f"|lambda| h <= {bound:g} needs {n} RK4 substeps per {Ts:g} s sample, above "
             f"MAX_SUBSTEPS = {MAX_SUBSTEPS}; shorten the sample time or slow the drive loops")
+    if design.computation_delay:
+        # the delay on the substep grid: the smallest count >= the rule that represents it
+        rule = n
+        while n <= MAX_SUBSTEPS and delay_substeps(n, design, Ts) is None:
+            n += step
+        if n > MAX_SUBSTEPS:
+            raise DesignError(
+                f"design.computation_delay = {design.computation_delay:g} s is not a whole "
+                f"number of RK4 substeps for any count from {rule} (the accuracy rule) to "
+                f"MAX_SUBSTEPS = {MAX_SUBSTEPS} at the sample time {Ts:g} s (the graph splits "
+                f"the held command on its substeps); nearest representable delays at "
+                f"{rule} substeps: {_nearest_delays(rule, design, Ts)}")
     return n
 
 
@@ -681,6 +750,9 @@ def _compute_plant_inputs(model: Model, controller: str, design: Design, F_L0: f
                                                structure["filtered"]),
                               lambda: _cascade_data(cmodel, design, controller,
                                                     filtered=structure["filtered"]))
+    late = delay_substeps(n_sub, design)
+    if late:  # in the structure only when nonzero: no delay builds (and keys) the graph of old
+        structure["delay_substeps"] = late
     graph.Structure(controller, **structure)  # validates
     xc0 = initial_state(model, controller, design, x0=x0, F_L0=F_L0, cm=cm,
                         plant_state=plant_state, observer_input=observer_input)
@@ -779,13 +851,20 @@ def _rollout(prep: Prepared, backend: str):
         sample, rhs = graph.build_parts(prep.controller, sample_time=prep.sample_time,
                                         **{k: v for k, v in prep.structure.items()
                                            if k not in ("n_sub", "speed_updates",
-                                                        "current_updates")})
+                                                        "current_updates", "delay_substeps")})
+        late = prep.structure.get("delay_substeps", 0)
+        # the computation delay on the graph's substep grid (prepare put it there)
+        delay = prep.sample_time * late / prep.structure["n_sub"]
         X = engine.reference_rollout(sample, rhs, prep.sample_time, prep.xc0, prep.ref,
-                                     prep.F_L, prep.noise, prep.p, prep.gains, prep.cm, prep.aux)
-        # Outputs at each sample from the state at its start (peaks/flags from one substep).
+                                     prep.F_L, prep.noise, prep.p, prep.gains, prep.cm, prep.aux,
+                                     delay=delay)
+        # Outputs at each sample from the state at its start (peaks/flags from one substep,
+        # of the previous command when delayed, as the graph's i_ref / voltage at t_k).
         starts = np.vstack([prep.xc0, X[:-1]])
-        step1 = graph.build_step(prep.controller, sample_time=prep.sample_time,
-                                 **{**prep.structure, "n_sub": 1})
+        one = {**prep.structure, "n_sub": 1}
+        if late:
+            one["delay_substeps"] = 1
+        step1 = graph.build_step(prep.controller, sample_time=prep.sample_time, **one)
         O = np.asarray(step1.map(len(X))(starts.T, prep.ref.T, prep.F_L[None], prep.noise[None],
                                          prep.p, prep.gains, prep.cm, prep.aux)[1]).T
         return X, O
