@@ -64,6 +64,7 @@ from ..controller.margins import (  # noqa: F401  (re-exported: the check's marg
     LoopMargins,
     _freq_response,
     _time_constant,
+    delayed_break,
     margins_from_loop,
 )
 from ..errors import DesignError, ParameterError
@@ -71,6 +72,7 @@ from ..sim import graph
 
 __all__ = [
     "DEFAULT_CONTROLLERS",
+    "DelayNotModelled",
     "LIMIT_FLAGS",
     "STEP_FRACTIONS",
     "closed_loop_checks",
@@ -95,6 +97,12 @@ __all__ = [
 DEFAULT_CONTROLLERS = ("pid", "smc", "dvsmc")
 #: Default steps of the verification runs, fractions of the stroke.
 STEP_FRACTIONS = (0.05, 0.15, 0.5)
+
+
+class DelayNotModelled(DesignError):
+    """The design's computation delay could not be put in the linearised loop (no RK4
+    substep of its plant side, :func:`_plant_substep`): its margins would be those of a loop
+    without the delay, so none are given."""
 
 
 @dataclass(frozen=True)
@@ -169,6 +177,39 @@ class LoopLinearisation:
     #: graph integrates a sample as ``n_sub`` of them); None where the graph has discrete drive
     #: loops or the substep does not reproduce the sample (:func:`_plant_substep`).
     plant_substep: tuple | None = None
+    #: The design's computation delay [samples] (``delay_substeps / n_sub`` of the graph). ``A``,
+    #: ``B``, ``C`` are the loop *without* it (the graph built with ``delay_substeps = 0``: the
+    #: controller is the same, only the plant-side delay is removed); :func:`loop_margins`
+    #: judges the loop with it (:func:`eha_design.controller.margins.delayed_break` on the
+    #: substep split).
+    base_delay_samples: float = 0.0
+
+    def delayed(self) -> tuple:
+        """``(Ad, Bd, Cd, split, plant)``: the loop with the computation delay in it, broken at
+        the command before the delay (:func:`eha_design.controller.margins.delayed_break`), the
+        substep split (:func:`substep_split`) and the plant-side indices; ``(A, B, C)`` itself
+        (and ``split`` None without a substep) when there is no delay.
+
+        Raises
+        ------
+        DelayNotModelled
+            With a delay and no substep to split it on.
+        """
+        A, B, C = self.A, self.B.ravel(), self.C.ravel()
+        if self.plant_substep is None:
+            if self.base_delay_samples:
+                raise DelayNotModelled(f"closed-loop check ({self.controller}): the design's "
+                                       f"computation delay of {self.base_delay_samples:.4g} "
+                                       "samples could not be modelled in the linear loop (no "
+                                       "RK4 substep of its plant side: run options, discrete "
+                                       "drive loops, or a substep that does not reproduce the "
+                                       "sample)")
+            return A, B, C, None, None
+        R, S, plant, n_sub = self.plant_substep
+        split = substep_split(R, S, n_sub)
+        if not self.base_delay_samples:
+            return A, B, C, split, plant
+        return (*delayed_break(A, B, C, self.base_delay_samples, split, plant), split, plant)
 
 
 # --------------------------------------------------------------------------- linearisation
@@ -182,6 +223,8 @@ def _inputs(step: ca.Function, prep, xc, du, position: float) -> dict:
             ins[name] = xc
         elif name == "du_star":
             ins[name] = du
+        elif name == "du_early":  # the delayed substeps' command: not perturbed
+            ins[name] = 0.0
         elif name == "ref":
             r = np.zeros(step.size1_in(name))
             r[0] = position  # holding: position reference, its derivatives 0
@@ -198,15 +241,22 @@ def _inputs(step: ca.Function, prep, xc, du, position: float) -> dict:
     return ins
 
 
-def loop_step(model, design, controller: str, position: float, **options):
-    """``(step, prep)``: the step function with the ``du_star`` input and its numeric inputs,
-    holding ``position`` [m] (options as :func:`eha_design.simulate.simulate`)."""
+def loop_step(model, design, controller: str, position: float, *, plant_delay: bool = True,
+              **options):
+    """``(step, prep)``: the step function with the ``du_star`` input (and ``du_early`` with a
+    computation delay) and its numeric inputs, holding ``position`` [m] (options as
+    :func:`eha_design.simulate.simulate`). ``plant_delay=False``: the graph without the
+    plant-side computation delay (``delay_substeps = 0``; the controller's gains and data are
+    the design's, which know the delay), the loop :func:`linearise_loop` linearises."""
     from ..sim.run import prepare
 
     prep = prepare(model, controller, position, duration=design.sample_time, design=design,
                    x0=position, **options)
+    structure = dict(prep.structure)
+    if not plant_delay:
+        structure.pop("delay_substeps", None)
     step = graph.build_step(controller, sample_time=prep.sample_time, loop_input=True,
-                            **prep.structure)
+                            **structure)
     return step, prep
 
 
@@ -215,11 +265,19 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
     """The sampled closed loop of ``controller`` linearised where it holds
     ``position_fraction`` of the stroke under the model's load (see the module docstring).
 
+    With a computation delay (``design.computation_delay`` > 0) ``A``, ``B``, ``C`` are those
+    of the graph without its plant-side delay and ``base_delay_samples`` the delay;
+    :meth:`LoopLinearisation.delayed` is the loop with it.
+
     Raises
     ------
     DesignError
         If no equilibrium is found (a residual of ``xc_next = xc`` above 1e-9 of the terms
         that compute it).
+    DelayNotModelled
+        If the design has a computation delay and the loop's plant side has no RK4 substep to
+        split it on (:func:`_plant_substep`: run options, or a substep that does not
+        reproduce the sample).
     """
     graph.check_controller(controller)
     if controller == "open-loop":
@@ -228,7 +286,7 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
         raise ParameterError(f"position_fraction must lie in (0, 1); received "
                              f"{position_fraction!r}")
     position = float(position_fraction) * model.cylinder.stroke
-    step, prep = loop_step(model, design, controller, position, **options)
+    step, prep = loop_step(model, design, controller, position, plant_delay=False, **options)
     n = step.size1_in("xc")
     xs, du = ca.SX.sym("xc", n), ca.SX.sym("du")
     res = step(**_inputs(step, prep, xs, du, position))
@@ -257,8 +315,11 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
     Ar, Br, Cr = A[np.ix_(ix, ix)], B[ix, :], C[:, ix]
     sub = _plant_substep(prep, x, position, ix, Ar, Br, Cr,
                          _applied_command(step, prep, x, position), options)
-    return LoopLinearisation(controller, prep.sample_time, position, x, resid, Ar, Br, Cr,
-                             kept, removed, labels, sub)
+    base = prep.structure.get("delay_substeps", 0) / prep.structure["n_sub"]
+    lin = LoopLinearisation(controller, prep.sample_time, position, x, resid, Ar, Br, Cr,
+                            kept, removed, labels, sub, base)
+    lin.delayed()  # DelayNotModelled here, not later at the margins
+    return lin
 
 
 def _applied_command(step, prep, x, position) -> float:
@@ -279,6 +340,7 @@ def _plant_substep(prep, x, position, ix, A, B, C, u_eq, options):
     coordinates) (None otherwise: the check falls back to the
     continuous delay margin, and says so)."""
     st = dict(prep.structure)
+    st.pop("delay_substeps", None)  # the plant side of the undelayed loop
     n_sub = int(st.get("n_sub", 10))
     if options or st.get("speed_updates") or st.get("current_updates"):
         return None
@@ -394,17 +456,23 @@ def loop_margins(lin: LoopLinearisation, n_freq: int = 4000) -> LoopMargins:
     (:func:`eha_design.controller.margins.margins_from_loop`); each crossing (``|L| = 1``,
     ``Im L = 0``) and the highest local maxima of ``|S_i|`` are refined by bisection /
     golden-section search on the exact response to 1e-10 relative in frequency.
+
+    With a computation delay (``lin.base_delay_samples`` > 0) every number is that of the loop
+    with the delay in it (:meth:`LoopLinearisation.delayed`: spectral radius, Ms, gain and
+    phase margins, the radius with one more sample), and the delay margin is the extra delay
+    beyond it; the controller-internal pole is the undelayed loop's (the same block: the
+    delay is on the plant side).
     """
-    A, B, C, Ts = lin.A, lin.B.ravel(), lin.C.ravel(), lin.sample_time
-    split = plant = None
-    if lin.plant_substep is not None:
-        # the delay margin of the graph's own loop with a fractional extra delay, resolved to
-        # its substeps (controller.margins.exact_delay_margin), not the continuous number
-        R, S, plant, n_sub = lin.plant_substep
-        split = substep_split(R, S, n_sub)
+    Ts = lin.sample_time
+    # the delay margin of the graph's own loop with a fractional extra delay, resolved to
+    # its substeps (controller.margins.exact_delay_margin), not the continuous number
+    A, B, C, split, plant = lin.delayed()
+    base = lin.base_delay_samples
     return margins_from_loop(A, B, C, Ts, n_freq=n_freq, controller_block=_controller_block(lin),
                              delay_split=split, plant_index=plant,
-                             delay_step=None if split is None else 1.0 / lin.plant_substep[3])
+                             delay_step=None if split is None else 1.0 / lin.plant_substep[3],
+                             delay_base=base,
+                             undelayed=(lin.A, lin.B.ravel(), lin.C.ravel()) if base else None)
 
 
 def _controller_block(lin: LoopLinearisation) -> list[int]:
@@ -582,7 +650,10 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
                    stroke_tolerance: float | None = None) -> list[PerturbedRun]:
     """The verification steps of :func:`verification_runs` with the loop perturbed at the plant
     input (``du_star``): the held motor-speed reference multiplied by ``gain``, or the previous
-    sample's command applied (one more sample of delay), limits active, from rest at 0.
+    sample's command applied (one more sample of delay), limits active, from rest at 0. With a
+    computation delay (the graph's ``du_early``) one more sample feeds the delayed substeps
+    the command before the previous one and the rest the previous one, and a gain scales
+    both.
 
     Each run lasts twice :func:`run_horizon`'s nominal settle time; it passes if it stays
     finite, within the stroke (``stroke_tolerance`` [m], default
@@ -609,17 +680,28 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
         xs, up = ca.SX.sym("xc", step.size1_in("xc")), ca.SX.sym("u_prev")
         ins = {"xc": xs, "ref": ca.SX.sym("ref", 4), "F_L": ca.SX.sym("F_L"), "noise": 0,
                "p": prep.p, "gains": prep.gains, "cm": prep.cm, "aux": prep.aux}
-        extra = [n for n in step.name_in() if n not in ins and n != "du_star"]
+        extra = [n for n in step.name_in() if n not in ins and n not in ("du_star", "du_early")]
         if extra:
             raise DesignError(f"closed-loop check: the step function has inputs {extra} that "
                               f"the robustness runs do not provide")
-        u_c = step(**ins, du_star=0)["out"][graph.OUT["u_star"]]
-        x0 = np.r_[prep.xc0, prep.xc0[graph.IDX["previous_u_star"]]]
+        late = "du_early" in step.name_in()  # a computation delay in the graph
+        zero = {"du_early": 0} if late else {}
+        u_c = step(**ins, du_star=0, **zero)["out"][graph.OUT["u_star"]]
+        u_1 = prep.xc0[graph.IDX["previous_u_star"]]
+        # the memories of past commands: u_{k-1} (and u_{k-2} with a computation delay)
+        up2 = ca.SX.sym("u_prev2")
+        x0 = np.r_[prep.xc0, u_1, u_1] if late else np.r_[prep.xc0, u_1]
+        u_held = xs[graph.IDX["previous_u_star"]]  # what the delayed substeps hold: u_{k-1}
         for label, gain, delay in cases:
             u_p = up if delay else gain * u_c
-            nxt = step(**ins, du_star=u_p - u_c)["xc_next"]
-            f = ca.Function("perturbed", [ca.vertcat(xs, up), ins["ref"], ins["F_L"]],
-                            [ca.vertcat(nxt, u_c)])
+            du = {"du_star": u_p - u_c}
+            if late:
+                # the delayed substeps: u_{k-2} with one more sample, else the gain on u_{k-1}
+                du["du_early"] = (up2 if delay else gain * u_held) - u_held
+            nxt = step(**ins, **du)["xc_next"]
+            mem, mem_next = (ca.vertcat(up, up2), ca.vertcat(u_c, up)) if late else (up, u_c)
+            f = ca.Function("perturbed", [ca.vertcat(xs, mem), ins["ref"], ins["F_L"]],
+                            [ca.vertcat(nxt, mem_next)])
             X = np.asarray(f.mapaccum(K)(x0, prep.ref[:K].T, prep.F_L[None, :K]))
             x = np.r_[prep.xc0[0], X[0]]
             finite = bool(np.isfinite(X).all())
@@ -664,6 +746,11 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
         try:
             lin = linearise_loop(model, design, c, position_fraction=position_fraction,
                                  **options)
+        except DelayNotModelled as exc:
+            out.append(CheckResult(f"{tag}: computation delay modelled in the linear loop",
+                                   math.nan, False, str(exc)))
+            d["error"] = str(exc)
+            lin = None
         except DesignError as exc:
             out.append(CheckResult(f"{tag}: equilibrium found", math.nan, False, str(exc)))
             d["error"] = str(exc)
@@ -675,25 +762,33 @@ def closed_loop_checks(model, design, controllers=DEFAULT_CONTROLLERS, *,
             d["linear"]["position_m"] = lin.position
             d["linear"]["removed_states"] = [r[1] for r in lin.removed]
             Ts = lin.sample_time
+            base = lin.base_delay_samples
+            d["linear"]["computation_delay_samples"] = base
             where = f"holding {lin.position:.4g} m under {model.load.force:g} N"
+            # with a computation delay every linear number is the delayed loop's
+            delayed = (f" with the design's computation delay of {base:.4g} samples"
+                       if base else "")
             out.append(CheckResult(f"{tag}: spectral radius < 1", mg.spectral_radius,
-                                   mg.stable, f"max |eig| of the sampled loop ({len(lin.kept)} "
-                                   f"states) {where}; limit 1"))
+                                   mg.stable, f"max |eig| of the sampled loop{delayed} "
+                                   f"({mg.eigenvalues.size} states) {where}; limit 1"))
             out.append(CheckResult(f"{tag}: input sensitivity peak Ms <= {limits.ms_max:g}",
                                    mg.ms, mg.stable and mg.ms <= limits.ms_max,
                                    f"Ms = {mg.ms:.4g} at {mg.ms_frequency:.4g} rad/s, loop "
-                                   f"broken at the plant input; limit {limits.ms_max:g}"))
+                                   f"broken at the plant input{delayed}; limit "
+                                   f"{limits.ms_max:g}"))
             dm_lim = limits.delay_margin_samples * Ts
             out.append(CheckResult(
                 f"{tag}: delay margin >= {limits.delay_margin_samples:g} sample(s)",
                 mg.delay_margin_s, mg.stable and mg.delay_margin_s >= dm_lim,
                 f"delay margin {mg.delay_margin_s:.4g} s = {mg.delay_margin_samples:.4g} "
                 + (f"samples (the exact loop with the delay split on the RK4 substeps; "
-                   f"continuous number {mg.continuous_delay_margin_s / Ts:.4g}); "
+                   f"continuous number {mg.continuous_delay_margin_s / Ts:.4g})"
                    if lin.plant_substep is not None else
                    "samples (the continuous number PM / omega_c: this graph's substeps do not "
-                   "reproduce its sample, no exact split); ")
-                + f"limit {dm_lim:.4g} s"))
+                   "reproduce its sample, no exact split)")
+                + (f" beyond the design's computation delay of {base:.4g} samples"
+                   if base else "")
+                + f"; limit {dm_lim:.4g} s"))
             # the delay margin is the exact loop's with the delay split on the substeps (the
             # continuous number at a gain crossover promised samples the loop did not
             # tolerate); a whole sample more is also tested directly.
