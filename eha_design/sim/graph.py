@@ -375,12 +375,14 @@ class _Parts:
             drift = drift - cm[3] * z3 - cm[2] * x[1] - cm[1] * x[0]
         return ca.vertcat(x[0], x[1], z3, drift)
 
-    def sample(self, xc, ref, noise, g, cm, aux, Ts, p=None, fl=None, du_plant=0):
+    def sample(self, xc, ref, noise, g, cm, aux, Ts, p=None, fl=None, du_plant=0,
+               drive_command=None):
         """Controller update at t_k: (u_hold, y_k, u_obs, new discrete states, outputs).
 
         ``du_plant``: what is added to u* on the plant side (``build_step(loop_input=True)``); the
-        PID's drive anti-windup reads the drive's state for the command the drive receives
-        (with a computation delay: for the new command, the one the integral acts through).
+        PID's drive anti-windup reads the drive's state for the command the drive holds at
+        ``t_k``: ``u* + du_plant``, or ``drive_command`` [rad/s] if given (with a computation
+        delay, the previous command, which the drive holds until the new one arrives).
         """
         s = self.s
         x = xc[0:5]
@@ -429,7 +431,8 @@ class _Parts:
             # the bus), and the error would drive it further into that limit.
             e = ref[0] - y
             # the drive's current reference (its saturation status) for the command it gets
-            v_s = kg["speed_kp"] * (u + du_plant - x[3]) + xc[IDX["speed_integral"]]
+            u_drive = u + du_plant if drive_command is None else drive_command
+            v_s = kg["speed_kp"] * (u_drive - x[3]) + xc[IDX["speed_integral"]]
             v_c = (kg["current_kp"] * (_clip(v_s, aux[AUX["current_limit"]]) - x[4])
                    + xc[IDX["current_integral"]])
             drive = ca.logic_or(
@@ -540,15 +543,17 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
     Ts = float(sample_time)
     h = Ts / n_sub
     du = ca.SX.sym("du_star")
-    u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl,
-                                                du if loop_input else 0)
-    held = ca.vertcat(u_hold + du if loop_input else u_hold, y, u_obs, fl, noise)
     du_early = ca.SX.sym("du_early")
+    u_early = None
     if n_late:
         # the computation delay: the drive still holds the previous sample's command
         u_prev = xc[IDX["previous_u_star"]]
-        held_early = ca.vertcat(u_prev + du_early if loop_input else u_prev, y, u_obs, fl,
-                                noise)
+        u_early = u_prev + du_early if loop_input else u_prev
+    u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl,
+                                                du if loop_input else 0, u_early)
+    held = ca.vertcat(u_hold + du if loop_input else u_hold, y, u_obs, fl, noise)
+    if n_late:
+        held_early = ca.vertcat(u_early, y, u_obs, fl, noise)
     c = xc[:N_PLANT_LOOP]
     v_peak = ca.SX(0)
     i_peak = ca.SX(0)
@@ -670,8 +675,13 @@ def eso_zoh_function(controller: str, variant: str = "model",
 def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sat",
                 variant: str = "model", filtered: bool = True, observer_input: str = "omega",
                 friction: bool = False, estimates: str = "eso", sample_time: float = 0.005,
-                horizon: int = HORIZON) -> tuple[ca.Function, ca.Function]:
+                horizon: int = HORIZON, delayed: bool = False) -> tuple[ca.Function, ca.Function]:
     """The two halves of :func:`build_step`, for the reference integrator.
+
+    ``delayed``: a computation delay (the integrator feeds the previous command over its
+    first part of the sample, :func:`eha_design.sim.engine.reference_rollout`); the PID's drive
+    anti-windup then reads the drive for the previous command, as :func:`build_step` with
+    ``delay_substeps > 0``.
 
     Returns
     -------
@@ -686,8 +696,9 @@ def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sa
                   estimates, horizon=horizon)
     parts = _Parts(s)
     xc, ref, fl, noise, p, g, cm, aux = _symbols(s)
-    u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, float(sample_time),
-                                                p, fl)
+    u_hold, y, u_obs, disc, outs = parts.sample(
+        xc, ref, noise, g, cm, aux, float(sample_time), p, fl, 0,
+        xc[IDX["previous_u_star"]] if delayed else None)
     sample = ca.Function(
         "eha_sample", [xc, ref, fl, noise, p, g, cm, aux],
         [ca.vertcat(u_hold, y, u_obs),

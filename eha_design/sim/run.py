@@ -851,7 +851,8 @@ def _rollout(prep: Prepared, backend: str):
         sample, rhs = graph.build_parts(prep.controller, sample_time=prep.sample_time,
                                         **{k: v for k, v in prep.structure.items()
                                            if k not in ("n_sub", "speed_updates",
-                                                        "current_updates", "delay_substeps")})
+                                                        "current_updates", "delay_substeps")},
+                                        delayed=bool(prep.structure.get("delay_substeps", 0)))
         late = prep.structure.get("delay_substeps", 0)
         # the computation delay on the graph's substep grid (prepare put it there)
         delay = prep.sample_time * late / prep.structure["n_sub"]

@@ -621,6 +621,8 @@ class PerturbedRun:
     tail_ptp_m: float = math.nan
     #: the settling band [fraction of the step]
     band: float = 0.01
+    #: the piston position at t_0 .. t_K [m] (not serialised)
+    positions: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def still(self) -> bool:
@@ -649,11 +651,11 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
                    limits: LoopLimits | None = None, cases=ROBUSTNESS_CASES,
                    stroke_tolerance: float | None = None) -> list[PerturbedRun]:
     """The verification steps of :func:`verification_runs` with the loop perturbed at the plant
-    input (``du_star``): the held motor-speed reference multiplied by ``gain``, or the previous
-    sample's command applied (one more sample of delay), limits active, from rest at 0. With a
-    computation delay (the graph's ``du_early``) one more sample feeds the delayed substeps
-    the command before the previous one and the rest the previous one, and a gain scales
-    both.
+    input (``du_star``): the held motor-speed reference multiplied by ``gain`` and ``delay``
+    whole samples of delay (the plant receives the command of ``delay`` samples before),
+    limits active, from rest at 0. With a computation delay (the graph's ``du_early``) the
+    delayed substeps receive the command one sample before the rest's (one more sample: the
+    command before the previous one, then the previous one), with the same gain.
 
     Each run lasts twice :func:`run_horizon`'s nominal settle time; it passes if it stays
     finite, within the stroke (``stroke_tolerance`` [m], default
@@ -677,7 +679,7 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
         prep = prepare(model, controller, target, duration=T, design=design)
         K = prep.ref.shape[0] - 1
         t = np.arange(K + 1) * prep.sample_time
-        xs, up = ca.SX.sym("xc", step.size1_in("xc")), ca.SX.sym("u_prev")
+        xs = ca.SX.sym("xc", step.size1_in("xc"))
         ins = {"xc": xs, "ref": ca.SX.sym("ref", 4), "F_L": ca.SX.sym("F_L"), "noise": 0,
                "p": prep.p, "gains": prep.gains, "cm": prep.cm, "aux": prep.aux}
         extra = [n for n in step.name_in() if n not in ins and n not in ("du_star", "du_early")]
@@ -687,19 +689,27 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
         late = "du_early" in step.name_in()  # a computation delay in the graph
         zero = {"du_early": 0} if late else {}
         u_c = step(**ins, du_star=0, **zero)["out"][graph.OUT["u_star"]]
-        u_1 = prep.xc0[graph.IDX["previous_u_star"]]
-        # the memories of past commands: u_{k-1} (and u_{k-2} with a computation delay)
-        up2 = ca.SX.sym("u_prev2")
-        x0 = np.r_[prep.xc0, u_1, u_1] if late else np.r_[prep.xc0, u_1]
-        u_held = xs[graph.IDX["previous_u_star"]]  # what the delayed substeps hold: u_{k-1}
+        # the memories of past commands u_{k-1} .. u_{k-M}, appended to the state
+        M = max(1, max((int(c[2]) for c in cases), default=0) + late)
+        up = [ca.SX.sym("u_prev" if j == 1 else f"u_prev{j}") for j in range(1, M + 1)]
+        x0 = np.r_[prep.xc0, [prep.xc0[graph.IDX["previous_u_star"]]] * M]
+        mem, mem_next = ca.vertcat(*up), ca.vertcat(u_c, *up[:-1])
+
+        def sent(j, gain, u_c=u_c, up=up):  # what the plant receives: gain x u_{k-j}
+            u = u_c if j == 0 else up[j - 1]
+            return u if gain == 1 else gain * u
+
         for label, gain, delay in cases:
-            u_p = up if delay else gain * u_c
-            du = {"du_star": u_p - u_c}
+            if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
+                raise ParameterError(f"perturbed_runs: a case's delay is a whole number of "
+                                     f"samples >= 0; received {delay!r} in {label!r}")
+            du = {"du_star": sent(delay, gain) - u_c}
             if late:
-                # the delayed substeps: u_{k-2} with one more sample, else the gain on u_{k-1}
-                du["du_early"] = (up2 if delay else gain * u_held) - u_held
+                # the delayed substeps hold u_{k-1} (xc's previous_u_star): feed them the
+                # command one sample before the rest's, with the same gain
+                held = xs[graph.IDX["previous_u_star"]]
+                du["du_early"] = sent(delay + 1, gain) - held
             nxt = step(**ins, **du)["xc_next"]
-            mem, mem_next = (ca.vertcat(up, up2), ca.vertcat(u_c, up)) if late else (up, u_c)
             f = ca.Function("perturbed", [ca.vertcat(xs, mem), ins["ref"], ins["F_L"]],
                             [ca.vertcat(nxt, mem_next)])
             X = np.asarray(f.mapaccum(K)(x0, prep.ref[:K].T, prep.F_L[None, :K]))
@@ -712,7 +722,8 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
             end = x[int(0.9 * x.size):]
             tail = float(np.ptp(end) - abs(end[-1] - end[0])) if finite else math.inf
             out.append(PerturbedRun(label, float(fr), target, float(t[-1]), settle_by,
-                                    float(ts), finite, inside, tail, band=lim.settle_band))
+                                    float(ts), finite, inside, tail, band=lim.settle_band,
+                                    positions=x))
     return out
 
 
