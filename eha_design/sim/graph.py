@@ -7,6 +7,8 @@
    noise) and, for SMC/DV-SMC, on the ESO's estimates;
 2. its output, the motor-speed reference ``u*`` [rad/s], is limited to ``±speed_limit`` and
    to a rate ``±speed_rate_limit * Ts`` per sample, and held (zero-order hold) over the sample;
+   with a computation delay (``Structure.delay_substeps``) the drive keeps the previous
+   sample's command over the first substeps and receives the new one after them;
 3. ``n_sub`` fixed RK4 substeps integrate the continuous part over ``Ts``: the 5-state plant
    (:func:`eha_design.plant.plant_function`), the continuous speed and current PI loops (with
    ``±current_limit`` on the current reference, ``±bus_voltage`` on the voltage and

@@ -28,6 +28,10 @@ holds for any controller the graph builds.
    as ``continuous_delay_margin_s``), and the slowest pole of the controller's own dynamics
    with the loop broken and the plant held (for an observer-based law: the observer's error
    poles; the ESO update is ``zh+ = Phi zh + Gamma [y, u]``, so that block is ``Phi``).
+   With a computation delay (``design.computation_delay``) the graph is linearised without
+   its plant-side delay and the loop with the delay is built on the substep split
+   (:func:`eha_design.controller.margins.delayed_break`): every number is that loop's, the
+   delay margin the extra delay beyond the design's.
 3. :func:`verification_runs`: nonlinear runs of stroke-relative steps (default 5/15/50 % of the
    stroke from rest at 0) with every limit active, over a horizon from the model's command
    speed and rated bandwidth (:func:`run_horizon`): each must not diverge, stay within the stroke,
