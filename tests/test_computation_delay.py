@@ -17,7 +17,7 @@ import pytest
 
 from eha_design.controller.margins import margins_from_loop, split_zoh
 from eha_design.design import design_for
-from eha_design.errors import DesignError
+from eha_design.errors import DesignError, ParameterError
 from eha_design.params import load_model
 from eha_design.sim import graph, run
 from eha_design.verify import closed_loop as cl
@@ -339,3 +339,10 @@ def test_perturbed_runs_without_a_delay_are_unchanged(wang, design):
         u_prev = u
         pos.append(x[0])
     assert np.max(np.abs(np.array(pos) - run_.positions)) < 1e-12
+
+
+@pytest.mark.parametrize("delay", [0.5, -1, True])
+def test_a_perturbed_case_needs_whole_samples_of_delay(wang, design, delay):
+    with pytest.raises(ParameterError, match="whole number of samples"):
+        cl.perturbed_runs(wang, design, "pid", fractions=(0.05,),
+                          cases=(("bad", 1.0, delay),))

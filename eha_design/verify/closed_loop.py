@@ -693,6 +693,10 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
         late = "du_early" in step.name_in()  # a computation delay in the graph
         zero = {"du_early": 0} if late else {}
         u_c = step(**ins, du_star=0, **zero)["out"][graph.OUT["u_star"]]
+        for label, _, delay in cases:
+            if isinstance(delay, bool) or not isinstance(delay, int | np.integer) or delay < 0:
+                raise ParameterError(f"perturbed_runs: a case's delay is a whole number of "
+                                     f"samples >= 0; received {delay!r} in {label!r}")
         # the memories of past commands u_{k-1} .. u_{k-M}, appended to the state
         M = max(1, max((int(c[2]) for c in cases), default=0) + late)
         up = [ca.SX.sym("u_prev" if j == 1 else f"u_prev{j}") for j in range(1, M + 1)]
@@ -704,15 +708,12 @@ def perturbed_runs(model, design, controller: str, *, fractions=STEP_FRACTIONS,
             return u if gain == 1 else gain * u
 
         for label, gain, delay in cases:
-            if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
-                raise ParameterError(f"perturbed_runs: a case's delay is a whole number of "
-                                     f"samples >= 0; received {delay!r} in {label!r}")
-            du = {"du_star": sent(delay, gain) - u_c}
+            du = {"du_star": sent(int(delay), gain) - u_c}
             if late:
                 # the delayed substeps hold u_{k-1} (xc's previous_u_star): feed them the
                 # command one sample before the rest's, with the same gain
                 held = xs[graph.IDX["previous_u_star"]]
-                du["du_early"] = sent(delay + 1, gain) - held
+                du["du_early"] = sent(int(delay) + 1, gain) - held
             nxt = step(**ins, **du)["xc_next"]
             f = ca.Function("perturbed", [ca.vertcat(xs, mem), ins["ref"], ins["F_L"]],
                             [ca.vertcat(nxt, mem_next)])
