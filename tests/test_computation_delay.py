@@ -346,3 +346,17 @@ def test_a_perturbed_case_needs_whole_samples_of_delay(wang, design, delay):
     with pytest.raises(ParameterError, match="whole number of samples"):
         cl.perturbed_runs(wang, design, "pid", fractions=(0.05,),
                           cases=(("bad", 1.0, delay),))
+
+
+def test_a_batch_runs_the_delayed_graph(wang, design):
+    """The batch rollout (CasADi's VM, :class:`eha_design.sim.backend.VmRollout`, rebuilt from
+    the structure) gets the delay: run 0 of a gain batch is the single run (same graph, same
+    VM arithmetic: 1e-15 m)."""
+    dd = design.replace(computation_delay=0.5 * design.sample_time)
+    single = run.simulate(wang, "pid", 0.01, duration=0.1, design=dd, backend="casadi")
+    g = run.gain_vector(dd, "pid")
+    batch = run.simulate_batch(wang, "pid", 0.01, duration=0.1, design=dd, backend="casadi",
+                               gains=np.stack([g, g]))
+    assert np.max(np.abs(batch[0].x - single.x)) <= 1e-15
+    none = run.simulate(wang, "pid", 0.01, duration=0.1, design=design, backend="casadi")
+    assert np.max(np.abs(none.x - single.x)) > 20e-6
