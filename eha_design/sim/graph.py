@@ -7,6 +7,8 @@
    noise) and, for SMC/DV-SMC, on the ESO's estimates;
 2. its output, the motor-speed reference ``u*`` [rad/s], is limited to ``±speed_limit`` and
    to a rate ``±speed_rate_limit * Ts`` per sample, and held (zero-order hold) over the sample;
+   with a computation delay (``Structure.delay_substeps``) the drive keeps the previous
+   sample's command over the first substeps and receives the new one after them;
 3. ``n_sub`` fixed RK4 substeps integrate the continuous part over ``Ts``: the 5-state plant
    (:func:`eha_design.plant.plant_function`), the continuous speed and current PI loops (with
    ``±current_limit`` on the current reference, ``±bus_voltage`` on the voltage and
@@ -185,6 +187,12 @@ class Structure:
     current_updates: int = 0
     #: Prediction horizon of the cascade law [samples].
     horizon: int = HORIZON
+    #: Computation delay in RK4 substeps (0 <= delay_substeps <= n_sub): the first
+    #: ``delay_substeps`` substeps of each sample integrate the previous sample's command
+    #: (``xc["previous_u_star"]``), the rest the new one: the exact zero-order-hold split of a
+    #: delay of ``delay_substeps / n_sub`` samples (Astrom & Wittenmark, Computer-Controlled
+    #: Systems, sec. 2.3; ``Design.computation_delay``).
+    delay_substeps: int = 0
 
     def __post_init__(self) -> None:
         check_controller(self.controller)
@@ -207,6 +215,14 @@ class Structure:
             if m and self.n_sub % m:
                 raise DesignError(f"n_sub ({self.n_sub}) must be a multiple of {name} ({m}): "
                                   f"the discrete drive loop updates on substep boundaries")
+        d = self.delay_substeps
+        if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= self.n_sub:
+            raise DesignError(f"delay_substeps must be an integer in [0, n_sub = {self.n_sub}] "
+                              f"(the computation delay in RK4 substeps); received {d!r}")
+        if d and (self.speed_updates or self.current_updates):
+            raise DesignError("a computation delay (delay_substeps > 0) is modelled with "
+                              "continuous drive loops only; speed_updates and current_updates "
+                              "must be 0 (design.speed_loop/current_loop.sample_time = 0)")
         if self.law == "cascade" and (self.speed_updates or self.current_updates):
             raise DesignError("law='cascade' models continuous drive loops; speed_updates and "
                               "current_updates must be 0")
@@ -361,11 +377,14 @@ class _Parts:
             drift = drift - cm[3] * z3 - cm[2] * x[1] - cm[1] * x[0]
         return ca.vertcat(x[0], x[1], z3, drift)
 
-    def sample(self, xc, ref, noise, g, cm, aux, Ts, p=None, fl=None, du_plant=0):
+    def sample(self, xc, ref, noise, g, cm, aux, Ts, p=None, fl=None, du_plant=0,
+               drive_command=None):
         """Controller update at t_k: (u_hold, y_k, u_obs, new discrete states, outputs).
 
         ``du_plant``: what is added to u* on the plant side (``build_step(loop_input=True)``); the
-        PID's drive anti-windup reads the drive's state for the command the drive receives.
+        PID's drive anti-windup reads the drive's state for the command the drive holds at
+        ``t_k``: ``u* + du_plant``, or ``drive_command`` [rad/s] if given (with a computation
+        delay, the previous command, which the drive holds until the new one arrives).
         """
         s = self.s
         x = xc[0:5]
@@ -414,7 +433,8 @@ class _Parts:
             # the bus), and the error would drive it further into that limit.
             e = ref[0] - y
             # the drive's current reference (its saturation status) for the command it gets
-            v_s = kg["speed_kp"] * (u + du_plant - x[3]) + xc[IDX["speed_integral"]]
+            u_drive = u + du_plant if drive_command is None else drive_command
+            v_s = kg["speed_kp"] * (u_drive - x[3]) + xc[IDX["speed_integral"]]
             v_c = (kg["current_kp"] * (_clip(v_s, aux[AUX["current_limit"]]) - x[4])
                    + xc[IDX["current_integral"]])
             drive = ca.logic_or(
@@ -448,7 +468,7 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
                observer_input: str = "omega", friction: bool = False, estimates: str = "eso",
                sample_time: float = 0.005, eso_input: bool = False, speed_updates: int = 0,
                current_updates: int = 0, loop_input: bool = False,
-               horizon: int = HORIZON) -> ca.Function:
+               horizon: int = HORIZON, delay_substeps: int = 0) -> ca.Function:
     """The closed loop over one controller sample, as an SX ``casadi.Function``.
 
     Parameters
@@ -485,6 +505,13 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
         sample (period Ts / M) on substep boundaries, its output held in between.
     horizon : int
         Prediction horizon of the cascade law [samples].
+    delay_substeps : int
+        Computation delay in RK4 substeps (``0 <= delay_substeps <= n_sub``, a delay of
+        ``delay_substeps / n_sub`` samples): the first ``delay_substeps`` substeps integrate
+        the previous sample's command ``xc["previous_u_star"]`` (what the drive received last
+        sample), the rest the new one. The outputs ``i_ref`` and ``voltage`` (at ``t_k``, the
+        first substep) are then those of the previous command. Needs continuous drive loops.
+        0 (default): the graph of no delay.
     eso_input : bool
         False (default): the ESO's exact ZOH matrices are computed inside the step from the
         gains. True: they are an extra last input ``eso_zoh[24]``
@@ -493,7 +520,9 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
         True: an extra last input ``du_star`` [rad/s] is added to the held motor-speed
         reference after the limits, on the plant side only (the controller's own memory and
         outputs keep its u*): the loop broken at the plant input, for margins
-        (:mod:`eha_design.verify.closed_loop`). False (default): no such input.
+        (:mod:`eha_design.verify.closed_loop`). With ``delay_substeps > 0`` a second extra
+        input ``du_early`` [rad/s] is added, likewise on the plant side, to the previous
+        command the first ``delay_substeps`` substeps hold. False (default): no such input.
 
     Returns
     -------
@@ -505,8 +534,9 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
         s = controller
     else:
         s = Structure(controller, law, reaching, variant, n_sub, filtered, observer_input,
-                      friction, estimates, speed_updates, current_updates, horizon)
-    controller, n_sub = s.controller, s.n_sub
+                      friction, estimates, speed_updates, current_updates, horizon,
+                      delay_substeps)
+    controller, n_sub, n_late = s.controller, s.n_sub, s.delay_substeps
     if not (math.isfinite(sample_time) and sample_time > 0):
         raise DesignError(f"sample_time must be > 0 s; received {sample_time!r}")
     parts = _Parts(s)
@@ -515,9 +545,17 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
     Ts = float(sample_time)
     h = Ts / n_sub
     du = ca.SX.sym("du_star")
+    du_early = ca.SX.sym("du_early")
+    u_early = None
+    if n_late:
+        # the computation delay: the drive still holds the previous sample's command
+        u_prev = xc[IDX["previous_u_star"]]
+        u_early = u_prev + du_early if loop_input else u_prev
     u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, Ts, p, fl,
-                                                du if loop_input else 0)
+                                                du if loop_input else 0, u_early)
     held = ca.vertcat(u_hold + du if loop_input else u_hold, y, u_obs, fl, noise)
+    if n_late:
+        held_early = ca.vertcat(u_early, y, u_obs, fl, noise)
     c = xc[:N_PLANT_LOOP]
     v_peak = ca.SX(0)
     i_peak = ca.SX(0)
@@ -525,6 +563,7 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
     ms, mc = s.speed_updates, s.current_updates
     i_hold = U_hold = None
     for j in range(n_sub):
+        hj = held_early if j < n_late else held
         if controller != "open-loop" and (ms and j % (n_sub // ms) == 0
                                           or mc and j % (n_sub // mc) == 0):
             # Discrete drive loops: sample, update the held output and the integral term
@@ -541,14 +580,14 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
                 U_hold = _clip(a["v_c"], aux[AUX["bus_voltage"]])
                 c = ca.vertcat(c[:6], c[6] + Ts / mc * _aw(kg["current_ki"], kg["current_kp"],
                                a["e_i"], U_hold, a["v_c"]), c[7:])
-        k1, a = parts.rhs(c, held, p, g, cm, aux, False, i_hold, U_hold)
+        k1, a = parts.rhs(c, hj, p, g, cm, aux, False, i_hold, U_hold)
         if a0 is None:
             a0 = a
         v_peak = ca.fmax(v_peak, ca.fabs(a["v_c"]))
         i_peak = ca.fmax(i_peak, ca.fabs(a["v_s"]))
-        k2, _ = parts.rhs(c + h / 2 * k1, held, p, g, cm, aux, False, i_hold, U_hold)
-        k3, _ = parts.rhs(c + h / 2 * k2, held, p, g, cm, aux, False, i_hold, U_hold)
-        k4, _ = parts.rhs(c + h * k3, held, p, g, cm, aux, False, i_hold, U_hold)
+        k2, _ = parts.rhs(c + h / 2 * k1, hj, p, g, cm, aux, False, i_hold, U_hold)
+        k3, _ = parts.rhs(c + h / 2 * k2, hj, p, g, cm, aux, False, i_hold, U_hold)
+        k4, _ = parts.rhs(c + h * k3, hj, p, g, cm, aux, False, i_hold, U_hold)
         c = c + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     zh = xc[N_PLANT_LOOP:N_CONT]
     if s.uses_observer:
@@ -592,8 +631,11 @@ def build_step(controller: str | Structure, *, law: str = "continuous", reaching
     if loop_input:
         ins.append(du)
         names.append("du_star")
+        if n_late:
+            ins.append(du_early)
+            names.append("du_early")
     suffix = (("_cascade" if s.cascade else "") + ("_fast" if eso_input else "")
-              + ("_loop" if loop_input else ""))
+              + ("_loop" if loop_input else "") + (f"_delay{n_late}of{n_sub}" if n_late else ""))
     return ca.Function(f"eha_step_{controller.replace('-', '_')}{suffix}", ins, [nxt, out],
                        names, ["xc_next", "out"])
 
@@ -635,8 +677,13 @@ def eso_zoh_function(controller: str, variant: str = "model",
 def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sat",
                 variant: str = "model", filtered: bool = True, observer_input: str = "omega",
                 friction: bool = False, estimates: str = "eso", sample_time: float = 0.005,
-                horizon: int = HORIZON) -> tuple[ca.Function, ca.Function]:
+                horizon: int = HORIZON, delayed: bool = False) -> tuple[ca.Function, ca.Function]:
     """The two halves of :func:`build_step`, for the reference integrator.
+
+    ``delayed``: a computation delay (the integrator feeds the previous command over its
+    first part of the sample, :func:`eha_design.sim.engine.reference_rollout`); the PID's drive
+    anti-windup then reads the drive for the previous command, as :func:`build_step` with
+    ``delay_substeps > 0``.
 
     Returns
     -------
@@ -651,8 +698,9 @@ def build_parts(controller: str, *, law: str = "continuous", reaching: str = "sa
                   estimates, horizon=horizon)
     parts = _Parts(s)
     xc, ref, fl, noise, p, g, cm, aux = _symbols(s)
-    u_hold, y, u_obs, disc, outs = parts.sample(xc, ref, noise, g, cm, aux, float(sample_time),
-                                                p, fl)
+    u_hold, y, u_obs, disc, outs = parts.sample(
+        xc, ref, noise, g, cm, aux, float(sample_time), p, fl, 0,
+        xc[IDX["previous_u_star"]] if delayed else None)
     sample = ca.Function(
         "eha_sample", [xc, ref, fl, noise, p, g, cm, aux],
         [ca.vertcat(u_hold, y, u_obs),
