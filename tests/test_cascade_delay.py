@@ -197,3 +197,52 @@ def test_the_computation_delay_is_read_and_written_with_the_design(wang):
     assert dd.to_dict()["computation_delay"] == 0.002
     assert design_from_dict(dd.to_dict()).computation_delay == 0.002
     assert design_from_dict({"computation_delay": 0.001}, base=d).computation_delay == 0.001
+
+
+@pytest.mark.parametrize("fraction", [0.5, 1.0])
+def test_the_law_on_its_delayed_model_is_the_simulation_of_the_delayed_graph(wang, fraction):
+    """End to end: the cascade step (its CasADi function, the one the C export compiles)
+    iterated against the controller's own exact ZOH model *with the delay* (the augmented
+    ``Phi, Gamma``) equals simulate() of the same design, whose graph applies the delay on
+    its RK4 substeps (0.5 %-of-stroke step: no limit binds, the loop is linear). The model is
+    exact for the linear cascade, simulate() integrates the plant by RK4, so the discrepancy
+    must shrink about 16x when the substeps double (a delay applied differently by the two
+    would not shrink); the bound at 4x the default substeps is that of the undelayed export
+    test (tests/test_export_cascade.py)."""
+    from eha_design.controller.cascade_law import controller_function
+    from eha_design.controller.numeric import gain_vector
+    from eha_design.sim import graph
+    from eha_design.sim.run import prepare, simulate, substeps_for
+
+    m, d0 = wang
+    d = design_for(m, computation_delay=fraction * d0.sample_time)
+    assert d.computation_delay == pytest.approx(fraction * d0.sample_time)
+    step = 0.005 * m.cylinder.stroke
+    duration = 40 * d.sample_time
+    pr = prepare(m, "dvsmc", step, duration, d)
+    cm = cd.cascade_model(m, d)
+    data = cd.cascade_data(m, d, "dvsmc")
+    kb = d.cascade
+    f = controller_function("dvsmc", d.dvsmc.reaching, kb.horizon, d.sample_time, cm.filtered)
+    aux = np.asarray(pr.aux, dtype=float).ravel()
+    limits = [aux[graph.AUX["speed_limit"]], aux[graph.AUX["current_limit"]]]
+    X = np.asarray(pr.xc0[graph.KF], dtype=float).copy()
+    xh, u_prev = X.copy(), float(pr.xc0[graph.IDX["previous_u_star"]])
+    xs = []
+    for ref in pr.ref:
+        u, _, xh = f(ref, cm.C @ X, xh, u_prev, data, gain_vector(d, "dvsmc"), kb.move_weight,
+                     limits, d.speed_loop.kp, aux[graph.AUX["bus_voltage"]], d.current_loop.kp)
+        u, xh = float(u), np.asarray(xh).ravel()
+        xs.append(X[0])
+        X = cm.Phi @ X + cm.Gamma * u + cm.gamma0
+        u_prev = u
+    n0 = substeps_for(m, d)
+    err = {}
+    for n_sub in (2 * n0, 4 * n0):
+        r = simulate(m, "dvsmc", step, duration, d, n_sub=n_sub, backend="casadi")
+        assert r.meta["n_sub"] == n_sub
+        assert not r.flags["current_limited"].any()
+        err[n_sub] = np.abs(np.array(xs) - r.state("x")).max()
+    assert xs[-1] > 0.5 * step  # the step is under way
+    assert err[4 * n0] < err[2 * n0] / 8  # fourth order (16x), with margin
+    assert err[4 * n0] < 5e-6 * step
