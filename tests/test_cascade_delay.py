@@ -246,3 +246,40 @@ def test_the_law_on_its_delayed_model_is_the_simulation_of_the_delayed_graph(wan
     assert xs[-1] > 0.5 * step  # the step is under way
     assert err[4 * n0] < err[2 * n0] / 8  # fourth order (16x), with margin
     assert err[4 * n0] < 5e-6 * step
+
+
+def test_an_elastic_eha_fails_the_check_without_its_delay_and_passes_with_it_stated():
+    """benchmarks/unseen_models/elastic_load_eha.toml: designed for a command acting at the
+    sample instant, no cell of its grid tolerates a sample of extra delay (the check fails its
+    delay margin, 0.72 samples; tests/test_closed_loop.py). A drive that applies the command a
+    whole sample later, stated as such, gets a design on the loop with that sample in it, and
+    the check of that loop (margins beyond the stated sample; the nonlinear runs, nominal and
+    perturbed, on the delayed graph) passes. DV-SMC only (the SMC shares the cascade law)."""
+    from pathlib import Path
+
+    from eha_design.verify import closed_loop as cl
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "unseen_models"
+    model = load_model(path / "elastic_load_eha.toml")
+    d = design_for(model, computation_delay=design_for(model).sample_time)
+    rows, data = cl.closed_loop_checks(model, d, ("dvsmc",))
+    failed = [r.name for r in rows if r.required and not r.passed]
+    assert not failed, failed
+    margin = next(r for r in rows if "delay margin" in r.name)
+    assert "computation delay" in margin.detail
+    assert data["dvsmc"]["linear"]["delay_margin_samples"] >= 1.0
+
+
+def test_the_command_line_takes_a_computation_delay_and_refuses_it_with_a_design_file(
+        tmp_path, capsys):
+    from eha_design.cli import main
+
+    assert main(["check", "wang2021", "--computation-delay", "0.0025", "--no-closed-loop"]) == 0
+    design = design_for(load_model("wang2021"))
+    path = tmp_path / "d.toml"
+    path.write_text(design.to_toml())
+    for argv in (["simulate", "wang2021", "--design", str(path), "--computation-delay", "0.001",
+                  "--duration", "0.05"],
+                 ["simulate", "wang2021", "--computation-delay", "0.01", "--duration", "0.05"]):
+        assert main(argv) != 0
+        assert "computation_delay" in capsys.readouterr().err

@@ -22,7 +22,16 @@ from ..errors import ParameterError
 from ..sanitize import one_line
 
 __all__ = ["add_backend", "apply_backend", "check_output_dir", "check_output_file",
-           "int_at_least", "model_path", "seed", "settle_backend"]
+           "add_computation_delay", "int_at_least", "model_path", "seed", "settle_backend"]
+
+
+def add_computation_delay(parser) -> None:
+    """``--computation-delay SECONDS``: the design for a command that reaches the drive that
+    long after the sample instant (:func:`eha_design.tuning.resolve.design_for`)."""
+    parser.add_argument("--computation-delay", type=float, default=None, metavar="SECONDS",
+                        help="design for (and run) a controller whose command reaches the "
+                        "drive this long after the sample instant [s], 0 to the sample time "
+                        "(default: the model's [design] value, else 0); not with --design")
 
 
 def add_backend(parser, choices=("c", "casadi")) -> None:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import sys
 
-from ._common import add_backend, apply_backend, settle_backend
+from ._common import add_backend, add_computation_delay, apply_backend, settle_backend
 
 __all__ = [
     "add_parser",
@@ -54,16 +54,18 @@ def add_parser(sub) -> None:
                    help="closed-loop check without the nonlinear verification runs")
     p.add_argument("--no-closed-loop", action="store_true",
                    help="algebraic conditions only (no closed-loop check)")
+    add_computation_delay(p)
     add_backend(p)  # the closed-loop check's nonlinear verification runs simulate
     p.set_defaults(run=run)
 
 
-def resolve_design(model, path):
+def resolve_design(model, path, computation_delay=None):
     """The design for ``model`` (:func:`eha_design.design.design_for`: a complete design file
-    as is, a partial one completed by the default design)."""
+    as is, a partial one completed by the default design; ``computation_delay`` [s]: the
+    model's design for that delay)."""
     from ..tuning.resolve import design_for
 
-    return design_for(model, path)
+    return design_for(model, path, computation_delay=computation_delay)
 
 
 def run(args) -> int:
@@ -73,7 +75,7 @@ def run(args) -> int:
 
     apply_backend(args)
     model = load_model(args.model)
-    design = resolve_design(model, args.design)
+    design = resolve_design(model, args.design, args.computation_delay)
     limits = LoopLimits(ms_max=args.ms_max, delay_margin_samples=args.delay_margin,
                         overshoot_pct=args.overshoot)
     if not (args.no_runs or args.no_closed_loop):  # only the step runs simulate

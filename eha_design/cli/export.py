@@ -11,6 +11,8 @@ Examples
 
 from __future__ import annotations
 
+from ._common import add_computation_delay
+
 __all__ = [
     "add_parser",
     "run",
@@ -29,6 +31,7 @@ def add_parser(sub) -> None:
     p.add_argument("--lang", choices=("c", "python"), required=True, help="target language")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--design", metavar="FILE", default=None, help="design TOML file")
+    add_computation_delay(p)
     p.add_argument("--vectors", type=int, default=20, metavar="N",
                    help="number of test vectors per function (default 20)")
     p.add_argument("--basename", default="eha_controller", metavar="NAME",
@@ -52,7 +55,7 @@ def run(args) -> int:
     check_output_dir(args.out, "--out")  # a file, or not writable: refused now
     _, stale = export_plan(args.out, args.lang, args.basename, args.force)
     model = load_model(args.model)
-    design = resolve_design(model, args.design)
+    design = resolve_design(model, args.design, args.computation_delay)
     paths = export(model, design, args.lang, args.out, basename=args.basename,
                    n_vectors=args.vectors, force=args.force)
     for role, path in paths.items():

@@ -19,7 +19,14 @@ import warnings
 
 from ..choices import Backend, Controller, Law
 from ..errors import ParameterError
-from ._common import add_backend, apply_backend, check_output_file, model_path, seed
+from ._common import (
+    add_backend,
+    add_computation_delay,
+    apply_backend,
+    check_output_file,
+    model_path,
+    seed,
+)
 
 __all__ = [
     "CONTROLLER_CHOICES",
@@ -50,6 +57,7 @@ def add_parser(sub) -> None:
                    help="reference [m] (or voltage [V] for open-loop); default step:0.05")
     p.add_argument("--duration", type=float, default=1.0, help="simulated time [s]")
     p.add_argument("--design", default=None, help="design TOML file (its [design] section)")
+    add_computation_delay(p)
     p.add_argument("--load", type=float, default=None, help="load force FL [N]; default model's")
     p.add_argument("--x0", type=float, default=0.0, help="initial position [m]")
     p.add_argument("--law", choices=Law.values(), default=None,
@@ -184,7 +192,7 @@ def run(args) -> int:
     plot = check_output_file(args.plot, "--plot", inputs)
     apply_backend(args)
     model = load_model(args.model)
-    design = design_for(model, args.design)
+    design = design_for(model, args.design, computation_delay=args.computation_delay)
     _check_reference(args.controller, args.reference, design.sample_time)
     _check_duration(args.duration, design.sample_time)
     _check_substeps(args.substeps, model, design)
