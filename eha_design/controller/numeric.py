@@ -12,7 +12,7 @@ Examples
 >>> LAW_GAIN_NAMES["smc"]
 ('omega_n', 'xi', 'epsilon', 'phi', 'k_exp')
 >>> KALMAN_IDX["force"], NK, data_size(HORIZON)
-(9, 12, 596)
+(9, 13, 654)
 """
 
 from __future__ import annotations
