@@ -283,19 +283,24 @@ def test_the_check_rows_name_the_computation_delay(wang, design):
     assert not any("computation delay" in r.detail for r in rows0)
 
 
-def test_a_delay_the_linear_loop_cannot_model_fails_its_row(wang, design):
-    """Run options leave the check without the graph's substep (``_plant_substep``): the
-    delay cannot be put in the linear loop, and the check says so instead of judging the
-    loop without it."""
+def test_a_delay_the_linear_loop_cannot_model_fails_its_row(wang, design, monkeypatch):
+    """Where the graph's plant side has no RK4 substep that reproduces its sample
+    (``_plant_substep`` returns None), the delay cannot be put in the linear loop, and the
+    check says so instead of judging the loop without it. Run options are no reason: with
+    one (no feedback filter) the delayed loop is modelled."""
     dd = design.replace(computation_delay=0.5 * design.sample_time)
+    lin = cl.linearise_loop(wang, dd, "pid", feedback_filter=False)
+    assert lin.plant_substep is not None and lin.base_delay_samples == 0.5
+    monkeypatch.setattr(cl, "_plant_substep", lambda *a, **k: None)
     with pytest.raises(cl.DelayNotModelled, match="computation delay of 0.5 samples could "
                                                   "not be modelled"):
-        cl.linearise_loop(wang, dd, "pid", feedback_filter=False)
-    rows, _ = cl.closed_loop_checks(wang, dd, ("pid",), runs=False, feedback_filter=False)
+        cl.linearise_loop(wang, dd, "pid")
+    rows, _ = cl.closed_loop_checks(wang, dd, ("pid",), runs=False)
     (row,) = rows
     assert not row.passed and "computation delay modelled" in row.name
-    # without a delay the same options are judged as before (the continuous delay margin)
-    lin = cl.linearise_loop(wang, design, "pid", feedback_filter=False)
+    # without a delay the same loop is judged as before such a substep existed (the
+    # continuous delay margin)
+    lin = cl.linearise_loop(wang, design, "pid")
     assert lin.plant_substep is None and lin.base_delay_samples == 0
 
 

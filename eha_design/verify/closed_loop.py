@@ -205,9 +205,8 @@ class LoopLinearisation:
                 raise DelayNotModelled(f"closed-loop check ({self.controller}): the design's "
                                        f"computation delay of {self.base_delay_samples:.4g} "
                                        "samples could not be modelled in the linear loop (no "
-                                       "RK4 substep of its plant side: run options, discrete "
-                                       "drive loops, or a substep that does not reproduce the "
-                                       "sample)")
+                                       "RK4 substep of its plant side: discrete drive loops, "
+                                       "or a substep that does not reproduce the sample)")
             return A, B, C, None, None
         R, S, plant, n_sub = self.plant_substep
         split = substep_split(R, S, n_sub)
@@ -280,7 +279,7 @@ def linearise_loop(model, design, controller: str, *, position_fraction: float =
         that compute it).
     DelayNotModelled
         If the design has a computation delay and the loop's plant side has no RK4 substep to
-        split it on (:func:`_plant_substep`: run options, or a substep that does not
+        split it on (:func:`_plant_substep`: discrete drive loops, or a substep that does not
         reproduce the sample).
     """
     graph.check_controller(controller)
@@ -346,7 +345,11 @@ def _plant_substep(prep, x, position, ix, A, B, C, u_eq, options):
     st = dict(prep.structure)
     st.pop("delay_substeps", None)  # the plant side of the undelayed loop
     n_sub = int(st.get("n_sub", 10))
-    if options or st.get("speed_updates") or st.get("current_updates"):
+    # run options (a law, a controller model, friction...) are in prep and its structure,
+    # which the substep is built from; whether the substep reproduces the sample is checked
+    # below, so they need no exclusion (they had one: an optimised design's check, run with
+    # its law, fell back to the continuous delay margin)
+    if st.get("speed_updates") or st.get("current_updates"):
         return None
     st["n_sub"] = 1
     try:
