@@ -24,7 +24,15 @@ over models: the largest settling-time ratio over the three steps, the sine max-
 the load-step peak-deviation ratio; ``inf`` when the candidate does not settle).
 
     python benchmarks/bench_controllers.py [--models a,b] [--controllers pid,smc,dvsmc]
-        [--baseline pid] [--candidate dvsmc] [--json FILE]
+        [--baseline pid] [--candidate dvsmc] [--json FILE] [--retraction]
+        [--computation-delay FRACTION]
+
+``--retraction`` adds the steps mirrored (from rest at the stroke's far end, down by 5/15/50 %
+of the stroke: the load aids them) and a line of their own after the last one, ``retraction:
+pid_ok=N smc_ok=N dvsmc_ok=N worst_settle_vs_pid=X`` (the same "ok" rule), so that the line
+above stays comparable. ``--computation-delay F`` re-derives every design for a command that
+reaches the drive ``F`` of a sample after the sample instant (docs/controllers.md, "The
+computation delay").
 """
 
 from __future__ import annotations
@@ -78,9 +86,10 @@ def run_scenario(model, design, controller: str, sc) -> dict:
            "left_stroke": bool(res.flags["outside_stroke"].any()),
            "warnings": sorted({type(w.message).__name__ for w in caught}),
            "at_limit_at_end": at_limit_at_end(res), "n_sub": res.meta["n_sub"]}
-    if sc.kind == "step":
+    if sc.kind in ("step", "retraction"):
         m = res.metrics(step=True, ss_window_s=0.0)
-        final = abs(m.steady_state_error_m) / sc.target if not out["diverged"] else math.inf
+        size = sc.step_m or sc.target
+        final = abs(m.steady_state_error_m) / size if not out["diverged"] else math.inf
         out.update(overshoot_pct=m.overshoot_pct, settling_time_s=m.settling_time_s,
                    final_error_pct=100 * final)
         out["ok"] = bool(final <= FINAL_ERROR_OK and math.isfinite(m.settling_time_s)
@@ -123,6 +132,9 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", default="pid")
     ap.add_argument("--candidate", default="dvsmc")
     ap.add_argument("--json", default=None, metavar="FILE", help="write all results as JSON")
+    ap.add_argument("--retraction", action="store_true",
+                    help="also run the steps mirrored (from the stroke's far end down by "
+                         "5/15/50 %%), summarised on a line of their own")
     ap.add_argument("--computation-delay", type=float, default=None, metavar="FRACTION",
                     help="design for (and simulate) a command that reaches the drive this "
                          "fraction of a sample after the sample instant, in [0, 1] (default: "
@@ -150,8 +162,11 @@ def main(argv=None) -> int:
         design = design_at_delay(model, args.computation_delay)
         entry = results["models"][name] = {}
         for ctrl in controllers:
-            runs = [run_scenario(model, design, ctrl, sc) for sc in scenarios(model, design)]
-            entry[ctrl] = {"runs": runs, "ok": all(r["ok"] for r in runs if r["kind"] == "step")}
+            runs = [run_scenario(model, design, ctrl, sc)
+                    for sc in scenarios(model, design, retraction=args.retraction)]
+            entry[ctrl] = {"runs": runs, "ok": all(r["ok"] for r in runs if r["kind"] == "step"),
+                           "retraction_ok": all(r["ok"] for r in runs
+                                                if r["kind"] == "retraction")}
             for r in runs:
                 print(f"{name:24s} {ctrl:10s} {r['scenario']:9s} "
                       f"{_fmt(r.get('overshoot_pct')):>10s} {_fmt(r.get('settling_time_s')):>8s} "
@@ -162,9 +177,13 @@ def main(argv=None) -> int:
                       + (" DIVERGED" if r["diverged"] else "")
                       + (" LEFT-STROKE" if r["left_stroke"] else ""), flush=True)
     worst = {"settle": 0.0, "sine": 0.0, "load": 0.0}
+    worst_ret = 0.0
     for entry in results["models"].values():
         b, c = entry[args.baseline]["runs"], entry[args.candidate]["runs"]
         for rb, rc in zip(b, c, strict=True):
+            if rb["kind"] == "retraction":
+                worst_ret = max(worst_ret, ratio(rc["settling_time_s"], rb["settling_time_s"]))
+                continue
             if rb["kind"] == "step":
                 key, vb, vc = "settle", rb["settling_time_s"], rc["settling_time_s"]
             elif rb["kind"] == "sine":
@@ -183,6 +202,15 @@ def main(argv=None) -> int:
           + " ".join(f"{c}_ok={n}" for c, n in ok.items())
           + "".join(f" worst_{k}_vs_{args.baseline}={_fmt(v, digits=4)}"
                     for k, v in worst.items()))
+    if args.retraction:
+        ret_ok = {c: sum(e[c]["retraction_ok"] for e in results["models"].values())
+                  for c in controllers}
+        results["summary"]["retraction_ok"] = ret_ok
+        results["summary"][f"worst_retraction_settle_vs_{args.baseline}"] = worst_ret
+        if args.json:
+            Path(args.json).write_text(json.dumps(jsonable(results), indent=1))
+        print("retraction: " + " ".join(f"{c}_ok={n}" for c, n in ret_ok.items())
+              + f" worst_settle_vs_{args.baseline}={_fmt(worst_ret, digits=4)}")
     return 0
 
 

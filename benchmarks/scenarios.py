@@ -43,6 +43,7 @@ class Scenario:
     options: dict = field(default_factory=dict)
     target: float = 0.0           # final position of a step / the held position [m]
     t_event: float = 0.0          # time of the load step [s]
+    step_m: float = 0.0           # a retraction's step size [m] (0: target, a step from 0)
 
 
 def position_bandwidth(model, design) -> float:
@@ -53,8 +54,10 @@ def position_bandwidth(model, design) -> float:
     return 2 * math.pi * model.ratings.bandwidth_hz
 
 
-def scenarios(model, design) -> list[Scenario]:
-    """The five scenarios of ``model`` (module docstring)."""
+def scenarios(model, design, retraction: bool = False) -> list[Scenario]:
+    """The five scenarios of ``model`` (module docstring); with ``retraction``, three more:
+    the steps mirrored, from rest at the stroke's far end down by 5/15/50 % of the stroke
+    (kind ``"retraction"``: the load now aids the motion, and braking works against it)."""
     stroke, v = model.cylinder.stroke, model.ratings.speed
     tau = 1.0 / position_bandwidth(model, design)
     out = []
@@ -73,6 +76,12 @@ def scenarios(model, design) -> list[Scenario]:
     out.append(Scenario("load+50%", "load", hold, t1 + SETTLE_TIME_CONSTANTS * tau,
                         {"x0": hold, "load": Step((1 + LOAD_STEP) * fl, t1, fl)},
                         target=hold, t_event=t1))
+    if retraction:
+        for f in STEP_FRACTIONS:
+            s = f * stroke
+            out.append(Scenario(f"ret{100 * f:g}%", "retraction", stroke - s,
+                                2 * s / v + SETTLE_TIME_CONSTANTS * tau, {"x0": stroke},
+                                target=stroke - s, step_m=s))
     return out
 
 
