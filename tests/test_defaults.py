@@ -182,6 +182,30 @@ def test_a_high_inertia_current_limited_eha_settles_within_the_bench_horizons():
     assert m.overshoot_pct <= 0.01 and abs(res.x[-1] - s) < 1e-3 * s
 
 
+def test_the_dvsmc_retracts_half_the_stroke_without_overshoot():
+    """wang2021's default DV-SMC on the 50 % retraction of ``bench_controllers.py
+    --retraction`` (from rest at the stroke's far end down by half the stroke: the 5 kN load
+    aids the motion, so the braking works against it), truth the nonlinear simulation, the
+    bench's criterion (overshoot <= 0.5 %, settled, on target). With the far damping 0.8 it
+    overshot 2.46 % (the classical SMC, damping 1, none); with
+    ``CASCADE_FAR_DAMPING`` 0.9 it does not (measured 7e-11 %, settling 0.166 s), and the
+    extension steps stay as they were (0 %; 0.165 / 0.166 / 0.254 s against 0.163 / 0.160 /
+    0.249 s)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from scenarios import scenarios
+
+    model = load_model("wang2021")
+    design = design_for(model)
+    (sc,) = [s for s in scenarios(model, design, retraction=True) if s.name == "ret50%"]
+    assert sc.options["x0"] == model.cylinder.stroke and sc.step_m == 0.5 * sc.options["x0"]
+    res = simulate(model, "dvsmc", sc.reference, sc.duration, design, **sc.options)
+    m = res.metrics(step=True, ss_window_s=0.0)
+    assert m.overshoot_pct <= 0.5, m.overshoot_pct
+    assert m.settling_time_s < sc.duration and abs(res.x[-1] - sc.target) <= 0.005 * sc.step_m
+
+
 def test_a_press_whose_motor_inertia_dominates_settles_without_overshoot():
     """The heavy press's default DV-SMC on 5 % and 50 % of its stroke: within the
     bench_controllers.py criterion (overshoot <= 0.5 %, settled, on target). Measured 0.003 %

@@ -166,7 +166,7 @@ def default_cascade_gains(model: Model, speed_crossover: float, sample_time: flo
     * Boundary layer ``phi = omega_n^2 * 0.25 * stroke`` and ``epsilon = 3 omega_n phi`` as for
       the paper's laws (:func:`default_outer_gains`): steps up to a quarter of the stroke start
       inside the layer, where the surface decays at ``3 omega_n``.
-    * DV-SMC ``xi_min = CASCADE_FAR_DAMPING = 0.8, xi_max = 0.2`` (damping 0.8 far from the
+    * DV-SMC ``xi_min = CASCADE_FAR_DAMPING = 0.9, xi_max = 0.1`` (damping 0.9 far from the
       target, 1 at e = 0), ``delta = 1/(0.1 stroke)^2``; SMC ``xi = 1``.
     * Kalman measurement noise of the sensor classes of
       :func:`eha_design.controller.cascade_design.noise_levels`.
@@ -471,8 +471,13 @@ CASCADE_DELAY_PRODUCT = 0.6
 #: DV-SMC damping far from the target (``xi_min``; ``xi_max = 1 - xi_min``: damping 1 at
 #: e = 0). With 0.7 and omega_n x 1.2 compact_eha's 50 % step, whose braking is limited by the
 #: current loop (its reference at the limit for 45 ms, the current lagging it), overshot by
-#: 0.75 %; with 0.8 by none, settling in 0.174 s against the PID's 0.254 s.
-CASCADE_FAR_DAMPING = 0.8
+#: 0.75 %; with 0.8 by none, settling in 0.174 s against the PID's 0.254 s. A retraction (the
+#: load aiding the motion, the braking against it) asks more: with 0.8 wang2021's 50 %
+#: retraction overshot 2.46 %; with 0.9 none, on every model of ``models/`` and ``tests/data``
+#: (``python benchmarks/bench_controllers.py --retraction``). At e = 0 the damping is 1
+#: either way, so the linear loop, the default's grid choice and the check's margins do not
+#: depend on it (docs/controllers.md).
+CASCADE_FAR_DAMPING = 0.9
 #: The critically damped surface's 1 % settling time in units of ``1 / omega_n``: the root of
 #: ``(1 + x) exp(-x) = 0.01`` (:func:`braking_tradeoff`).
 SURFACE_SETTLING_PRODUCT = 6.6384
