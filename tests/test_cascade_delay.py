@@ -283,3 +283,21 @@ def test_the_command_line_takes_a_computation_delay_and_refuses_it_with_a_design
                  ["simulate", "wang2021", "--computation-delay", "0.01", "--duration", "0.05"]):
         assert main(argv) != 0
         assert "computation_delay" in capsys.readouterr().err
+
+
+def test_a_model_file_states_its_computation_delay(tmp_path):
+    """``[design] computation_delay`` in a model file: read as a number (not a block), and the
+    default design is computed for it (its loop delay, hence omega_n, counts it)."""
+    from eha_design.model.params import MODELS_DIR
+
+    text = (MODELS_DIR / "wang2021.toml").read_text()
+    assert "[design]" not in text
+    path = tmp_path / "delayed.toml"
+    path.write_text(text + "\n[design]\ncomputation_delay = 0.0025\n")
+    d = design_for(load_model(path))
+    d0 = design_for(load_model("wang2021"))
+    assert d.computation_delay == 0.0025 and d.law == "cascade"
+    assert d.dvsmc.omega_n < d0.dvsmc.omega_n
+    path.write_text(text + "\n[design]\ncomputation_delay = 0.006\n")
+    with pytest.raises(DesignError, match="computation_delay"):
+        design_for(load_model(path))
