@@ -667,8 +667,9 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
     Ju, Jx, ur = (np.asarray(v, dtype=float) for v in J(
         np.zeros(3), np.zeros(NK), 0.0, 1e-9 * model.cylinder.stroke, data, gains,
         kb.move_weight, design.speed_loop.kp))
-    A, B, Cu = loop_matrices(cm_plant, cm_plant.C, Ju[0, :3], Ju[0, 3:3 + NK], Ju[0, -1],
-                             Jx[:, :3], Jx[:, 3:3 + NK], Jx[:, -1])
+    # the law linearised: u and x_hat in terms of (y, x_prev, u_prev)
+    law = (Ju[0, :3], Ju[0, 3:3 + NK], Ju[0, -1], Jx[:, :3], Jx[:, 3:3 + NK], Jx[:, -1])
+    A, B, Cu = loop_matrices(cm_plant, cm_plant.C, *law)
     n = A.shape[0]
     ev = np.linalg.eigvals(A)
     ev = ev[np.abs(ev - 1.0) > 1e-9]  # the plant's constant disturbances (not controllable)
@@ -703,8 +704,7 @@ def loop_analysis(plant, model, design, controller: str = "dvsmc", *,
         # the margin is the extra delay beyond the computation delay the law was designed
         # for: the same controller on the plant without it, delayed by base + d
         cm0 = cascade_model(plant, design.replace(computation_delay=0.0))
-        undelayed = loop_matrices(cm0, cm0.C, Ju[0, :3], Ju[0, 3:3 + NK], Ju[0, -1],
-                                  Jx[:, :3], Jx[:, 3:3 + NK], Jx[:, -1])
+        undelayed = loop_matrices(cm0, cm0.C, *law)
     mg = margins_from_loop(A, B, Cu, Ts, n_freq=n_freq_margins, delay_split=split,
                            plant_index=np.arange(ne), delay_base=cm_plant.delay,
                            undelayed=undelayed)
